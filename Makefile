@@ -1,0 +1,45 @@
+# Two commands for a newcomer: `make demo` and `make test`. Each bootstraps what it needs
+# (a venv in .venv/ with the pinned wheels, then `colcon build` into install/) and is quick
+# when run again.
+SHELL := /bin/bash
+PYTHON ?= python3
+VENV := $(CURDIR)/.venv
+BIN := $(VENV)/bin
+SOURCES := $(shell find src -type f -not -path '*/__pycache__/*' -not -name '*.pyc')
+
+# The ROS wheels keep their ament index in the venv; colcon's setup.bash does not chain it.
+export AMENT_PREFIX_PATH := $(CURDIR)/install/lfo_cloner:$(CURDIR)/install/lfo_recognizer:$(CURDIR)/install/roomba_sim:$(VENV)
+export PATH := $(BIN):$(PATH)
+ENV := source install/setup.bash &&
+
+.PHONY: all demo test bench experiment lint clean
+all: install/.built
+
+$(VENV)/.installed: requirements.txt
+	@$(PYTHON) -c 'import sys; assert (3, 10) <= sys.version_info[:2] <= (3, 13), "Python 3.10-3.13 needed"'
+	$(PYTHON) -m venv $(VENV)
+	$(BIN)/pip install --quiet --disable-pip-version-check -r requirements.txt
+	touch $@
+
+install/.built: $(VENV)/.installed $(SOURCES)
+	$(BIN)/colcon --log-base log build --symlink-install --base-paths src \
+	    --event-handlers console_cohesion- summary- status-
+	touch $@
+
+demo: install/.built
+	$(ENV) $(BIN)/python -m lfo_recognizer.demo
+
+experiment: install/.built
+	$(ENV) install/lfo_recognizer/lib/lfo_recognizer/experiment
+
+test: install/.built
+	$(ENV) $(BIN)/python -m pytest
+
+bench: install/.built
+	$(ENV) for script in bench/*.py; do echo "== $$script"; $(BIN)/python $$script || exit 1; done
+
+lint: $(VENV)/.installed
+	$(BIN)/ruff check src test bench tools
+
+clean:
+	rm -rf build install log

@@ -1,0 +1,296 @@
+"""Probabilistic Finite Automata learned from traces (paper §2.2–2.4), and their model files.
+
+Counts (for every trace, never across trace boundaries unless ``concatenate=True``):
+``#q`` = occurrences of state q, ``#(q, a)`` = occurrences of q followed by action a,
+``#(q, a, q')`` = transitions q --a--> q' between consecutive steps. With N = Σ #q (the
+paper's m for Model 1), |Q| states and |Σ| = 4 actions, the Laplace-smoothed estimates are
+
+    ι(q) = (#q + 1) / (N + |Q|)
+    φ(q, a, q') = (#(q, a, q') + 1) / (#q + |Q||Σ|)
+    P(a | q) = Σ_q' φ(q, a, q') = (#(q, a) + |Q|) / (#q + |Q||Σ|)
+
+and the risk of a trace T of m steps is R(T) = −(1/m) log P(α, π) with
+P(α, π) = ι(q_1) Π φ(q_i, a_i, q_{i+1}) (Eqs. 2 and 5).
+
+Model file (JSON, ``format: lfo-pfa``, ``version: 1``): the non-zero counts only, as
+``[index, count]`` pairs (state q; flat q·|Σ|+a; flat (q·|Σ|+a)·16+x'), plus a SHA-256 of the
+content, so a truncated or tampered file is rejected with one clear :class:`ModelFileError`.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from pathlib import Path
+
+import numpy as np
+
+from lfo_recognizer.traces import (Trace, as_traces, check_model, concatenate, first_state_index,
+                                   memory_states, n_states, next_state)
+from roomba_sim.errors import LfoError
+from roomba_sim.world import N_ACTIONS, N_PERCEPTS
+
+MODEL_FORMAT = "lfo-pfa"
+MODEL_VERSION = 1
+#: Recognition scores: Eq. 5 of the paper ("joint") and the action-only variant ("policy").
+SCORES = ("joint", "policy")
+
+
+class ModelFileError(LfoError):
+    """A model file is missing, truncated, tampered with or of another version."""
+
+
+class NotFittedError(LfoError):
+    """The estimator was used before ``fit``."""
+
+
+class PFA:
+    """A PFA over memory-model states, estimated by counting (scikit-learn style).
+
+    Parameters
+    ----------
+    model : 1, 2 or 3, the memory model of §2.1.
+    concatenate : merge the training traces into one before counting, as in the paper's §3.3
+        (creates transitions across trace boundaries); the default keeps traces apart.
+    label : the behaviour's name, stored in the model file.
+    """
+
+    def __init__(self, model: int = 1, concatenate: bool = False, label: str = ""):
+        self.model = model
+        self.concatenate = concatenate
+        self.label = label
+
+    # ----------------------------------------------------------------- fitting
+    def fit(self, traces, y=None) -> PFA:
+        """Count states, state-actions and transitions over ``traces``."""
+        model = check_model(self.model)
+        traces = as_traces(traces)
+        if self.concatenate:
+            traces = [concatenate(traces)]
+        n_q = n_states(model)
+        off = first_state_index(model)
+        q_all, qa_all, qax_all = [], [], []
+        for trace in traces:
+            if len(trace) <= off:
+                continue
+            q = memory_states(trace.percepts, trace.actions, model)
+            a = trace.actions[off:]
+            q_all.append(q)
+            qa_all.append(q * N_ACTIONS + a)
+            qax_all.append((q[:-1] * N_ACTIONS + a[:-1]) * N_PERCEPTS + trace.percepts[off + 1:])
+        cat = (lambda parts: np.concatenate(parts) if parts else np.zeros(0, np.int64))
+        self.state_counts_ = np.bincount(cat(q_all), minlength=n_q)
+        self.state_action_counts_ = np.bincount(
+            cat(qa_all), minlength=n_q * N_ACTIONS).reshape(n_q, N_ACTIONS)
+        self.transition_counts_ = np.bincount(
+            cat(qax_all), minlength=n_q * N_ACTIONS * N_PERCEPTS).reshape(n_q, N_ACTIONS,
+                                                                          N_PERCEPTS)
+        self.n_traces_ = len(traces)
+        self._derive()
+        return self
+
+    def _derive(self) -> None:
+        n_q = self.state_counts_.size
+        self.n_states_ = n_q
+        self.n_observations_ = int(self.state_counts_.sum())
+        denom = self.state_counts_ + n_q * N_ACTIONS
+        self.initial_log_prob_ = np.log((self.state_counts_ + 1) / (self.n_observations_ + n_q))
+        self.transition_log_prob_ = np.log((self.transition_counts_ + 1) / denom[:, None, None])
+        self.action_proba_ = (self.state_action_counts_ + n_q) / denom[:, None]
+
+    def _check_fitted(self) -> None:
+        if not hasattr(self, "state_counts_"):
+            raise NotFittedError("this PFA is not fitted yet; call fit(traces) or PFA.load(path)")
+
+    # ---------------------------------------------------------------- scoring
+    def log_probability(self, percepts: np.ndarray, actions: np.ndarray) -> np.ndarray:
+        """log P(α, π^M) of one trace (1-D arrays) or of many equal-length traces (2-D)."""
+        self._check_fitted()
+        x = np.asarray(percepts, dtype=np.int64)
+        y = np.asarray(actions, dtype=np.int64)
+        off = first_state_index(self.model)
+        if x.shape[-1] <= off:
+            return np.zeros(x.shape[:-1])
+        q = memory_states(x, y, self.model)
+        a = y[..., off:]
+        steps = self.transition_log_prob_[q[..., :-1], a[..., :-1], x[..., off + 1:]]
+        return self.initial_log_prob_[q[..., 0]] + steps.sum(axis=-1)
+
+    def policy_log_probability(self, percepts: np.ndarray, actions: np.ndarray) -> np.ndarray:
+        """Σ_t log P(y_t | q_t): the actions' log-likelihood alone, ignoring how percepts evolve."""
+        self._check_fitted()
+        x = np.asarray(percepts, dtype=np.int64)
+        y = np.asarray(actions, dtype=np.int64)
+        off = first_state_index(self.model)
+        if x.shape[-1] <= off:
+            return np.zeros(x.shape[:-1])
+        q = memory_states(x, y, self.model)
+        return np.log(self.action_proba_[q, y[..., off:]]).sum(axis=-1)
+
+    def risk(self, traces, score: str = "joint") -> np.ndarray | float:
+        """R^M(T) = −(1/m) log P(α, π^M) (Eq. 5) of one trace, or an array for many.
+
+        ``score="policy"`` gives −(1/n) Σ log P(y_t | q_t) over the n steps that have a state
+        instead: the same PFA, but without φ's model of how the percepts evolve, which depends
+        on the map more than on the behaviour (our extension; see docs/recognition.md).
+        Accepts a Trace, an (x, y) pair of 1-D arrays, a pair of 2-D (n, m) arrays, or a list.
+        """
+        if score not in SCORES:
+            raise LfoError(f"unknown score {score!r}; choose one of {', '.join(SCORES)}")
+        off = first_state_index(self.model) if score == "policy" else 0
+        log_p = self.log_probability if score == "joint" else self.policy_log_probability
+        if isinstance(traces, tuple) and len(traces) == 2 and np.ndim(traces[0]) == 2:
+            x, y = traces
+            return -log_p(x, y) / max(np.shape(x)[-1] - off, 1)
+        items = as_traces(traces)
+        risks = np.array([-log_p(t.percepts, t.actions) / max(len(t) - off, 1)
+                          for t in items])
+        single = isinstance(traces, Trace) or (isinstance(traces, tuple) and len(items) == 1)
+        return float(risks[0]) if single else risks
+
+    def score(self, traces, y=None) -> float:
+        """Mean negative risk (higher is better), scikit-learn's convention."""
+        return -float(np.mean(self.risk(as_traces(traces))))
+
+    def predict_proba(self, states: np.ndarray) -> np.ndarray:
+        """P(a | q) for each state index q: an array of shape (len(states), 4)."""
+        self._check_fitted()
+        return self.action_proba_[np.asarray(states, dtype=np.int64)]
+
+    def sample(self, n_steps: int, rng: np.random.Generator) -> Trace:
+        """Draw a trace of ``n_steps`` from the automaton.
+
+        q_1 ~ ι; then a ~ P(a | q) and x' ~ φ(q, a, ·) over the successors consistent with the
+        memory model (renormalised; φ also gives smoothing mass to impossible successors).
+        """
+        self._check_fitted()
+        model = self.model
+        q = int(rng.choice(self.n_states_, p=np.exp(self.initial_log_prob_) /
+                           np.exp(self.initial_log_prob_).sum()))
+        if model == 1:
+            xs, ys = [q], []
+        elif model == 2:
+            xs, ys = [q // N_PERCEPTS, q % N_PERCEPTS], [int(rng.integers(N_ACTIONS))]
+        else:
+            prev = q // N_PERCEPTS
+            xs, ys = [prev // N_ACTIONS, q % N_PERCEPTS], [prev % N_ACTIONS]
+        while len(xs) < n_steps + 1:
+            a = int(rng.choice(N_ACTIONS, p=self.action_proba_[q]))
+            weights = np.exp(self.transition_log_prob_[q, a])
+            x_next = int(rng.choice(N_PERCEPTS, p=weights / weights.sum()))
+            ys.append(a)
+            xs.append(x_next)
+            q = int(next_state(q, a, x_next, model))
+        ys.append(int(rng.choice(N_ACTIONS, p=self.action_proba_[q])))
+        start = 0 if model == 1 else 1
+        return Trace(np.array(xs[start:start + n_steps]), np.array(ys[start:start + n_steps]))
+
+    # ------------------------------------------------------------- model files
+    def to_dict(self) -> dict:
+        self._check_fitted()
+
+        def sparse(counts: np.ndarray) -> list[list[int]]:
+            flat = counts.reshape(-1)
+            index = np.flatnonzero(flat)
+            return np.stack([index, flat[index]], axis=1).tolist()
+
+        content = {
+            "format": MODEL_FORMAT, "version": MODEL_VERSION, "memory_model": int(self.model),
+            "label": str(self.label), "concatenate": bool(self.concatenate),
+            "n_percepts": N_PERCEPTS, "n_actions": N_ACTIONS, "n_traces": int(self.n_traces_),
+            "state_counts": sparse(self.state_counts_),
+            "state_action_counts": sparse(self.state_action_counts_),
+            "transition_counts": sparse(self.transition_counts_),
+        }
+        content["sha256"] = _digest(content)
+        return content
+
+    def save(self, path: str | Path) -> Path:
+        """Write the model file (compact JSON); returns the path."""
+        path = Path(path)
+        path.write_text(json.dumps(self.to_dict(), separators=(",", ":")) + "\n",
+                        encoding="utf-8")
+        return path
+
+    @classmethod
+    def from_dict(cls, data: dict, source: str = "model") -> PFA:
+        """Rebuild a fitted PFA from :meth:`to_dict` output, checking every field."""
+        if not isinstance(data, dict) or data.get("format") != MODEL_FORMAT:
+            raise ModelFileError(f"{source} is not an lfo-pfa model file; train one with "
+                                 f"'ros2 run lfo_recognizer train'")
+        if data.get("version") != MODEL_VERSION:
+            raise ModelFileError(f"{source} has model file version {data.get('version')!r}; "
+                                 f"this lfo_recognizer reads version {MODEL_VERSION}: retrain it")
+        if data.get("sha256") != _digest({k: v for k, v in data.items() if k != "sha256"}):
+            raise ModelFileError(f"{source} fails its checksum (edited or corrupted); "
+                                 f"retrain or restore it")
+        try:
+            model = check_model(data["memory_model"])
+            if data["n_percepts"] != N_PERCEPTS or data["n_actions"] != N_ACTIONS:
+                raise ValueError("alphabet size")
+            n_q = n_states(model)
+            pfa = cls(model=model, concatenate=bool(data["concatenate"]), label=str(data["label"]))
+            pfa.state_counts_ = _dense(data["state_counts"], (n_q,))
+            pfa.state_action_counts_ = _dense(data["state_action_counts"], (n_q, N_ACTIONS))
+            pfa.transition_counts_ = _dense(data["transition_counts"],
+                                            (n_q, N_ACTIONS, N_PERCEPTS))
+            pfa.n_traces_ = int(data["n_traces"])
+        except (KeyError, TypeError, ValueError, LfoError) as exc:
+            raise ModelFileError(f"{source} has invalid content ({exc}); retrain it") from None
+        if (not np.array_equal(pfa.state_action_counts_.sum(axis=1), pfa.state_counts_)
+                or (pfa.transition_counts_.sum(axis=2) > pfa.state_action_counts_).any()):
+            raise ModelFileError(f"{source} has inconsistent counts; retrain it")
+        pfa._derive()
+        return pfa
+
+    @classmethod
+    def load(cls, path: str | Path) -> PFA:
+        """Read a model file written by :meth:`save` (JSON only, nothing is executed)."""
+        path = Path(path)
+        try:
+            text = path.read_text(encoding="utf-8")
+        except FileNotFoundError:
+            raise ModelFileError(f"model file {str(path)!r} does not exist; check the path or "
+                                 f"train one with 'ros2 run lfo_recognizer train'") from None
+        except (OSError, UnicodeDecodeError) as exc:
+            raise ModelFileError(f"cannot read model file {str(path)!r} ({exc.__class__.__name__})"
+                                 f"; give a model file written by lfo_recognizer") from None
+        try:
+            data = json.loads(text)
+        except (json.JSONDecodeError, RecursionError):
+            raise ModelFileError(f"model file {str(path)!r} is not valid JSON (truncated?); "
+                                 f"retrain or restore it") from None
+        return cls.from_dict(data, source=f"model file {str(path)!r}")
+
+
+def _digest(content: dict) -> str:
+    canonical = json.dumps(content, sort_keys=True, separators=(",", ":"))
+    return hashlib.sha256(canonical.encode("utf-8")).hexdigest()
+
+
+def _dense(pairs, shape: tuple[int, ...]) -> np.ndarray:
+    size = int(np.prod(shape))
+    arr = np.asarray(pairs, dtype=np.int64).reshape(-1, 2) if len(pairs) else np.zeros(
+        (0, 2), np.int64)
+    index, count = arr[:, 0], arr[:, 1]
+    if (index < 0).any() or (index >= size).any() or (count <= 0).any() or \
+            np.unique(index).size != index.size:
+        raise ValueError("count index out of range")
+    dense = np.zeros(size, dtype=np.int64)
+    dense[index] = count
+    return dense.reshape(shape)
+
+
+def load_models(paths, model: int | None = None) -> list[PFA]:
+    """Load several model files; they must share one memory model (``model`` if given)."""
+    pfas = [PFA.load(p) for p in paths]
+    if not pfas:
+        raise ModelFileError("no model files given; pass .json files written by "
+                             "'ros2 run lfo_recognizer train'")
+    orders = sorted({p.model for p in pfas})
+    if len(orders) > 1:
+        raise ModelFileError(f"model files mix memory models {orders}; pass models of one "
+                             f"memory model at a time")
+    if model is not None and orders[0] != model:
+        raise ModelFileError(f"model files are memory model {orders[0]}, not {model}")
+    return pfas
