@@ -1,4 +1,4 @@
-"""Tables 4, 5 and 6 of Tîrnăucă et al. 2016, transcribed from ../shared/paper (keyed by memory model).
+"""Tables 4, 5 and 6 of Tîrnăucă et al. 2016 from ../shared/paper, keyed by memory model.
 
 Rows are the strategies (WALK, RND_WALK, CRASH, RND_CRASH, ZIGZAG, RND_ZIGZAG), columns the
 learners (PFA, DT, PNN, KNN, RProp, NB); None is the paper's dash (an empty trace).

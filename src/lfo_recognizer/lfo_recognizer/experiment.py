@@ -20,9 +20,16 @@ from tqdm import tqdm
 from lfo_recognizer.cli import markdown_table, run_tool
 from lfo_recognizer.paper_tables import TABLE2_MEAN_RISK, TABLE3_CONFUSION
 from lfo_recognizer.pfa import PFA
-from lfo_recognizer.recognition import (DEFAULT_SEED, DEFAULT_STEPS, DEFAULT_TEST_MAPS,
-                                        RecognitionTables, recognition_tables, test_maps,
-                                        test_traces, training_traces)
+from lfo_recognizer.recognition import (
+    DEFAULT_SEED,
+    DEFAULT_STEPS,
+    DEFAULT_TEST_MAPS,
+    RecognitionTables,
+    recognition_tables,
+    test_maps,
+    test_traces,
+    training_traces,
+)
 from roomba_sim.errors import LfoError
 from roomba_sim.strategies import STRATEGY_NAMES
 from roomba_sim.world import DEFAULT_OBSTACLES
@@ -177,9 +184,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     print(f"_computed in {elapsed:.2f} s_")
     if args.json:
         try:
-            args.json.write_text(json.dumps(tables_to_json(tables, config, policy), indent=1) + "\n")
+            document = tables_to_json(tables, config, policy)
+            args.json.write_text(json.dumps(document, indent=1) + "\n")
         except OSError as exc:
-            raise LfoError(f"cannot write {args.json} ({exc.strerror}); choose a writable path")
+            raise LfoError(f"cannot write {args.json} ({exc.strerror}); choose a writable "
+                           f"path") from None
     if args.plots:
         for path in plot_confusions(tables, args.plots):
             print(f"wrote {path}", file=sys.stderr)

@@ -1,4 +1,4 @@
-"""Tables 2 and 3 of Tîrnăucă et al. 2016, transcribed from ../shared/paper (keyed by memory model).
+"""Tables 2 and 3 of Tîrnăucă et al. 2016 from ../shared/paper, keyed by memory model.
 
 Rows are the PFA (m), columns the strategy that produced the test traces (n), both in the
 order WALK, RND_WALK, CRASH, RND_CRASH, ZIGZAG, RND_ZIGZAG.

@@ -25,8 +25,16 @@ from pathlib import Path
 
 import numpy as np
 
-from lfo_recognizer.traces import (Trace, as_traces, check_model, concatenate, first_state_index,
-                                   memory_states, n_states, next_state)
+from lfo_recognizer.traces import (
+    Trace,
+    as_traces,
+    check_model,
+    concatenate,
+    first_state_index,
+    memory_states,
+    n_states,
+    next_state,
+)
 from roomba_sim.errors import LfoError
 from roomba_sim.world import N_ACTIONS, N_PERCEPTS
 
@@ -78,7 +86,6 @@ class PFA:
             q_all.append(q)
             qa_all.append(q * N_ACTIONS + a)
             qax_all.append((q[:-1] * N_ACTIONS + a[:-1]) * N_PERCEPTS + trace.percepts[off + 1:])
-        cat = (lambda parts: np.concatenate(parts) if parts else np.zeros(0, np.int64))
         self.state_counts_ = np.bincount(cat(q_all), minlength=n_q)
         self.state_action_counts_ = np.bincount(
             cat(qa_all), minlength=n_q * N_ACTIONS).reshape(n_q, N_ACTIONS)
@@ -117,7 +124,7 @@ class PFA:
         return self.initial_log_prob_[q[..., 0]] + steps.sum(axis=-1)
 
     def policy_log_probability(self, percepts: np.ndarray, actions: np.ndarray) -> np.ndarray:
-        """Σ_t log P(y_t | q_t): the actions' log-likelihood alone, ignoring how percepts evolve."""
+        """Σ_t log P(y_t | q_t): the actions' log-likelihood alone (percept dynamics left out)."""
         self._check_fitted()
         x = np.asarray(percepts, dtype=np.int64)
         y = np.asarray(actions, dtype=np.int64)
@@ -261,6 +268,11 @@ class PFA:
             raise ModelFileError(f"model file {str(path)!r} is not valid JSON (truncated?); "
                                  f"retrain or restore it") from None
         return cls.from_dict(data, source=f"model file {str(path)!r}")
+
+
+def cat(parts: list[np.ndarray]) -> np.ndarray:
+    """Concatenate integer arrays (an empty int array for none)."""
+    return np.concatenate(parts) if parts else np.zeros(0, np.int64)
 
 
 def _digest(content: dict) -> str:

@@ -9,8 +9,8 @@ import numpy as np
 
 from lfo_recognizer.pfa import PFA, SCORES
 from lfo_recognizer.traces import Trace, check_model, state_of
-from roomba_sim.errors import LfoError
 from roomba_sim.batch import BatchResult, simulate_strategies
+from roomba_sim.errors import LfoError
 from roomba_sim.strategies import STRATEGY_NAMES
 from roomba_sim.world import DEFAULT_OBSTACLES, Grid, random_map, training_maps
 

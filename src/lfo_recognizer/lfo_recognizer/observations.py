@@ -1,0 +1,258 @@
+"""The one observation pipeline: discretise sensors, pair each action with its observation.
+
+Used alike by ``record → train`` (offline, from bags), ``recognize`` and ``clone`` (live), so a
+model trained from a bag sees exactly what the live nodes see. Plain Python + numpy; message
+objects are read by attribute only (no rclpy import), so anything shaped like a
+``sensor_msgs/LaserScan`` or ``geometry_msgs/Twist`` works.
+
+Discretising (``discretize_scan``): the percept's 4 obstacle bits (bit 0 up, 1 down, 2 left,
+3 right, as in :mod:`roomba_sim.world`) come from the 90° sectors centred on π/2 (up), 3π/2
+(down), π (left) and 0 (right) of the scan frame (REP 103: x forward/east, y left/north). A bit
+is set when the minimum valid range in its sector is at most ``obstacle_range``. Per REP 117,
+``-inf`` means an object closer than ``range_min`` (obstacle), ``+inf`` no return within range
+(free), NaN and other readings outside [range_min, range_max] are invalid and ignored.
+
+Pairing (``ObservationPairer``): a stamped command (TwistStamped) is paired with the scan of the
+same stamp, whatever order the two arrive in; pairs are released in stamp order. A plain
+command (Twist) is paired with the latest scan received before it. Unpaired, duplicated and
+late messages are counted in ``stats``, never silently mixed in.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from lfo_recognizer.traces import Trace
+from roomba_sim.errors import LfoError
+from roomba_sim.world import DOWN, LEFT, RIGHT, UP
+
+DEFAULT_OBSTACLE_RANGE = 1.0
+#: Sector centre angle (radians) of each percept bit: up, down, left, right.
+SECTOR_CENTRES = np.array([math.pi / 2, 3 * math.pi / 2, math.pi, 0.0])
+
+
+class ObservationError(LfoError, ValueError):
+    """A sensor or command message cannot be turned into an observation."""
+
+
+def discretize_ranges(ranges: Sequence[float] | np.ndarray, angle_min: float,
+                      angle_increment: float, range_min: float = 0.0,
+                      range_max: float = math.inf,
+                      obstacle_range: float = DEFAULT_OBSTACLE_RANGE) -> int:
+    """The 4 obstacle bits of a laser scan of any number of beams."""
+    r = np.asarray(ranges, dtype=np.float64).reshape(-1)
+    if r.size == 0:
+        raise ObservationError("scan has no ranges; publish at least one beam per sector")
+    if not (math.isfinite(angle_min) and math.isfinite(angle_increment)):
+        raise ObservationError("scan angles are not finite; check angle_min/angle_increment")
+    if r.size > 1 and angle_increment == 0.0:
+        raise ObservationError(f"scan has {r.size} beams but angle_increment 0; set the "
+                               f"angle between beams")
+    if not (math.isfinite(obstacle_range) and obstacle_range > 0):
+        raise ObservationError("obstacle_range must be a positive number of metres")
+    lo = range_min if math.isfinite(range_min) and range_min >= 0 else 0.0
+    hi = range_max if not math.isnan(range_max) else math.inf
+    angles = np.mod(angle_min + angle_increment * np.arange(r.size), 2 * math.pi)
+    too_close = np.isneginf(r)                                  # REP 117: obstacle nearer than min
+    valid = np.isfinite(r) & (r >= lo) & (r <= hi)
+    hit = too_close | (valid & (r <= obstacle_range))
+    # angular distance of every beam to every sector centre, in [0, π]
+    offset = np.abs(np.mod(angles[:, None] - SECTOR_CENTRES[None, :] + math.pi, 2 * math.pi)
+                    - math.pi)
+    in_sector = offset < math.pi / 4 + 1e-9
+    bits = (in_sector & hit[:, None]).any(axis=0)
+    return int(bits[0]) | int(bits[1]) << 1 | int(bits[2]) << 2 | int(bits[3]) << 3
+
+
+def discretize_scan(scan, obstacle_range: float = DEFAULT_OBSTACLE_RANGE) -> int:
+    """The 4 obstacle bits of a ``sensor_msgs/LaserScan``-like message."""
+    return discretize_ranges(scan.ranges, scan.angle_min, scan.angle_increment,
+                             scan.range_min, scan.range_max, obstacle_range)
+
+
+def velocity_to_action(linear_x: float, linear_y: float, deadband: float = 1e-3) -> int:
+    """The grid action of a planar velocity: its dominant axis (REP 103: +x east, +y north).
+
+    Raises :class:`ObservationError` for NaN/inf or a command below ``deadband`` (no motion).
+    """
+    if not (math.isfinite(linear_x) and math.isfinite(linear_y)):
+        raise ObservationError("command velocity is NaN or infinite; ignoring it")
+    if max(abs(linear_x), abs(linear_y)) < deadband:
+        raise ObservationError("command velocity is zero; it moves the robot nowhere")
+    if abs(linear_x) >= abs(linear_y):
+        return RIGHT if linear_x > 0 else LEFT
+    return UP if linear_y > 0 else DOWN
+
+
+def twist_to_action(twist, deadband: float = 1e-3) -> int:
+    """The grid action of a ``geometry_msgs/Twist`` (or the ``twist`` of a TwistStamped)."""
+    twist = getattr(twist, "twist", twist)
+    return velocity_to_action(float(twist.linear.x), float(twist.linear.y), deadband)
+
+
+#: Unit velocity (x, y) of each action, for publishing commands.
+ACTION_VELOCITIES = {UP: (0.0, 1.0), DOWN: (0.0, -1.0), LEFT: (-1.0, 0.0), RIGHT: (1.0, 0.0)}
+
+
+def stamp_to_ns(stamp) -> int:
+    """A ``builtin_interfaces/Time`` as integer nanoseconds."""
+    return int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)
+
+
+@dataclass(frozen=True)
+class Observation:
+    """One paired step: the percept x_t and the action y_t that answered it."""
+
+    stamp_ns: int
+    percept: int
+    action: int
+
+
+@dataclass
+class PairingStats:
+    """What the pairer could not pair, so nothing is silently mixed in."""
+
+    paired: int = 0
+    unpaired_scans: int = 0
+    unpaired_commands: int = 0
+    duplicate_scans: int = 0
+    duplicate_commands: int = 0
+    late: int = 0
+    invalid: int = 0
+
+    def as_dict(self) -> dict[str, int]:
+        return dict(self.__dict__)
+
+
+@dataclass
+class ObservationPairer:
+    """Pairs scans (already discretised) with commands; see the module docstring.
+
+    ``reorder_window``: in stamped mode, how many newer scans may arrive before a scan that
+    still has no command is given up on (counted as unpaired) and later pairs are released.
+    """
+
+    stamped: bool = True
+    reorder_window: int = 8
+    stats: PairingStats = field(default_factory=PairingStats)
+
+    def __post_init__(self):
+        self._scans: dict[int, int] = {}        # stamped: stamp -> percept awaiting a command
+        self._commands: dict[int, int] = {}     # stamped: stamp -> action awaiting its scan
+        self._ready: dict[int, Observation] = {}
+        self._released_up_to: int | None = None
+        self._latest: tuple[int, int] | None = None   # unstamped: (stamp, percept) of last scan
+        self._latest_paired = True
+
+    def reset(self) -> None:
+        """Drop everything pending (e.g. after a gap in the stream); stats are kept."""
+        stats = self.stats
+        self.__post_init__()
+        self.stats = stats
+
+    # -------------------------------------------------------------- input
+    def add_scan(self, percept: int, stamp_ns: int) -> list[Observation]:
+        """Feed one discretised scan; returns the observations that became complete."""
+        if not self.stamped:
+            if self._latest is not None and not self._latest_paired:
+                self.stats.unpaired_scans += 1
+            self._latest, self._latest_paired = (stamp_ns, percept), False
+            return []
+        if stamp_ns in self._scans or stamp_ns in self._ready or self._is_released(stamp_ns):
+            self.stats.duplicate_scans += 1
+            return []
+        if stamp_ns in self._commands:
+            self._ready[stamp_ns] = Observation(stamp_ns, percept, self._commands.pop(stamp_ns))
+        else:
+            self._scans[stamp_ns] = percept
+        return self._release(newest=stamp_ns)
+
+    def add_command(self, action: int, stamp_ns: int | None = None) -> list[Observation]:
+        """Feed one command (with its header stamp when stamped)."""
+        if not self.stamped or stamp_ns is None:
+            if self._latest is None:
+                self.stats.unpaired_commands += 1
+                return []
+            if self._latest_paired:
+                self.stats.duplicate_commands += 1
+                return []
+            self._latest_paired = True
+            self.stats.paired += 1
+            return [Observation(self._latest[0], self._latest[1], action)]
+        if stamp_ns in self._commands or stamp_ns in self._ready:
+            self.stats.duplicate_commands += 1
+            return []
+        if self._is_released(stamp_ns):
+            self.stats.late += 1
+            return []
+        if stamp_ns in self._scans:
+            self._ready[stamp_ns] = Observation(stamp_ns, self._scans.pop(stamp_ns), action)
+        else:
+            self._commands[stamp_ns] = action
+            if len(self._commands) > 4 * self.reorder_window:   # commands whose scan never came
+                self._commands.pop(min(self._commands))
+                self.stats.unpaired_commands += 1
+        return self._release(newest=max(stamp_ns, max(self._scans, default=stamp_ns)))
+
+    def flush(self) -> list[Observation]:
+        """End of stream: release every complete pair, count the rest as unpaired."""
+        self.stats.unpaired_scans += len(self._scans)
+        self.stats.unpaired_commands += len(self._commands)
+        self._scans.clear()
+        self._commands.clear()
+        out = [self._ready.pop(s) for s in sorted(self._ready)]
+        self.stats.paired += len(out)
+        if out:
+            self._released_up_to = out[-1].stamp_ns
+        if not self.stamped and self._latest is not None and not self._latest_paired:
+            self.stats.unpaired_scans += 1
+            self._latest_paired = True
+        return out
+
+    # ------------------------------------------------------------ helpers
+    def _is_released(self, stamp_ns: int) -> bool:
+        return self._released_up_to is not None and stamp_ns <= self._released_up_to
+
+    def _release(self, newest: int) -> list[Observation]:
+        # give up on scans that too many newer scans have overtaken
+        waiting = sorted(self._scans)
+        while len(waiting) > self.reorder_window:
+            self._scans.pop(waiting.pop(0))
+            self.stats.unpaired_scans += 1
+        oldest_waiting = waiting[0] if waiting else None
+        out = []
+        for stamp in sorted(self._ready):
+            if oldest_waiting is not None and stamp > oldest_waiting:
+                break
+            out.append(self._ready.pop(stamp))
+        if out:
+            self._released_up_to = out[-1].stamp_ns
+            self.stats.paired += len(out)
+        return out
+
+
+def pair_streams(scans: Iterable[tuple[int, int]], commands: Iterable[tuple[int, int]],
+                 stamped: bool = True) -> tuple[Trace, PairingStats]:
+    """Offline: pair (stamp_ns, percept) scans with (stamp_ns, action) commands into a Trace.
+
+    Messages are interleaved by stamp (receive order for bags is the caller's choice: pass the
+    merged stream to an ObservationPairer directly to keep it).
+    """
+    events = sorted([(s, 0, v) for s, v in scans] + [(s, 1, v) for s, v in commands])
+    pairer = ObservationPairer(stamped=stamped)
+    observations: list[Observation] = []
+    for stamp, kind, value in events:
+        observations += (pairer.add_scan(value, stamp) if kind == 0
+                         else pairer.add_command(value, stamp if stamped else None))
+    observations += pairer.flush()
+    return observations_to_trace(observations), pairer.stats
+
+
+def observations_to_trace(observations: Sequence[Observation]) -> Trace:
+    """The (x, y) arrays of a list of observations."""
+    return Trace(np.array([o.percept for o in observations], dtype=np.int64),
+                 np.array([o.action for o in observations], dtype=np.int64))
