@@ -67,7 +67,7 @@ def format_tables(tables: dict[int, RecognitionTables]) -> str:
         rows = [[name] + [("**%.4f**" if best[n] == m else "%.4f") % t.mean_risk[m, n]
                           + f" ({paper_r[m, n]:.4f})" for n in range(len(STRATEGY_NAMES))]
                 for m, name in enumerate(STRATEGY_NAMES)]
-        out.append(f"### Table 2, Model {model}: mean risk R (ours, paper in brackets)\n")
+        out.append(f"### Table 2, Model {model}: mean risk R in bits (ours, paper in brackets)\n")
         out.append(markdown_table(header, rows) + "\n")
         paper_c = np.array(TABLE3_CONFUSION[model])
         rows = [[name] + [f"{t.confusion[m, n]:.2f} ({paper_c[m, n]:.2f})"

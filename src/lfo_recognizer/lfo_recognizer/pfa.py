@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import math
 from pathlib import Path
 
 import numpy as np
@@ -134,23 +135,25 @@ class PFA:
         q = memory_states(x, y, self.model)
         return np.log(self.action_proba_[q, y[..., off:]]).sum(axis=-1)
 
-    def risk(self, traces, score: str = "joint") -> np.ndarray | float:
+    def risk(self, traces, score: str = "joint", log_base: float = math.e) -> np.ndarray | float:
         """R^M(T) = −(1/m) log P(α, π^M) (Eq. 5) of one trace, or an array for many.
 
         ``score="policy"`` gives −(1/n) Σ log P(y_t | q_t) over the n steps that have a state
         instead: the same PFA, but without φ's model of how the percepts evolve, which depends
         on the map more than on the behaviour (our extension; see docs/recognition.md).
+        ``log_base``: e (nats, the default) or 2 (bits, the unit of the paper's Table 2).
         Accepts a Trace, an (x, y) pair of 1-D arrays, a pair of 2-D (n, m) arrays, or a list.
         """
         if score not in SCORES:
             raise LfoError(f"unknown score {score!r}; choose one of {', '.join(SCORES)}")
         off = first_state_index(self.model) if score == "policy" else 0
         log_p = self.log_probability if score == "joint" else self.policy_log_probability
+        scale = math.log(log_base)
         if isinstance(traces, tuple) and len(traces) == 2 and np.ndim(traces[0]) == 2:
             x, y = traces
-            return -log_p(x, y) / max(np.shape(x)[-1] - off, 1)
+            return -log_p(x, y) / max(np.shape(x)[-1] - off, 1) / scale
         items = as_traces(traces)
-        risks = np.array([-log_p(t.percepts, t.actions) / max(len(t) - off, 1)
+        risks = np.array([-log_p(t.percepts, t.actions) / max(len(t) - off, 1) / scale
                           for t in items])
         single = isinstance(traces, Trace) or (isinstance(traces, tuple) and len(items) == 1)
         return float(risks[0]) if single else risks

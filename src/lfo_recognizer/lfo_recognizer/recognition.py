@@ -65,10 +65,16 @@ class RecognitionTables:
 
 
 def recognition_tables(pfas: Sequence[PFA], test: BatchResult, n_maps: int,
-                       score: str = "joint") -> RecognitionTables:
-    """Risks of every test trace under every PFA, averaged and turned into a confusion matrix."""
+                       score: str = "joint", log_base: float = 2.0) -> RecognitionTables:
+    """Risks of every test trace under every PFA, averaged and turned into a confusion matrix.
+
+    Risks are in bits by default (``log_base=2``), the unit of the paper's Table 2: its Model 3
+    row for WALK (≈ 11.9) is just under log2(4096) = 12, the cost of a step in a state never
+    seen in training, and above anything possible in nats (log 4096 ≈ 8.3).
+    """
     k = len(pfas)
-    risks = np.stack([p.risk((test.percepts, test.actions), score=score) for p in pfas])
+    risks = np.stack([p.risk((test.percepts, test.actions), score=score, log_base=log_base)
+                      for p in pfas])
     risks = risks.reshape(k, k, n_maps)
     winners = risks.argmin(axis=0)                                            # (n, i)
     confusion = np.stack([(winners == m).mean(axis=1) for m in range(k)])
@@ -92,6 +98,8 @@ class RiskStream:
         self.model = check_model(pfas[0].model)
         self.labels = [p.label for p in pfas]
         self.window = max(int(window), 1)
+        # a window of W observations holds W states (Model 1) or W - 1 (Models 2 and 3)
+        self._capacity = max(self.window - (0 if self.model == 1 else 1), 1)
         self.score = score
         self._log_iota = np.stack([p.initial_log_prob_ for p in pfas], axis=1)        # (Q, k)
         self._log_phi = np.stack([p.transition_log_prob_ for p in pfas], axis=-1)     # (Q,A,X,k)
@@ -104,8 +112,8 @@ class RiskStream:
         self.steps = 0
         self._total = np.zeros(k)
         self._prev: tuple[int, int, int | None] | None = None     # (x, y, q) of the last step
-        self._initial = np.zeros((self.window, k))                 # joint: log ι(q_t) per step
-        self._terms = np.zeros((self.window, k))                   # the term step t added
+        self._initial = np.zeros((self._capacity, k))              # joint: log ι(q_t) per step
+        self._terms = np.zeros((self._capacity, k))                # the term step t added
         self._window_sum = np.zeros(k)
         self._scored = 0                                           # steps that have a state
 
@@ -121,7 +129,7 @@ class RiskStream:
                 term = self._log_iota[q]
             else:
                 term = self._log_phi[prev_q, prev_y, percept]
-            slot = self._scored % self.window
+            slot = self._scored % self._capacity
             self._window_sum += term - self._terms[slot]
             self._terms[slot] = term
             self._initial[slot] = self._log_iota[q]
@@ -141,13 +149,14 @@ class RiskStream:
         """R over the last ``window`` observations, one value per PFA."""
         if self._scored == 0:
             return np.full(len(self.labels), np.inf)
-        n = min(self._scored, self.window)
+        n = min(self._scored, self._capacity)
         log_p = self._window_sum
-        if self.score == "joint" and self._scored > self.window:
+        if self.score == "joint" and self._scored > self._capacity:
             # the window's first step is scored by ι, not by the transition that led into it
-            first = self._scored % self.window
+            first = self._scored % self._capacity
             log_p = log_p - self._terms[first] + self._initial[first]
-        return -log_p / n
+        # Eq. 5 divides by the observations in the window; the policy score by its states
+        return -log_p / (min(self.steps, self.window) if self.score == "joint" else n)
 
     def recognized(self, windowed: bool = False) -> str:
         """Label of the PFA with the smallest risk."""
