@@ -10,11 +10,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from lfo_recognizer import experiment
+from lfo_recognizer import experiment, recognition
 from lfo_recognizer.cli import run_tool
 from lfo_recognizer.pfa import PFA
-from lfo_recognizer.recognition import (RiskStream, recognition_tables, test_maps, test_traces,
-                                        training_traces)
+from lfo_recognizer.recognition import RiskStream, recognition_tables, training_traces
 from lfo_recognizer.traces import Trace
 from roomba_sim.errors import LfoError
 from roomba_sim.strategies import STRATEGY_NAMES
@@ -30,7 +29,7 @@ def train():
 @pytest.fixture(scope="module")
 def observed():
     """A few test traces (one per strategy) on random maps."""
-    result = test_traces(test_maps(n_maps=1), steps=150)
+    result = recognition.test_traces(recognition.test_maps(n_maps=1), steps=150)
     return [Trace(result.percepts[i], result.actions[i]) for i in range(len(STRATEGY_NAMES))]
 
 
@@ -101,15 +100,15 @@ def test_stream_rejects_unknown_score(train):
 
 
 def test_recognition_tables_shapes_and_confusion_columns(train):
-    maps = test_maps(n_maps=4)
-    test = test_traces(maps, steps=300)
+    maps = recognition.test_maps(n_maps=4)
+    test = recognition.test_traces(maps, steps=300)
     tables = recognition_tables(_pfas(train, 2), test, n_maps=4)
     assert tables.model == 2
     assert tables.mean_risk.shape == (6, 6) and tables.confusion.shape == (6, 6)
     assert tables.risks.shape == (6, 6, 4)
     np.testing.assert_allclose(tables.confusion.sum(axis=0), 1.0)
     np.testing.assert_allclose(tables.mean_risk, tables.risks.mean(axis=2))
-    # the deterministic WALK is recognised perfectly: its trace is far likelier under its PFA
+    # RND_WALK is recognised on every map (it is in the paper too)
     assert tables.confusion[STRATEGY_NAMES.index("RND_WALK"),
                             STRATEGY_NAMES.index("RND_WALK")] == 1.0
 

@@ -12,8 +12,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from roomba_sim.strategies import Strategy, make_strategy
-from roomba_sim.world import MOVES, Grid, batch_percepts
+from roomba_sim.strategies import UNIFORM_BUCKETS, Strategy, make_strategy
+from roomba_sim.world import MOVES, N_PERCEPTS, Grid, batch_percepts, percept_map
 
 
 @dataclass
@@ -80,10 +80,79 @@ def simulate(grids: Sequence[Grid], policy: Policy, steps: int, seeds: Sequence[
     return BatchResult(percepts=percepts, actions=actions, positions=positions)
 
 
+@dataclass(frozen=True)
+class StrategyTable:
+    """A strategy as lookup tables over (internal state code, percept, uniform bucket)."""
+
+    actions: np.ndarray      # (S, 16, B) action taken
+    next_codes: np.ndarray   # (S, 16, B) internal state code afterwards
+    initial_code: int
+
+
+def compile_strategy(strategy: Strategy) -> StrategyTable:
+    """Tabulate ``strategy.act`` on every (state, percept, uniform bucket) combination."""
+    codes, percepts, buckets = np.meshgrid(np.arange(strategy.n_internal_states),
+                                           np.arange(N_PERCEPTS), np.arange(UNIFORM_BUCKETS),
+                                           indexing="ij")
+    shape = codes.shape
+    strategy.reset(1)
+    initial = int(strategy.state_codes()[0])
+    strategy.set_state_codes(codes.ravel())
+    actions = strategy.act(percepts.ravel(), (buckets.ravel() + 0.5) / UNIFORM_BUCKETS)
+    return StrategyTable(actions.reshape(shape), strategy.state_codes().reshape(shape), initial)
+
+
 def simulate_strategies(grids: Sequence[Grid], strategy_names: Sequence[str], steps: int,
                         seeds: Sequence[int]) -> BatchResult:
-    """One agent per (grid, strategy name, seed) triple, all strategies in one batch."""
+    """One agent per (grid, strategy name, seed) triple, all strategies in one batch.
+
+    Same traces as :func:`simulate` with a :class:`MixedPolicy` of the strategies, but each
+    strategy is first compiled into tables (:func:`compile_strategy`) and the maps into percept
+    maps, so a step is a handful of gathers over all agents (see ``bench/bench_experiment.py``).
+    """
+    n = len(grids)
+    if n == 0:
+        empty = np.zeros((0, steps), np.int64)
+        return BatchResult(empty, empty, np.zeros((0, steps, 2), np.int64))
     names = sorted(set(strategy_names))
-    policies: list[Strategy] = [make_strategy(name) for name in names]
-    groups = np.array([names.index(s) for s in strategy_names], dtype=np.int64)
-    return simulate(grids, MixedPolicy(policies, groups), steps, seeds)
+    tables = [compile_strategy(make_strategy(name)) for name in names]
+    n_codes = max(t.actions.shape[0] for t in tables)
+    block = n_codes * N_PERCEPTS * UNIFORM_BUCKETS               # table entries per strategy
+    actions = np.zeros((len(names), n_codes, N_PERCEPTS, UNIFORM_BUCKETS), np.int64)
+    next_codes = np.zeros_like(actions)
+    for i, t in enumerate(tables):
+        actions[i, : t.actions.shape[0]] = t.actions
+        next_codes[i, : t.actions.shape[0]] = t.next_codes
+    # flat key = strategy * block + code * 16 * B + percept * B + bucket
+    key = np.arange(actions.size)
+    strategy_of_key, percept_of_key = key // block, key // UNIFORM_BUCKETS % N_PERCEPTS
+    action_of_key = actions.reshape(-1)
+    next_base = strategy_of_key * block + next_codes.reshape(-1) * N_PERCEPTS * UNIFORM_BUCKETS
+    height, width = grids[0].shape
+    moves_flat = MOVES[:, 0] * width + MOVES[:, 1]
+    free = ((percept_of_key >> action_of_key) & 1) == 0
+    displacement = moves_flat[action_of_key] * free
+    percepts_flat = percept_map(np.stack([g.occupied for g in grids])).reshape(-1)
+    bucketed_percepts = percepts_flat * UNIFORM_BUCKETS
+    group = np.array([names.index(s) for s in strategy_names], dtype=np.int64)
+    base = group * block + np.array([tables[g].initial_code for g in group]) * (
+        N_PERCEPTS * UNIFORM_BUCKETS)
+    buckets = np.ascontiguousarray(
+        (agent_uniforms(seeds, steps) * UNIFORM_BUCKETS).astype(np.int64).T)
+    cell = np.arange(n) * height * width + np.array([g.start[0] * width + g.start[1]
+                                                     for g in grids])
+    cells = np.empty((steps, n), np.int64)
+    acts = np.empty((steps, n), np.int64)
+    k, move = np.empty(n, np.int64), np.empty(n, np.int64)
+    for t in range(steps):                 # in-place gathers: no temporaries in the hot loop
+        cells[t] = cell
+        np.take(bucketed_percepts, cell, out=k)
+        k += base
+        k += buckets[t]
+        np.take(action_of_key, k, out=acts[t])
+        np.take(next_base, k, out=base)
+        np.take(displacement, k, out=move)
+        cell += move
+    local = cells.T % (height * width)
+    positions = np.stack([local // width, local % width], axis=-1)
+    return BatchResult(percepts_flat[cells.T], np.ascontiguousarray(acts.T), positions)

@@ -48,14 +48,35 @@ def _first_free_clockwise(percepts: np.ndarray, actions: np.ndarray) -> np.ndarr
     return np.where(is_blocked(percepts, turned), actions, turned)
 
 
+#: Every strategy uses its uniform u only through floor(UNIFORM_BUCKETS * u) (choices among
+#: 1-4 free actions, a coin flip), which lets :func:`roomba_sim.batch.compile_strategy` turn a
+#: strategy into lookup tables.
+UNIFORM_BUCKETS = 12
+
+
 class Strategy:
-    """Base class: a behaviour mapping percepts (and internal state) to actions."""
+    """Base class: a behaviour mapping percepts (and internal state) to actions.
+
+    The internal state of each agent is also exposed as an integer code in
+    ``0..n_internal_states-1`` (``state_codes``/``set_state_codes``) so the batch simulator can
+    compile the strategy into tables; ``act`` stays the one definition of the behaviour.
+    """
 
     name = "STRATEGY"
     stochastic = False
+    n_internal_states = 1
 
     def reset(self, n_agents: int) -> None:
         """Set every agent's internal state to its initial value."""
+        self._n = n_agents
+
+    def state_codes(self) -> np.ndarray:
+        """The internal state of every agent as an integer code."""
+        return np.zeros(self._n, dtype=np.int64)
+
+    def set_state_codes(self, codes: np.ndarray) -> None:
+        """Set every agent's internal state from integer codes."""
+        self._n = len(codes)
 
     def act(self, percepts: np.ndarray, uniforms: np.ndarray) -> np.ndarray:
         raise NotImplementedError
@@ -102,8 +123,16 @@ class Crash(Strategy):
     name = "CRASH"
     FIRST_ACTION = RIGHT
 
+    n_internal_states = 4
+
     def reset(self, n_agents: int) -> None:
         self.previous_ = np.full(n_agents, self.FIRST_ACTION, dtype=np.int64)
+
+    def state_codes(self) -> np.ndarray:
+        return self.previous_.copy()
+
+    def set_state_codes(self, codes: np.ndarray) -> None:
+        self.previous_ = np.asarray(codes, dtype=np.int64).copy()
 
     def _turn(self, percepts: np.ndarray, uniforms: np.ndarray) -> np.ndarray:
         return _first_free_clockwise(percepts, self.previous_)
@@ -148,9 +177,20 @@ class Zigzag(Strategy):
     name = "ZIGZAG"
     FLIP_PROBABILITY = 1.0
 
+    n_internal_states = 4
+
     def reset(self, n_agents: int) -> None:
         self.vertical_ = np.full(n_agents, DOWN, dtype=np.int64)
         self.horizontal_ = np.full(n_agents, RIGHT, dtype=np.int64)
+
+    def state_codes(self) -> np.ndarray:
+        """Code = (v is UP) + 2 (h is LEFT); the initial state (DOWN, RIGHT) is 0."""
+        return (self.vertical_ == UP).astype(np.int64) + 2 * (self.horizontal_ == LEFT)
+
+    def set_state_codes(self, codes: np.ndarray) -> None:
+        codes = np.asarray(codes, dtype=np.int64)
+        self.vertical_ = np.where(codes % 2 == 1, UP, DOWN)
+        self.horizontal_ = np.where(codes // 2 == 1, LEFT, RIGHT)
 
     def act(self, percepts: np.ndarray, uniforms: np.ndarray) -> np.ndarray:
         v, h = self.vertical_, self.horizontal_

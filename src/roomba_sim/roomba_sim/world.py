@@ -145,6 +145,15 @@ def random_map(seed: int | np.random.Generator, obstacles: int = DEFAULT_OBSTACL
     return Grid(occupied=occupied, name=name)
 
 
+def percept_map(occupied: np.ndarray) -> np.ndarray:
+    """The percept of every cell of one or many maps ((..., H, W); 0 on the border)."""
+    occ = np.asarray(occupied, dtype=np.int64)
+    out = np.zeros(occ.shape, dtype=np.int64)
+    out[..., 1:-1, 1:-1] = (occ[..., :-2, 1:-1] | occ[..., 2:, 1:-1] << 1
+                            | occ[..., 1:-1, :-2] << 2 | occ[..., 1:-1, 2:] << 3)
+    return out
+
+
 def batch_percepts(occupied: np.ndarray, rows: np.ndarray, cols: np.ndarray) -> np.ndarray:
     """Percepts of many agents at once: ``occupied`` is (n, H, W), rows/cols are (n,)."""
     idx = np.arange(occupied.shape[0])
