@@ -17,7 +17,8 @@ setup(
     zip_safe=True,
     maintainer='LfO toolkit maintainers',
     maintainer_email='lfo@example.org',
-    description='Behavioural cloning: PFA policy and DT, PNN, kNN, RProp-MLP, Naive Bayes baselines, predictive accuracy and Monte Carlo distance, and the clone node.',
+    description=('Behavioural cloning: PFA policy and DT, PNN, kNN, RProp-MLP, Naive Bayes '
+                 'baselines, predictive accuracy, Monte Carlo distance, and the clone node.'),
     license='Apache-2.0',
     entry_points={
         'console_scripts': [

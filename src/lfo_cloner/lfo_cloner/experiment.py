@@ -1,0 +1,291 @@
+"""The behavioural cloning experiment of §3.5: Tables 4, 5 and 6 for memory models 1–3.
+
+Every learner (PFA, DT, PNN, KNN, RProp, NB) is trained per strategy on the six training-map
+traces (9000 steps; the PFA counts inside each trace, the baselines use every (q, y) pair), then
+tested on the recognition experiment's 100 random maps with the same seeds
+(``test_maps`` / ``test_traces`` of :mod:`lfo_recognizer.recognition`): Table 4 is the
+predictive accuracy (Eq. 6) on the strategies' own test traces, Table 5 the Monte Carlo
+distance H(T, T') (Eq. 8) between each clone's rollout T and the strategy's trace T' on the
+same map, Table 6 the per-map winner distribution.
+
+Example::
+
+    ros2 run lfo_cloner experiment --json cloning.json --plots plots/
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+from tqdm import tqdm
+
+from lfo_cloner.learners import EXTRA_LEARNER_NAMES, LEARNER_NAMES, make_learner
+from lfo_cloner.metrics import mc_distance, predictive_accuracy, winner_distribution
+from lfo_cloner.paper_tables import TABLE4_ACCURACY, TABLE5_MC_DISTANCE, TABLE6_WINNERS
+from lfo_cloner.rollout import TablePolicy, stuck_agents
+from lfo_recognizer.cli import markdown_table, run_tool
+from lfo_recognizer.recognition import (
+    DEFAULT_SEED,
+    DEFAULT_STEPS,
+    DEFAULT_TEST_MAPS,
+    derive_seeds,
+    test_maps,
+    test_traces,
+    training_traces,
+)
+from roomba_sim.batch import simulate
+from roomba_sim.errors import LfoError
+from roomba_sim.strategies import STRATEGY_NAMES
+from roomba_sim.world import DEFAULT_OBSTACLES
+
+#: Streams of :func:`derive_seeds` used here (0–2 are the recognition experiment's).
+ROLLOUT_STREAM, ACCURACY_STREAM = 3, 4
+
+
+@dataclass
+class CloningTables:
+    """Tables 4–6 of one memory model; arrays are (strategy, learner[, map])."""
+
+    model: int
+    learners: list[str]
+    accuracy: np.ndarray            # Table 4, the paper's sampled Eq. 6
+    expected_accuracy: np.ndarray   # Eq. 6 in expectation (same as accuracy when deterministic)
+    distance: np.ndarray            # Table 5, mean H over maps
+    winners: np.ndarray             # Table 6
+    distances: np.ndarray           # H per map
+    stuck: np.ndarray               # maps on which the clone never moved in its last half
+
+
+def run_experiment(models: Sequence[int] = (1, 2, 3), seed: int = DEFAULT_SEED,
+                   n_maps: int = DEFAULT_TEST_MAPS, steps: int = DEFAULT_STEPS,
+                   obstacles: int = DEFAULT_OBSTACLES, learners: Sequence[str] = LEARNER_NAMES,
+                   progress: bool = False) -> dict[int, CloningTables]:
+    """Train, test and roll out every learner for every strategy and memory model."""
+    learners = [make_learner(name).name for name in learners]
+    n_s, n_l = len(STRATEGY_NAMES), len(learners)
+    bar = tqdm(total=2 + 3 * len(models), desc="cloning", unit="stage", disable=not progress,
+               file=sys.stderr)
+    train = training_traces(steps, seed)
+    bar.update()
+    maps = test_maps(seed, n_maps, obstacles)
+    test = test_traces(maps, steps, seed)           # agent s * n_maps + i: strategy s, map i
+    bar.update()
+    # clone agent (l * n_s + s) * n_maps + i: learner l cloning strategy s on map i
+    grids = [g for _ in range(n_l * n_s) for g in maps]
+    groups = np.repeat(np.arange(n_l * n_s), n_maps)
+    rollout_seeds = derive_seeds(seed, len(grids), stream=ROLLOUT_STREAM)
+    ref_x = np.tile(test.percepts, (n_l, 1))
+    ref_y = np.tile(test.actions, (n_l, 1))
+    results = {}
+    for model in models:
+        bar.set_postfix_str(f"Model {model}: fitting")
+        tables = np.stack([make_learner(name, model).fit(train[s]).action_table()
+                           for name in learners for s in STRATEGY_NAMES])  # (l*s, Q, 4)
+        bar.update()
+        bar.set_postfix_str(f"Model {model}: accuracy")
+        rng = np.random.default_rng(derive_seeds(seed, 1, stream=ACCURACY_STREAM)[0] + model)
+        test_groups = np.arange(n_s).repeat(n_maps)
+        accuracy = np.empty((n_s, n_l))
+        expected = np.empty((n_s, n_l))
+        for li in range(n_l):
+            own = tables[li * n_s:(li + 1) * n_s]
+            sampled = predictive_accuracy(own, test.percepts, test.actions, model, rng,
+                                          groups=test_groups)
+            exact = predictive_accuracy(own, test.percepts, test.actions, model,
+                                        groups=test_groups)
+            accuracy[:, li] = sampled.reshape(n_s, n_maps).mean(axis=1)
+            expected[:, li] = exact.reshape(n_s, n_maps).mean(axis=1)
+        bar.update()
+        bar.set_postfix_str(f"Model {model}: rollouts")
+        clones = simulate(grids, TablePolicy(tables, model, groups), steps, rollout_seeds)
+        h = mc_distance(clones.percepts, clones.actions, ref_x, ref_y, model)
+        h = h.reshape(n_l, n_s, n_maps).transpose(1, 0, 2)                    # (s, l, map)
+        stuck = stuck_agents(clones).reshape(n_l, n_s, n_maps).sum(axis=2).T
+        results[model] = CloningTables(model, learners, accuracy, expected, h.mean(axis=2),
+                                       winner_distribution(h), h, stuck)
+        bar.update()
+    bar.close()
+    return results
+
+
+def _paper(table: dict, model: int, learners: Sequence[str]) -> np.ndarray:
+    """The paper's values for these learner columns (NaN: a dash, or a learner of ours)."""
+    values = np.array([[np.nan if v is None else v for v in row] for row in table[model]])
+    return np.stack([values[:, LEARNER_NAMES.index(name)] if name in LEARNER_NAMES
+                     else np.full(len(values), np.nan) for name in learners], axis=1)
+
+
+def _cells(ours: np.ndarray, paper: np.ndarray, fmt: str, best: str | None) -> list[list[str]]:
+    rows = []
+    for s, name in enumerate(STRATEGY_NAMES):
+        top = None if best is None else (ours[s].max() if best == "max" else ours[s].min())
+        row = [name]
+        for li, value in enumerate(ours[s]):
+            text = fmt % value
+            if top is not None and np.isclose(value, top, rtol=0, atol=1e-12):
+                text = f"**{text}**"
+            ref = "–" if np.isnan(paper[s, li]) else fmt % paper[s, li]
+            row.append(f"{text} ({ref})")
+        rows.append(row)
+    mean_ours = ours.mean(axis=0)
+    mean_paper = [np.nanmean(col) if np.isfinite(col).any() else np.nan for col in paper.T]
+    rows.append(["Average"] + [f"{fmt % a} (" + ("–" if np.isnan(b) else fmt % b) + ")"
+                               for a, b in zip(mean_ours, mean_paper)])
+    return rows
+
+
+def format_tables(results: dict[int, CloningTables]) -> str:
+    """Tables 4–6 per model as Markdown, each cell 'ours (paper)', each row's best in bold."""
+    out = []
+    for model, t in results.items():
+        header = ["strategy \\ learner"] + t.learners
+        rows = _cells(t.accuracy, _paper(TABLE4_ACCURACY, model, t.learners), "%.3f", "max")
+        for li, name in enumerate(t.learners):
+            if make_learner(name).stochastic:
+                header = header + [f"{name}, E[Eq. 6]"]
+                for row, value in zip(rows, list(t.expected_accuracy[:, li])
+                                      + [t.expected_accuracy[:, li].mean()]):
+                    row.append(f"{value:.3f}")
+        out.append(f"### Table 4, Model {model}: predictive accuracy (higher is better; "
+                   f"paper in brackets)\n")
+        out.append(markdown_table(header, rows) + "\n")
+        header = ["strategy \\ learner"] + t.learners
+        out.append(f"### Table 5, Model {model}: Monte Carlo distance H (lower is better; "
+                   f"paper in brackets, – = paper's empty trace)\n")
+        out.append(markdown_table(header, _cells(
+            t.distance, _paper(TABLE5_MC_DISTANCE, model, t.learners), "%.3f", "min")) + "\n")
+        out.append(f"### Table 6, Model {model}: maps won (smallest H, ties shared; paper in "
+                   f"brackets)\n")
+        out.append(markdown_table(header, _cells(
+            t.winners, _paper(TABLE6_WINNERS, model, t.learners), "%.2f", "max")) + "\n")
+        stuck = [f"{s}/{name}: {int(t.stuck[si, li])}"
+                 for si, s in enumerate(STRATEGY_NAMES) for li, name in enumerate(t.learners)
+                 if t.stuck[si, li]]
+        out.append(f"Clones stuck against an obstacle for the whole second half of the run "
+                   f"(maps of {t.distances.shape[2]}; where the paper's rule gives empty "
+                   f"traces): {', '.join(stuck) if stuck else 'none'}\n")
+    return "\n".join(out)
+
+
+def tables_to_json(results: dict[int, CloningTables], config: dict) -> dict:
+    def clean(table: dict, model: int, learners) -> list:
+        paper = _paper(table, model, learners)
+        return [[None if np.isnan(v) else float(v) for v in row] for row in paper]
+
+    return {
+        "experiment": "behavioural cloning (Tirnauca et al. 2016, section 3.5)",
+        "config": config, "strategies": list(STRATEGY_NAMES),
+        "models": {str(m): {
+            "learners": t.learners,
+            "accuracy": t.accuracy.round(6).tolist(),
+            "expected_accuracy": t.expected_accuracy.round(6).tolist(),
+            "mc_distance": t.distance.round(6).tolist(),
+            "winners": t.winners.round(4).tolist(),
+            "mc_distance_per_map": t.distances.round(5).tolist(),
+            "stuck_clones": t.stuck.astype(int).tolist(),
+            "paper_accuracy": clean(TABLE4_ACCURACY, m, t.learners),
+            "paper_mc_distance": clean(TABLE5_MC_DISTANCE, m, t.learners),
+            "paper_winners": clean(TABLE6_WINNERS, m, t.learners)}
+            for m, t in results.items()},
+    }
+
+
+def plot_tables(results: dict[int, CloningTables], directory: Path) -> list[Path]:
+    """One PNG per model: Tables 4–6 as heatmaps, ours above the paper's."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    directory.mkdir(parents=True, exist_ok=True)
+    paths = []
+    for model, t in results.items():
+        fig, axes = plt.subplots(2, 3, figsize=(16, 9), constrained_layout=True)
+        panels = (("Table 4 accuracy", t.accuracy, TABLE4_ACCURACY, "viridis", (0, 1)),
+                  ("Table 5 H", t.distance, TABLE5_MC_DISTANCE, "viridis_r", (0, 9)),
+                  ("Table 6 wins", t.winners, TABLE6_WINNERS, "viridis", (0, 100)))
+        for col, (title, ours, paper_table, cmap, (lo, hi)) in enumerate(panels):
+            paper = _paper(paper_table, model, t.learners)
+            for row, (matrix, who) in enumerate(((ours, "ours"), (paper, "paper"))):
+                ax = axes[row, col]
+                ax.imshow(matrix, vmin=lo, vmax=hi, cmap=cmap)
+                ax.set_xticks(range(len(t.learners)), t.learners)
+                ax.set_yticks(range(len(STRATEGY_NAMES)), STRATEGY_NAMES)
+                ax.set_title(f"Model {model} {title} ({who})")
+                for (m, n), value in np.ndenumerate(matrix):
+                    label = "–" if np.isnan(value) else (f"{value:.1f}" if hi == 100
+                                                         else f"{value:.2f}")
+                    ax.text(n, m, label, ha="center", va="center", fontsize=7,
+                            color="white" if (value - lo) / (hi - lo) < 0.5 else "black")
+        path = directory / f"cloning_model{model}.png"
+        fig.savefig(path, dpi=100)
+        plt.close(fig)
+        paths.append(path)
+    return paths
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="experiment", description=__doc__.split("\n")[0],
+        epilog="example: ros2 run lfo_cloner experiment --json cloning.json --plots plots/",
+        formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    parser.add_argument("--models", type=int, nargs="+", default=[1, 2, 3], choices=[1, 2, 3],
+                        help="memory models to run")
+    parser.add_argument("--learners", nargs="+", default=list(LEARNER_NAMES),
+                        metavar="NAME",
+                        help=f"learners among {', '.join(LEARNER_NAMES + EXTRA_LEARNER_NAMES)}")
+    parser.add_argument("--seed", type=int, default=DEFAULT_SEED, help="master random seed")
+    parser.add_argument("--maps", type=int, default=DEFAULT_TEST_MAPS, help="random test maps")
+    parser.add_argument("--steps", type=int, default=DEFAULT_STEPS, help="steps per trace")
+    parser.add_argument("--obstacles", type=int, default=DEFAULT_OBSTACLES,
+                        help="obstacles per random map")
+    parser.add_argument("--json", type=Path, metavar="PATH", help="also write the tables here")
+    parser.add_argument("--plots", type=Path, metavar="DIR", help="write heatmaps here")
+    parser.add_argument("--quiet", action="store_true", help="no progress bar")
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    if args.maps < 1 or args.steps < 3:
+        raise LfoError("--maps must be at least 1 and --steps at least 3")
+    started = time.perf_counter()
+    results = run_experiment(args.models, args.seed, args.maps, args.steps, args.obstacles,
+                             args.learners, progress=not args.quiet)
+    elapsed = time.perf_counter() - started
+    config = {"seed": args.seed, "maps": args.maps, "steps": args.steps,
+              "obstacles": args.obstacles, "learners": results[args.models[0]].learners,
+              "training": "6 training maps x steps per strategy", "seconds": round(elapsed, 2)}
+    print(f"# Behavioural cloning (paper §3.5): seed {args.seed}, {args.maps} random maps, "
+          f"{args.steps} steps\n")
+    print(format_tables(results))
+    print(f"_computed in {elapsed:.2f} s_")
+    if args.json:
+        try:
+            args.json.write_text(json.dumps(tables_to_json(results, config), indent=1) + "\n")
+        except OSError as exc:
+            raise LfoError(f"cannot write {args.json} ({exc.strerror}); choose a writable "
+                           f"path") from None
+    if args.plots:
+        try:
+            paths = plot_tables(results, args.plots)
+        except OSError as exc:
+            raise LfoError(f"cannot write plots to {args.plots} ({exc.strerror}); choose a "
+                           f"writable directory") from None
+        for path in paths:
+            print(f"wrote {path}", file=sys.stderr)
+    return 0
+
+
+def entry_point() -> None:
+    sys.exit(run_tool(main))
+
+
+if __name__ == "__main__":
+    entry_point()
