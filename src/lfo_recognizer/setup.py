@@ -17,7 +17,8 @@ setup(
     zip_safe=True,
     maintainer='LfO toolkit maintainers',
     maintainer_email='lfo@example.org',
-    description='Learning robot behaviour from observation: traces, PFAs (memory models 1-3), behaviour recognition, MCAP recording and offline training.',
+    description=('Learning robot behaviour from observation: traces, PFAs (memory models 1-3), '
+                 'behaviour recognition, MCAP recording and offline training.'),
     license='Apache-2.0',
     entry_points={
         'console_scripts': [

@@ -18,7 +18,8 @@ setup(
     zip_safe=True,
     maintainer='LfO toolkit maintainers',
     maintainer_email='lfo@example.org',
-    description='Grid-world Roomba simulator: 40x60 maps, percepts and the six strategies of Tirnauca et al. 2016, with sim and strategy nodes.',
+    description=('Grid-world Roomba simulator: 40x60 maps, percepts and the six strategies of '
+                 'Tirnauca et al. 2016, with sim and strategy nodes.'),
     license='Apache-2.0',
     entry_points={
         'console_scripts': [

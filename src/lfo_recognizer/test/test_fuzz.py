@@ -10,8 +10,7 @@ import numpy as np
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from lfo_recognizer.observations import (ObservationPairer, discretize_ranges,
-                                         velocity_to_action)
+from lfo_recognizer.observations import ObservationPairer, discretize_ranges, velocity_to_action
 from lfo_recognizer.pfa import PFA, ModelFileError
 from roomba_sim.errors import LfoError, MapError
 from roomba_sim.world import HEIGHT, WIDTH, parse_map
