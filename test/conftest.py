@@ -22,7 +22,9 @@ INSTALL = ROOT / "install"
 
 def executable(package: str, name: str) -> Path:
     """What ``ros2 run package name`` execs."""
-    path = INSTALL / "lib" / package / name
+    path = INSTALL / package / "lib" / package / name     # colcon's default isolated layout
+    if not path.exists():
+        path = INSTALL / "lib" / package / name            # --merge-install
     if not path.exists():
         pytest.fail(f"{path} missing: run `make` (colcon build) first")
     return path

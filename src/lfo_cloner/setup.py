@@ -24,6 +24,7 @@ setup(
         'console_scripts': [
             'experiment = lfo_cloner.experiment:entry_point',
             'clone = lfo_cloner.clone_node:main',
+            'fit = lfo_cloner.fit:entry_point',
         ],
     },
 )

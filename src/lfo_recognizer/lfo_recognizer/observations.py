@@ -20,82 +20,27 @@ late messages are counted in ``stats``, never silently mixed in.
 
 from __future__ import annotations
 
-import math
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
 
 from lfo_recognizer.traces import Trace
-from roomba_sim.errors import LfoError
-from roomba_sim.world import DOWN, LEFT, RIGHT, UP
 
-DEFAULT_OBSTACLE_RANGE = 1.0
-#: Sector centre angle (radians) of each percept bit: up, down, left, right.
-SECTOR_CENTRES = np.array([math.pi / 2, 3 * math.pi / 2, math.pi, 0.0])
-
-
-class ObservationError(LfoError, ValueError):
-    """A sensor or command message cannot be turned into an observation."""
-
-
-def discretize_ranges(ranges: Sequence[float] | np.ndarray, angle_min: float,
-                      angle_increment: float, range_min: float = 0.0,
-                      range_max: float = math.inf,
-                      obstacle_range: float = DEFAULT_OBSTACLE_RANGE) -> int:
-    """The 4 obstacle bits of a laser scan of any number of beams."""
-    r = np.asarray(ranges, dtype=np.float64).reshape(-1)
-    if r.size == 0:
-        raise ObservationError("scan has no ranges; publish at least one beam per sector")
-    if not (math.isfinite(angle_min) and math.isfinite(angle_increment)):
-        raise ObservationError("scan angles are not finite; check angle_min/angle_increment")
-    if r.size > 1 and angle_increment == 0.0:
-        raise ObservationError(f"scan has {r.size} beams but angle_increment 0; set the "
-                               f"angle between beams")
-    if not (math.isfinite(obstacle_range) and obstacle_range > 0):
-        raise ObservationError("obstacle_range must be a positive number of metres")
-    lo = range_min if math.isfinite(range_min) and range_min >= 0 else 0.0
-    hi = range_max if not math.isnan(range_max) else math.inf
-    angles = np.mod(angle_min + angle_increment * np.arange(r.size), 2 * math.pi)
-    too_close = np.isneginf(r)                                  # REP 117: obstacle nearer than min
-    valid = np.isfinite(r) & (r >= lo) & (r <= hi)
-    hit = too_close | (valid & (r <= obstacle_range))
-    # angular distance of every beam to every sector centre, in [0, π]
-    offset = np.abs(np.mod(angles[:, None] - SECTOR_CENTRES[None, :] + math.pi, 2 * math.pi)
-                    - math.pi)
-    in_sector = offset < math.pi / 4 + 1e-9
-    bits = (in_sector & hit[:, None]).any(axis=0)
-    return int(bits[0]) | int(bits[1]) << 1 | int(bits[2]) << 2 | int(bits[3]) << 3
-
-
-def discretize_scan(scan, obstacle_range: float = DEFAULT_OBSTACLE_RANGE) -> int:
-    """The 4 obstacle bits of a ``sensor_msgs/LaserScan``-like message."""
-    return discretize_ranges(scan.ranges, scan.angle_min, scan.angle_increment,
-                             scan.range_min, scan.range_max, obstacle_range)
-
-
-def velocity_to_action(linear_x: float, linear_y: float, deadband: float = 1e-3) -> int:
-    """The grid action of a planar velocity: its dominant axis (REP 103: +x east, +y north).
-
-    Raises :class:`ObservationError` for NaN/inf or a command below ``deadband`` (no motion).
-    """
-    if not (math.isfinite(linear_x) and math.isfinite(linear_y)):
-        raise ObservationError("command velocity is NaN or infinite; ignoring it")
-    if max(abs(linear_x), abs(linear_y)) < deadband:
-        raise ObservationError("command velocity is zero; it moves the robot nowhere")
-    if abs(linear_x) >= abs(linear_y):
-        return RIGHT if linear_x > 0 else LEFT
-    return UP if linear_y > 0 else DOWN
-
-
-def twist_to_action(twist, deadband: float = 1e-3) -> int:
-    """The grid action of a ``geometry_msgs/Twist`` (or the ``twist`` of a TwistStamped)."""
-    twist = getattr(twist, "twist", twist)
-    return velocity_to_action(float(twist.linear.x), float(twist.linear.y), deadband)
-
-
-#: Unit velocity (x, y) of each action, for publishing commands.
-ACTION_VELOCITIES = {UP: (0.0, 1.0), DOWN: (0.0, -1.0), LEFT: (-1.0, 0.0), RIGHT: (1.0, 0.0)}
+# The discretiser and the velocity rule live in roomba_sim (the strategy and sim nodes need
+# them, and roomba_sim must not import lfo_recognizer); re-exported here: ONE implementation.
+from roomba_sim.commands import (  # noqa: E402,F401
+    ACTION_VELOCITIES,
+    twist_to_action,
+    velocity_to_action,
+)
+from roomba_sim.sensors import (  # noqa: E402,F401
+    DEFAULT_OBSTACLE_RANGE,
+    SECTOR_CENTRES,
+    ObservationError,
+    discretize_ranges,
+    discretize_scan,
+)
 
 
 def stamp_to_ns(stamp) -> int:

@@ -1,0 +1,61 @@
+"""``ros2 run lfo_cloner fit``: train a cloning learner from bags and save it as JSON.
+
+Example::
+
+    ros2 run lfo_cloner fit bags/RND_CRASH_* --learner DT --model 3 --out rnd_crash.dt3.json
+    ros2 run lfo_cloner clone --ros-args -p model:=rnd_crash.dt3.json
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+
+from lfo_cloner.learners import LEARNER_NAMES, make_learner
+from lfo_recognizer.bags import read_traces
+from lfo_recognizer.cli import run_tool
+from roomba_sim.errors import LfoError
+from roomba_sim.sensors import DEFAULT_OBSTACLE_RANGE
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="fit", description=__doc__.split("\n")[0],
+        epilog="example: fit bags/RND_CRASH_* --learner DT --model 3 --out rnd_crash.dt3.json",
+        formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    parser.add_argument("bags", nargs="+", type=Path, help="bag directories, .mcap files or "
+                                                           "directories of bags")
+    parser.add_argument("--learner", default="DT", choices=LEARNER_NAMES)
+    parser.add_argument("--model", type=int, default=1, choices=[1, 2, 3],
+                        help="memory model")
+    parser.add_argument("--out", type=Path, required=True, help="learner file to write")
+    parser.add_argument("--scan-topic", default="scan")
+    parser.add_argument("--cmd-topic", default="cmd_vel")
+    parser.add_argument("--obstacle-range", type=float, default=DEFAULT_OBSTACLE_RANGE)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    traces, _ = read_traces(args.bags, args.scan_topic, args.cmd_topic, args.obstacle_range)
+    steps = sum(len(t) for t in traces)
+    if steps < 2:
+        raise LfoError(f"the bags hold {steps} paired steps; record a longer session")
+    learner = make_learner(args.learner, args.model).fit(traces)
+    try:
+        learner.save(args.out)
+    except OSError as exc:
+        raise LfoError(f"cannot write {args.out} ({exc.strerror}); choose a writable "
+                       f"path") from None
+    print(f"{args.learner} Model {args.model}: {len(traces)} bags, {steps} steps -> {args.out}")
+    return 0
+
+
+def entry_point() -> None:
+    sys.exit(run_tool(main))
+
+
+if __name__ == "__main__":
+    entry_point()

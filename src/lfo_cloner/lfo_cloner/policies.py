@@ -1,0 +1,53 @@
+"""Policy files for the ``clone`` node: a trained PFA (``lfo-pfa``) or a learner (``lfo-cloner``).
+
+Either becomes one action table over the memory-model states, acted on by the same
+:class:`lfo_cloner.rollout.TablePolicy` the vectorised experiments use, so a clone on a robot
+behaves exactly like the clone in a simulated rollout with the same seed.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from lfo_cloner.learners import LEARNER_FORMAT, LearnerFileError, learner_from_dict
+from lfo_cloner.rollout import TablePolicy
+from lfo_recognizer.pfa import MODEL_FORMAT, PFA, ModelFileError
+
+
+@dataclass
+class LoadedPolicy:
+    """What a policy file holds: its action table, memory model and a display name."""
+
+    table: np.ndarray
+    model: int
+    name: str
+
+    def policy(self, greedy: bool = False) -> TablePolicy:
+        return TablePolicy(self.table, self.model, greedy=greedy)
+
+
+def load_policy(path: str | Path) -> LoadedPolicy:
+    """Read a PFA model file or a learner file; one clear error for anything else."""
+    path = Path(path)
+    try:
+        data = json.loads(path.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise ModelFileError(f"policy file {str(path)!r} does not exist; give a model file from "
+                             f"'lfo_recognizer train' or a learner file from "
+                             f"'lfo_cloner fit'") from None
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError, RecursionError):
+        raise ModelFileError(f"policy file {str(path)!r} is unreadable or not JSON (truncated?); "
+                             f"retrain or restore it") from None
+    kind = data.get("format") if isinstance(data, dict) else None
+    if kind == MODEL_FORMAT:
+        pfa = PFA.from_dict(data, source=f"model file {str(path)!r}")
+        return LoadedPolicy(pfa.action_proba_, pfa.model, f"PFA {pfa.label}".strip())
+    if kind == LEARNER_FORMAT:
+        learner = learner_from_dict(data, source=f"learner file {str(path)!r}")
+        return LoadedPolicy(learner.action_table(), learner.model, learner.name)
+    raise LearnerFileError(f"{str(path)!r} is neither an lfo-pfa model file nor an lfo-cloner "
+                           f"learner file")

@@ -1,0 +1,240 @@
+"""``ros2 run roomba_sim sim``: the grid world as a ROS 2 node.
+
+Publishes ``scan`` (sensor_msgs/LaserScan: 4 beams at 0, π/2, π, 3π/2 = right, up, left,
+down), ``obstacles`` (std_msgs/UInt8, the 4 bits of :mod:`roomba_sim.world`), ``odom``
+(nav_msgs/Odometry, the grid pose) and ``map`` (nav_msgs/OccupancyGrid, latched); subscribes
+``cmd_vel`` (geometry_msgs/TwistStamped, or Twist with ``stamped_cmd_vel:=false``).
+
+Frames (REP 103): frame ``map``, x = column, y = 39 - row (so +x is east/right, +y north/up,
+cell centres at integer metres, the OccupancyGrid origin at (-0.5, -0.5)); the robot never
+turns, its ``base_link`` (and the scan) stays aligned with ``map``.
+
+Modes: ``lockstep`` (default) publishes one scan and waits for the command answering it (in
+stamped mode: the TwistStamped whose stamp equals the scan's; other commands are counted as
+stale and ignored), then steps and publishes the next scan. Until a command arrives the
+current scan is republished (same stamp, so the answer is the same) every
+``republish_period`` s, which also recovers from a command lost before discovery. ``rate``
+steps at ``rate_hz`` holding the last command. Every new scan has a new, strictly increasing
+stamp from the node clock. ``max_steps`` (0 = unlimited) ends the node cleanly (exit code 0).
+"""
+
+from __future__ import annotations
+
+import time
+
+import rclpy
+from geometry_msgs.msg import Twist, TwistStamped
+from nav_msgs.msg import OccupancyGrid, Odometry
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.task import Future
+from sensor_msgs.msg import LaserScan
+from std_msgs.msg import UInt8
+
+from roomba_sim.commands import twist_to_action
+from roomba_sim.errors import LfoError
+from roomba_sim.node_params import at_least, choice, declare_all, spin
+from roomba_sim.sensors import (
+    SIM_ANGLE_INCREMENT,
+    SIM_ANGLE_MIN,
+    SIM_RANGE_MAX,
+    SIM_RANGE_MIN,
+    ObservationError,
+    grid_ranges,
+)
+from roomba_sim.world import DEFAULT_OBSTACLES, load_map, random_map
+
+MODES = ("lockstep", "rate")
+LATCHED = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
+                     durability=DurabilityPolicy.TRANSIENT_LOCAL)
+RELIABLE = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
+
+PARAMETERS = {
+    "map": ("random", "training-map name, 'random' or the path of a map file"),
+    "seed": (0, "seed of the random map"),
+    "obstacles": (DEFAULT_OBSTACLES, "obstacles of a random map"),
+    "mode": ("lockstep", "lockstep: one step per command; rate: steps at rate_hz"),
+    "rate_hz": (10.0, "steps per second in rate mode"),
+    "max_steps": (0, "stop after this many steps (0 = unlimited)"),
+    "stamped_cmd_vel": (True, "cmd_vel is TwistStamped (true) or Twist (false)"),
+    "wait_subscribers": (0, "publish the first scan only once scan has this many subscribers"),
+    "republish_period": (0.5, "lockstep: republish the waiting scan after this many seconds"),
+    "frame_id": ("base_link", "frame of scan and child frame of odom"),
+}
+
+
+class SimNode(Node):
+    """The grid world: one robot, one map."""
+
+    def __init__(self):
+        super().__init__("sim")
+        p = declare_all(self, PARAMETERS)
+        self.mode = choice("mode", p["mode"], MODES)
+        self.max_steps = at_least("max_steps", p["max_steps"], 0)
+        self.stamped = p["stamped_cmd_vel"]
+        self.wait_subscribers = at_least("wait_subscribers", p["wait_subscribers"], 0)
+        self.republish_ns = int(at_least("republish_period", p["republish_period"], 0.0,
+                                         strict=True) * 1e9)
+        rate_hz = at_least("rate_hz", p["rate_hz"], 0.0, strict=True)
+        self.frame_id = p["frame_id"]
+        if p["map"] == "random":
+            self.grid = random_map(p["seed"], at_least("obstacles", p["obstacles"], 0))
+        else:
+            self.grid = load_map(p["map"])
+        self.row, self.col = self.grid.start
+        self.steps = 0
+        self.stale_commands = 0
+        self.bad_commands = 0
+        self.held_action: int | None = None      # rate mode: the command being held
+        self.started = False
+        self.t_start = 0.0
+        self.last_stamp_ns = 0
+        self.last_publish = 0
+        self.done = Future()
+
+        self.scan_pub = self.create_publisher(LaserScan, "scan", RELIABLE)
+        self.obstacles_pub = self.create_publisher(UInt8, "obstacles", RELIABLE)
+        self.odom_pub = self.create_publisher(Odometry, "odom", RELIABLE)
+        self.map_pub = self.create_publisher(OccupancyGrid, "map", LATCHED)
+        self.cmd_sub = self.create_subscription(
+            TwistStamped if self.stamped else Twist, "cmd_vel",
+            self.on_command_lockstep if self.mode == "lockstep" else self.on_command_rate,
+            RELIABLE)
+        self.scan = LaserScan()
+        self.scan.header.frame_id = self.frame_id
+        self.scan.angle_min, self.scan.angle_increment = SIM_ANGLE_MIN, SIM_ANGLE_INCREMENT
+        self.scan.angle_max = SIM_ANGLE_MIN + 3 * SIM_ANGLE_INCREMENT
+        self.scan.range_min, self.scan.range_max = SIM_RANGE_MIN, SIM_RANGE_MAX
+        self.odom = Odometry()
+        self.odom.header.frame_id = "map"
+        self.odom.child_frame_id = self.frame_id
+        self.odom.pose.pose.orientation.w = 1.0
+        self.map_pub.publish(self.occupancy_grid())
+        if self.mode == "lockstep":
+            self.timer = self.create_timer(0.05, self.on_lockstep_timer)
+        else:
+            self.timer = self.create_timer(1.0 / rate_hz, self.on_rate_timer)
+        self.get_logger().info(
+            f"map {self.grid.name}, start (row {self.row}, col {self.col}), mode {self.mode}"
+            + (f" {rate_hz:g} Hz" if self.mode == "rate" else "")
+            + (f", max_steps {self.max_steps}" if self.max_steps else ""))
+
+    # ----------------------------------------------------------------- callbacks
+    def on_lockstep_timer(self):
+        if not self.started:
+            if self.scan_pub.get_subscription_count() >= self.wait_subscribers:
+                self.started = True
+                self.t_start = time.monotonic()
+                self.publish_state()
+        elif time.monotonic_ns() - self.last_publish > self.republish_ns:
+            self.scan_pub.publish(self.scan)              # same stamp: same answer expected
+            self.last_publish = time.monotonic_ns()
+
+    def on_command_lockstep(self, msg):
+        if not self.started:
+            self.stale_commands += 1
+            return
+        if self.stamped:
+            stamp = msg.header.stamp
+            if stamp.sec * 1_000_000_000 + stamp.nanosec != self.last_stamp_ns:
+                self.stale_commands += 1                  # answers an earlier scan
+                return
+        self.step(self.parse(msg))
+
+    def on_command_rate(self, msg):
+        try:
+            self.held_action = twist_to_action(msg)
+        except ObservationError as exc:
+            self.warn_bad(exc)
+            if "zero" in str(exc):
+                self.held_action = None                   # stop; NaN/inf is ignored
+
+    def on_rate_timer(self):
+        if not self.started:
+            if self.scan_pub.get_subscription_count() < self.wait_subscribers:
+                return
+            self.started = True
+            self.t_start = time.monotonic()
+            self.publish_state()
+            return
+        self.step(self.held_action)
+
+    # ------------------------------------------------------------------- helpers
+    def parse(self, msg) -> int | None:
+        try:
+            return twist_to_action(msg)
+        except ObservationError as exc:
+            self.warn_bad(exc)
+            return None
+
+    def warn_bad(self, exc: Exception):
+        self.bad_commands += 1
+        self.get_logger().warning(f"{exc} (staying put; {self.bad_commands} bad commands so "
+                                  f"far)", throttle_duration_sec=1.0)
+
+    def step(self, action: int | None):
+        if action is not None:
+            self.row, self.col = self.grid.step(self.row, self.col, action)
+        self.steps += 1
+        if self.max_steps and self.steps >= self.max_steps:
+            if not self.done.done():
+                elapsed = time.monotonic() - self.t_start
+                self.get_logger().info(
+                    f"max_steps {self.max_steps} reached at (row {self.row}, col {self.col}) "
+                    f"in {elapsed:.3f} s ({self.steps / elapsed:.0f} steps/s); "
+                    f"{self.stale_commands} stale and {self.bad_commands} bad commands; "
+                    f"exiting")
+                self.done.set_result(self.steps)
+            return
+        self.publish_state()
+
+    def publish_state(self):
+        now = self.get_clock().now().nanoseconds
+        stamp_ns = now if now > self.last_stamp_ns else self.last_stamp_ns + 1
+        self.last_stamp_ns = stamp_ns
+        stamp = self.scan.header.stamp
+        stamp.sec, stamp.nanosec = divmod(stamp_ns, 1_000_000_000)
+        self.scan.ranges = grid_ranges(self.grid, self.row, self.col)
+        self.scan_pub.publish(self.scan)
+        self.last_publish = time.monotonic_ns()
+        self.obstacles_pub.publish(UInt8(data=self.grid.percept(self.row, self.col)))
+        self.odom.header.stamp = stamp
+        self.odom.pose.pose.position.x = float(self.col)
+        self.odom.pose.pose.position.y = float(self.grid.shape[0] - 1 - self.row)
+        self.odom_pub.publish(self.odom)
+
+    def occupancy_grid(self) -> OccupancyGrid:
+        msg = OccupancyGrid()
+        msg.header.frame_id = "map"
+        msg.header.stamp = self.get_clock().now().to_msg()
+        height, width = self.grid.shape
+        msg.info.resolution = 1.0
+        msg.info.width, msg.info.height = width, height
+        msg.info.origin.position.x = msg.info.origin.position.y = -0.5
+        msg.info.origin.orientation.w = 1.0
+        msg.data = [100 if cell else 0 for row in self.grid.occupied[::-1] for cell in row]
+        return msg
+
+
+def main(args=None) -> int:
+    rclpy.init(args=args)
+    node = None
+    try:
+        node = SimNode()
+        spin(node, node.done)
+    except LfoError as exc:
+        rclpy.logging.get_logger("sim").error(str(exc))
+        return 2
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
+
