@@ -91,7 +91,8 @@ class RecognizerListener:
 
     def final_label(self, timeout: float = 10.0) -> str:
         """The latest ~/recognized, once it agrees with the argmin of the latest ~/risk."""
-        wait_for(lambda: self.risks and self.recognized == self.argmin(), timeout, what="~/recognized to match the argmin of ~/risk")
+        wait_for(lambda: self.risks and self.recognized == self.argmin(), timeout,
+                 what="~/recognized to match the argmin of ~/risk")
         return self.recognized
 
     def argmin(self) -> str:
@@ -110,21 +111,24 @@ def offline_policy_risk(models_dir, strategy: str, seed: int, steps: int = STEPS
             for name, pfa in pfas.items()}, result
 
 
-def start_robot(processes, listener, models_dir, strategy: str, seed: int,
-                ns: str | None = None, steps: int = STEPS, wait: bool = True):
-    """recognize (waited for), then strategy and sim (which waits for both on ``scan``)."""
+def start_recognizer(processes, models_dir, ns: str | None = None, *extra: str):
     remap = ["-r", f"__ns:={ns}"] if ns else []
-    recognize = processes.start("lfo_recognizer", "recognize", ros_args=[
+    return processes.start("lfo_recognizer", "recognize", ros_args=[
         "-p", f"models:={models_dir}", "-p", "score:=policy", "-p", "log_every:=500",
-        *remap])
-    if wait:
-        listener.wait_ready()
+        *extra, *remap])
+
+
+def start_driver(processes, strategy: str, seed: int, ns: str | None = None,
+                 steps: int = STEPS):
+    """strategy and sim; both wait until the recognizer (and each other) subscribe."""
+    remap = ["-r", f"__ns:={ns}"] if ns else []
     strategy_proc = processes.start("roomba_sim", "strategy", ros_args=[
-        "-p", f"strategy:={strategy}", "-p", f"seed:={seed}", *remap])
+        "-p", f"strategy:={strategy}", "-p", f"seed:={seed}",
+        "-p", "wait_subscribers:=2", *remap])
     sim = processes.start("roomba_sim", "sim", ros_args=[
         "-p", "map:=random", "-p", f"seed:={seed}", "-p", f"max_steps:={steps}",
         "-p", "wait_subscribers:=2", *remap])
-    return recognize, strategy_proc, sim
+    return strategy_proc, sim
 
 
 @pytest.mark.parametrize("strategy,seed", [("RND_WALK", 1), ("RND_CRASH", 2),
@@ -132,8 +136,9 @@ def start_robot(processes, listener, models_dir, strategy: str, seed: int,
 def test_live_recognition(processes, models, rclpy_node, strategy, seed):
     listener = RecognizerListener(rclpy_node)
     try:
-        recognize, strategy_proc, sim = start_robot(processes, listener, models, strategy,
-                                                    seed)
+        recognize = start_recognizer(processes, models)
+        listener.wait_ready()
+        strategy_proc, sim = start_driver(processes, strategy, seed)
         assert sim.wait(timeout=90) == 0, processes.output(sim)
         assert "max_steps 1500 reached" in processes.output(sim)
         listener.wait_steps(STEPS)

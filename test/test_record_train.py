@@ -26,7 +26,8 @@ def recorded(bag, topic: str) -> int:
 def _start_recorder_and_strategy(processes, bag, strategy="RND_WALK", seed=3):
     record = processes.start("lfo_recognizer", "record", ros_args=["-p", f"bag:={bag}"])
     strat = processes.start("roomba_sim", "strategy",
-                            ros_args=["-p", f"strategy:={strategy}", "-p", f"seed:={seed}"])
+                            ros_args=["-p", f"strategy:={strategy}", "-p", f"seed:={seed}",
+                                      "-p", "wait_subscribers:=2"])   # cmd_vel: sim + record
     # record learns the types from the graph: /scan (strategy subscribes it), /cmd_vel
     wait_for(lambda: "subscribed /scan" in processes.output(record)
              and "subscribed /cmd_vel" in processes.output(record), timeout=30,

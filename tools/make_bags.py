@@ -81,7 +81,8 @@ def record_session(out: Path, strategy: str, grid: str, seed: int, steps: int, d
     record = start("lfo_recognizer", "record", "-p", f"bag:={bag}",
                    "-p", f"topics:=[{','.join(topics)}]",
                    "-p", f"types:=[{','.join(TYPES[t] for t in topics)}]")
-    strat = start("roomba_sim", "strategy", "-p", f"strategy:={strategy}", "-p", f"seed:={seed}")
+    strat = start("roomba_sim", "strategy", "-p", f"strategy:={strategy}", "-p", f"seed:={seed}",
+                  "-p", "wait_subscribers:=2")        # answer only once sim + record listen
     try:
         time.sleep(1.5)
         sim = start("roomba_sim", "sim", "-p", f"map:={grid}", "-p", f"max_steps:={steps}",

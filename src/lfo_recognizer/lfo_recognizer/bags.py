@@ -65,6 +65,8 @@ PRIMITIVE_TYPES = frozenset(
     "bool byte char float32 float64 int8 uint8 int16 uint16 int32 uint32 int64 uint64 "
     "string wstring".split())
 _MEMO_LIMIT = 1 << 16
+_MEMOS: dict[tuple, dict[bytes, int | None]] = {}
+_YAML_LOADER = getattr(yaml, "CSafeLoader", yaml.SafeLoader)
 
 
 class BagError(LfoError):
@@ -434,7 +436,8 @@ class BagReader:
 
     def _files_from_metadata(self, meta: Path) -> list[Path]:
         try:
-            info = yaml.safe_load(meta.read_text())["rosbag2_bagfile_information"]
+            info = yaml.load(meta.read_text(), Loader=_YAML_LOADER)[
+                "rosbag2_bagfile_information"]
         except (yaml.YAMLError, KeyError, TypeError) as exc:
             raise BagError(f"{meta}: not a rosbag2 metadata file ({exc.__class__.__name__})"
                            ) from None
@@ -533,20 +536,21 @@ class BagReader:
     def _stream(self, path: Path, wanted: set[str] | None, with_messages: bool = True):
         """((topic, type), log_time, publish_time, data) of every message in file order.
 
-        Top-level records come from mcap's StreamReader (chunks left whole); chunks are
-        decompressed and their records parsed here, which is several times faster than
-        mcap's per-record objects. A file cut short yields every message whose bytes are
-        complete (a cut chunk is decompressed as far as it goes) and sets ``truncated``.
+        Records are parsed here (index and summary records skipped, chunks decompressed with
+        zstandard/lz4, schema and channel records decoded by mcap's record classes), which
+        is several times faster than mcap's per-record objects. A file cut short yields every
+        message whose bytes are complete (a cut chunk is decompressed as far as it goes) and
+        sets ``truncated``.
         """
         import lz4.frame
         import zstandard
-        from mcap.exceptions import McapError
-        from mcap.records import Channel, Chunk, Header, Message, Schema
-        from mcap.stream_reader import StreamReader
+        from mcap.records import Channel, Schema
 
         schemas: dict[int, str] = {}
         channels: dict[int, tuple[str, str] | None] = {}
-        header_seen = False
+        header_seen = footer_seen = False
+        unpack_header = struct.Struct("<BQ").unpack
+        unpack_message = struct.Struct("<HIQQ").unpack_from
 
         def on_schema(record) -> None:
             schemas[record.id] = record.name
@@ -578,10 +582,9 @@ class BagReader:
             if len(data) < chunk.uncompressed_size:
                 complete = False
             view, off, end = memoryview(data), 0, len(data)
-            unpack_header, unpack_message = struct.Struct("<BQ").unpack_from, struct.Struct(
-                "<HIQQ").unpack_from
+            unpack_record = struct.Struct("<BQ").unpack_from
             while off + 9 <= end:
-                opcode, length = unpack_header(data, off)
+                opcode, length = unpack_record(data, off)
                 body = off + 9
                 if body + length > end:
                     complete = False
@@ -603,32 +606,69 @@ class BagReader:
 
         with open(path, "rb") as f:
             self._check_magic(path, f)
-            records = StreamReader(f, emit_chunks=True).records
+            f.seek(8)
+            read = f.read
             while True:
-                try:
-                    record = next(records)
-                except StopIteration:
+                head = read(9)
+                if len(head) < 9:
+                    if head or not footer_seen:
+                        self.truncated = header_seen
                     break
-                except (McapError, struct.error, EOFError, ValueError, RuntimeError,
-                        UnicodeDecodeError) as exc:
+                opcode, length = unpack_header(head)
+                if opcode in _SKIPPED_OPCODES:             # indexes, summary: not needed here
+                    f.seek(length, os.SEEK_CUR)
+                    continue
+                body = read(length)
+                if opcode == 0x06:                         # Chunk
+                    if len(body) < 41:
+                        self.truncated = True
+                        break
+                    _, _, size, _, clen = struct.unpack_from("<QQQII", body)
+                    compression = body[32:32 + clen].decode()
+                    (dlen,) = struct.unpack_from("<Q", body, 32 + clen)
+                    data = body[40 + clen:40 + clen + dlen]
+                    yield from chunk_messages(_RawChunk(compression, data, size))
+                    if len(body) < length or len(data) < dlen:
+                        self.truncated = True
+                        break
+                    continue
+                if len(body) < length:
+                    self.truncated = header_seen
                     if not header_seen:
                         raise BagError(f"{path}: truncated or corrupt MCAP file before its "
-                                       f"header ({exc.__class__.__name__})") from None
-                    self.truncated = True
+                                       f"header") from None
                     break
-                if isinstance(record, Chunk):
-                    yield from chunk_messages(record)
-                elif isinstance(record, Message):
-                    channel = channels.get(record.channel_id)
-                    if channel is not None:
-                        yield channel, record.log_time, record.publish_time, record.data
-                elif isinstance(record, Schema):
-                    on_schema(record)
-                elif isinstance(record, Channel):
-                    on_channel(record)
-                elif isinstance(record, Header):
-                    self._check_profile(path, record.profile)
+                if opcode == 0x01:                         # Header
+                    (plen,) = struct.unpack_from("<I", body)
+                    self._check_profile(path, body[4:4 + plen].decode(errors="replace"))
                     header_seen = True
+                elif opcode in (0x03, 0x04):               # Schema, Channel
+                    from mcap.data_stream import ReadDataStream
+                    sub = ReadDataStream(io.BytesIO(body))
+                    (on_schema if opcode == 0x03 else on_channel)(
+                        (Schema if opcode == 0x03 else Channel).read(sub))
+                elif opcode == 0x05:                       # Message outside chunks
+                    cid, _, log_time, publish_time = unpack_message(body, 0)
+                    channel = channels.get(cid)
+                    if channel is not None:
+                        yield channel, log_time, publish_time, body[22:]
+                elif opcode == 0x02:                       # Footer
+                    footer_seen = True
+                    break
+                if not header_seen:
+                    raise BagError(f"{path}: corrupt MCAP file: no header record first")
+
+
+@dataclass
+class _RawChunk:
+    compression: str
+    data: bytes
+    uncompressed_size: int
+
+
+#: Message index, chunk index, attachment (index), statistics, metadata (index), summary
+#: offset, data end: records that message streaming does not need.
+_SKIPPED_OPCODES = frozenset({0x07, 0x08, 0x09, 0x0A, 0x0B, 0x0C, 0x0D, 0x0E, 0x0F})
 
 
 def read_messages(bag_path: str | os.PathLike,
@@ -714,8 +754,9 @@ def extract_observations(bag: str | os.PathLike | BagReader, scan_topic: str = "
     stats = BagTraceStats(str(reader.path), scan.name, cmd.name, cmd.type)
     pairer = ObservationPairer(stamped=stamped, stats=stats.pairing)
     scan_cls, cmd_cls = get_message(SCAN_TYPE), get_message(cmd.type)
-    percepts: dict[bytes, int | None] = {}
-    actions: dict[bytes, int | None] = {}
+    # memos shared by every bag read in this process: (setting, CDR endianness) -> bytes -> value
+    percept_memos = [_MEMOS.setdefault(("scan", float(obstacle_range), e), {}) for e in (0, 1)]
+    action_memos = [_MEMOS.setdefault((cmd.type, e), {}) for e in (0, 1)]
     observations = []
 
     def percept_of(data: bytes):
@@ -737,6 +778,7 @@ def extract_observations(bag: str | os.PathLike | BagReader, scan_topic: str = "
                 if topic == scan.name:
                     stats.scans += 1
                     key = data[12:]                 # everything after the header's stamp
+                    percepts = percept_memos[data[1] & 1]
                     percept = percepts.get(key, missing)
                     if percept is missing:
                         percept = percept_of(data)
@@ -750,6 +792,7 @@ def extract_observations(bag: str | os.PathLike | BagReader, scan_topic: str = "
                 else:
                     stats.commands += 1
                     key = data[12:] if stamped else data[4:]
+                    actions = action_memos[data[1] & 1]
                     action = actions.get(key, missing)
                     if action is missing:
                         action = action_of(data)

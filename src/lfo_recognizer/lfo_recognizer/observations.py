@@ -20,6 +20,7 @@ late messages are counted in ``stats``, never silently mixed in.
 
 from __future__ import annotations
 
+import heapq
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
 
@@ -77,8 +78,10 @@ class PairingStats:
 class ObservationPairer:
     """Pairs scans (already discretised) with commands; see the module docstring.
 
-    ``reorder_window``: in stamped mode, how many newer scans may arrive before a scan that
-    still has no command is given up on (counted as unpaired) and later pairs are released.
+    ``reorder_window``: in stamped mode, how many newer stamps (scans or commands) may arrive
+    before a scan still waiting for its command, or a command still waiting for its scan, is
+    given up on (counted as unpaired). Complete pairs are released in stamp order, never past
+    a message that is still waiting (so a late partner can still be paired).
     """
 
     stamped: bool = True
@@ -90,6 +93,8 @@ class ObservationPairer:
         self._commands: dict[int, int] = {}     # stamped: stamp -> action awaiting its scan
         self._ready: dict[int, Observation] = {}
         self._released_up_to: int | None = None
+        self._newest: list[int] = []            # stamped: min-heap of the newest stamps seen
+        self._newest_set: set[int] = set()
         self._latest: tuple[int, int] | None = None   # unstamped: (stamp, percept) of last scan
         self._latest_paired = True
 
@@ -138,10 +143,7 @@ class ObservationPairer:
             self._ready[stamp_ns] = Observation(stamp_ns, self._scans.pop(stamp_ns), action)
         else:
             self._commands[stamp_ns] = action
-            if len(self._commands) > 4 * self.reorder_window:   # commands whose scan never came
-                self._commands.pop(min(self._commands))
-                self.stats.unpaired_commands += 1
-        return self._release(newest=max(stamp_ns, max(self._scans, default=stamp_ns)))
+        return self._release(newest=stamp_ns)
 
     def flush(self) -> list[Observation]:
         """End of stream: release every complete pair, count the rest as unpaired."""
@@ -163,15 +165,28 @@ class ObservationPairer:
         return self._released_up_to is not None and stamp_ns <= self._released_up_to
 
     def _release(self, newest: int) -> list[Observation]:
-        # give up on scans that too many newer scans have overtaken
-        waiting = sorted(self._scans)
-        while len(waiting) > self.reorder_window:
-            self._scans.pop(waiting.pop(0))
-            self.stats.unpaired_scans += 1
-        oldest_waiting = waiting[0] if waiting else None
+        # remember the reorder_window newest distinct stamps; their oldest is the horizon
+        if newest not in self._newest_set:
+            if len(self._newest) < self.reorder_window:
+                heapq.heappush(self._newest, newest)
+                self._newest_set.add(newest)
+            elif newest > self._newest[0]:
+                self._newest_set.discard(heapq.heapreplace(self._newest, newest))
+                self._newest_set.add(newest)
+        if len(self._newest) >= self.reorder_window:
+            # give up on messages that reorder_window newer stamps have overtaken
+            horizon = self._newest[0]
+            for stamp in [s for s in self._scans if s < horizon]:
+                del self._scans[stamp]
+                self.stats.unpaired_scans += 1
+            for stamp in [s for s in self._commands if s < horizon]:
+                del self._commands[stamp]
+                self.stats.unpaired_commands += 1
+        oldest_waiting = min(min(self._scans, default=newest + 1),
+                             min(self._commands, default=newest + 1))
         out = []
         for stamp in sorted(self._ready):
-            if oldest_waiting is not None and stamp > oldest_waiting:
+            if stamp > oldest_waiting:
                 break
             out.append(self._ready.pop(stamp))
         if out:

@@ -194,8 +194,10 @@ def main(args=None) -> int:
         pass
     finally:
         if node is not None:
-            node.get_logger().info(f"{node.stream.steps} observations, recognized "
-                                   f"{node.current}; pairing: {node.pairing()}")
+            # not the node's logger: its rosout publisher is gone once a signal shut us down
+            rclpy.logging.get_logger("recognize.summary").info(
+                f"{node.stream.steps} observations, recognized {node.current}; pairing: "
+                f"{node.pairing()}")
             node.destroy_node()
         rclpy.try_shutdown()
     return 0

@@ -102,10 +102,9 @@ class Recorder(Node):
         if not self.bag.closed:
             self.bag.close()
             counts = ", ".join(f"{t.name} {t.count}" for t in self.bag._topics.values())
-            # a plain logger: after SIGINT the node's rosout publisher is already gone
-            rclpy.logging.get_logger("record").info(
-                f"closed {self.bag.path}/: {self.bag.message_count} messages "
-                f"({counts or 'no topics seen'})")
+            # printed: after SIGINT/SIGTERM the context (and the rosout publisher) is gone
+            print(f"[record]: closed {self.bag.path}/: {self.bag.message_count} messages "
+                  f"({counts or 'no topics seen'})", file=sys.stderr, flush=True)
 
 
 def main(args=None):

@@ -10,8 +10,9 @@ run reproduces the :mod:`roomba_sim.batch` agent with the same map, strategy and
 repeated with the stamp just answered (the lockstep simulator re-sends a scan until it gets
 its command) is answered again with the same command in stamped mode, without drawing a new
 uniform, and skipped in plain-Twist mode (where a second answer would be taken for the next
-step). Scans arriving while nobody subscribes to ``cmd_vel`` are not answered (the
-simulator re-sends them), so no step is lost to discovery.
+step). Scans arriving while ``cmd_vel`` has fewer than ``wait_subscribers`` subscribers
+(default 1: the simulator; 2 with a recorder or recogniser that must see every step) are not
+answered (the lockstep simulator re-sends them), so no step is lost to discovery.
 """
 
 from __future__ import annotations
@@ -38,6 +39,7 @@ PARAMETERS = {
                                                "obstacle"),
     "stamped_cmd_vel": (True, "publish TwistStamped (true) or Twist (false)"),
     "frame_id": ("base_link", "header.frame_id of the TwistStamped"),
+    "wait_subscribers": (1, "answer scans only once cmd_vel has this many subscribers"),
 }
 
 
@@ -53,6 +55,7 @@ class StrategyNode(Node):
         self.obstacle_range = at_least("obstacle_range", p["obstacle_range"], 0.0, strict=True)
         self.stamped = p["stamped_cmd_vel"]
         self.frame_id = p["frame_id"]
+        self.wait_subscribers = at_least("wait_subscribers", p["wait_subscribers"], 0)
         self.last_stamp: tuple[int, int] | None = None
         self.last_command = None
         self.answered = self.repeated = self.unanswered = 0
@@ -62,7 +65,7 @@ class StrategyNode(Node):
         self.get_logger().info(f"strategy {self.strategy.name}, seed {p['seed']}")
 
     def on_scan(self, scan: LaserScan):
-        if self.cmd_pub.get_subscription_count() == 0:
+        if self.cmd_pub.get_subscription_count() < self.wait_subscribers:
             self.unanswered += 1
             return
         key = (scan.header.stamp.sec, scan.header.stamp.nanosec)

@@ -1,0 +1,254 @@
+"""The live demo (``make demo`` = ``python -m lfo_recognizer.demo``), for a fresh machine.
+
+1. trains one memory-model-1 PFA per strategy from the sample bags in ``bags/`` (with
+   :func:`lfo_recognizer.bags.read_traces`, the pipeline ``train`` uses; without bags, from
+   simulated training traces, with a note);
+2. starts ``recognize``, ``strategy`` and ``sim`` (a random map, a randomly chosen RND_
+   strategy that the recognizer is not told) as separate processes from ``install/``, on a
+   private ROS_DOMAIN_ID with localhost-only discovery;
+3. prints the streaming risks every 100 steps, then the recognised behaviour beside the
+   truth, ends every process cleanly and writes ``out/demo.png`` (map + trajectory beside
+   the per-PFA risk over time).
+
+Options: ``--seed`` (the draw of map and strategy; default: new every run), ``--steps``
+(1500), ``--score`` (policy), ``--out`` (out/demo.png), ``--bags`` (bags).
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import random
+import signal
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+
+from lfo_recognizer.pfa import PFA
+from roomba_sim.errors import LfoError
+from roomba_sim.strategies import STRATEGY_NAMES
+from roomba_sim.world import random_map
+
+RANDOM_STRATEGIES = ("RND_WALK", "RND_CRASH", "RND_ZIGZAG")
+
+
+def find_root() -> Path:
+    """The workspace: the directory holding ``install/`` (cwd first, then this file's)."""
+    for base in (Path.cwd(), *Path(__file__).resolve().parents):
+        if (base / "install" / "roomba_sim").is_dir():
+            return base
+    raise LfoError("no colcon install/ found; run `make` (colcon build) in the workspace")
+
+
+def executable(root: Path, package: str, name: str) -> str:
+    for path in (root / "install" / package / "lib" / package / name,
+                 root / "install" / "lib" / package / name):
+        if path.exists():
+            return str(path)
+    raise LfoError(f"{package}/{name} is not built; run `make` first")
+
+
+def strategy_of_bag(name: str) -> str | None:
+    """The strategy a sample bag ``<STRATEGY>_<map>`` was recorded with."""
+    for strategy in sorted(STRATEGY_NAMES, key=len, reverse=True):
+        if name.startswith(strategy + "_"):
+            return strategy
+    return None
+
+
+def train(bags: Path, out: Path) -> str:
+    """Write one Model-1 PFA per strategy into ``out``; return where the traces came from."""
+    out.mkdir(parents=True, exist_ok=True)
+    groups: dict[str, list[Path]] = {}
+    if bags.is_dir():
+        for path in sorted(p for p in bags.iterdir() if p.is_dir()):
+            strategy = strategy_of_bag(path.name)
+            if strategy:
+                groups.setdefault(strategy, []).append(path)
+    try:
+        from lfo_recognizer.bags import read_traces
+    except ImportError:
+        read_traces = None
+    if read_traces is not None and set(groups) == set(STRATEGY_NAMES):
+        for strategy, paths in groups.items():
+            traces, _ = read_traces(paths)
+            PFA(model=1, label=strategy).fit(traces).save(out / f"{strategy}.json")
+        return f"{sum(map(len, groups.values()))} bags in {bags}/"
+    print(f"note: no complete set of sample bags in {bags}/ (or no bag reader); training from "
+          f"simulated traces on the six training maps instead", flush=True)
+    from lfo_recognizer.recognition import training_traces
+    for strategy, traces in training_traces().items():
+        PFA(model=1, label=strategy).fit(traces).save(out / f"{strategy}.json")
+    return "simulated training traces"
+
+
+class Watcher:
+    """An rclpy node in this process: recognize's outputs and the robot's odometry."""
+
+    def __init__(self, steps: int):
+        import rclpy
+        from nav_msgs.msg import Odometry
+        from rclpy.executors import SingleThreadedExecutor
+        from rclpy.node import Node
+        from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+        from sensor_msgs.msg import LaserScan
+        from std_msgs.msg import Float64MultiArray, String
+
+        rclpy.init(args=[])
+        self.rclpy = rclpy
+        self.node = Node("demo_watcher")
+        reliable = QoSProfile(depth=5000, reliability=ReliabilityPolicy.RELIABLE)
+        latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
+                             durability=DurabilityPolicy.TRANSIENT_LOCAL)
+        self.steps = steps
+        self.risks: list[list[float]] = []
+        self.positions: list[tuple[float, float]] = []
+        self.labels: list[str] = []
+        self.recognized: str | None = None
+        node = self.node
+        self.risk_sub = node.create_subscription(Float64MultiArray, "recognize/risk",
+                                                 self.on_risk, reliable)
+        node.create_subscription(String, "recognize/labels",
+                                 lambda m: setattr(self, "labels", m.data.split(",")), latched)
+        node.create_subscription(String, "recognize/recognized",
+                                 lambda m: setattr(self, "recognized", m.data), latched)
+        node.create_subscription(Odometry, "odom", lambda m: self.positions.append(
+            (m.pose.pose.position.x, m.pose.pose.position.y)), reliable)
+        # subscribing scan too makes the sim (wait_subscribers:=3) wait for this node
+        node.create_subscription(LaserScan, "scan", lambda m: None, reliable)
+        self.executor = SingleThreadedExecutor()
+        self.executor.add_node(node)
+        self.thread = threading.Thread(target=self.executor.spin, daemon=True)
+        self.thread.start()
+
+    def on_risk(self, msg):
+        self.risks.append(list(msg.data))
+        n = len(self.risks)
+        if n % 100 == 0 and self.labels:
+            ranked = sorted(zip(self.risks[-1], self.labels))
+            print(f"  step {n:5d}: " + "  ".join(f"{name} {r:.3f}" for r, name in ranked),
+                  flush=True)
+
+    def close(self):
+        self.executor.shutdown()
+        self.node.destroy_node()
+        self.rclpy.try_shutdown()
+        self.thread.join(timeout=5)
+
+
+def wait_until(predicate, timeout: float, what: str, procs=()):
+    deadline = time.monotonic() + timeout
+    while not predicate():
+        for proc in procs:
+            if proc.poll() is not None and proc.returncode != 0:
+                raise LfoError(f"{what}: a node exited with code {proc.returncode}; see above")
+        if time.monotonic() > deadline:
+            raise LfoError(f"timed out after {timeout:.0f} s waiting for {what}")
+        time.sleep(0.02)
+
+
+def stop(proc: subprocess.Popen) -> int:
+    if proc.poll() is None:
+        os.killpg(proc.pid, signal.SIGINT)
+        try:
+            return proc.wait(timeout=10)
+        except subprocess.TimeoutExpired:
+            os.killpg(proc.pid, signal.SIGKILL)
+    return proc.wait(timeout=10)
+
+
+def run(args) -> int:
+    root = find_root()
+    t0 = time.monotonic()
+    models = root / "out" / "demo_models"
+    source = train(root / args.bags, models)
+    print(f"trained {len(STRATEGY_NAMES)} PFAs (memory model 1) from {source} "
+          f"in {time.monotonic() - t0:.1f} s -> {models}/", flush=True)
+
+    seed = args.seed if args.seed is not None else random.SystemRandom().randrange(10**6)
+    rng = np.random.default_rng(seed)
+    truth = str(rng.choice(RANDOM_STRATEGIES))
+    map_seed = int(rng.integers(2**31))
+    print(f"demo seed {seed}: a random map (seed {map_seed}), a hidden strategy; "
+          f"{args.steps} lockstep steps", flush=True)
+
+    os.environ["ROS_DOMAIN_ID"] = str(os.getpid() % 100 + 110)
+    os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+    env = dict(os.environ, PYTHONUNBUFFERED="1")
+    log_dir = root / "out" / "demo_logs"
+    log_dir.mkdir(parents=True, exist_ok=True)
+    procs: list[subprocess.Popen] = []
+
+    def start(package, name, *params):
+        cmd = [executable(root, package, name), "--ros-args"]
+        for p in params:
+            cmd += ["-p", p]
+        log = open(log_dir / f"{name}.log", "w")
+        proc = subprocess.Popen(cmd, env=env, stdout=log, stderr=subprocess.STDOUT,
+                                start_new_session=True)
+        procs.append(proc)
+        return proc
+
+    watcher = Watcher(args.steps)
+    try:
+        recognize = start("lfo_recognizer", "recognize", f"models:={models}",
+                          f"score:={args.score}", "log_every:=0")
+        wait_until(lambda: watcher.labels and watcher.risk_sub.get_publisher_count(), 30,
+                   "recognize to come up", procs)
+        strategy = start("roomba_sim", "strategy", f"strategy:={truth}", f"seed:={map_seed}",
+                         "wait_subscribers:=2")
+        sim = start("roomba_sim", "sim", "map:=random", f"seed:={map_seed}",
+                    f"max_steps:={args.steps}", "wait_subscribers:=3")
+        print("streaming risk per PFA (lower = more likely), best first:", flush=True)
+        wait_until(lambda: sim.poll() is not None, 120, "the sim to finish", procs)
+        if sim.returncode != 0:
+            raise LfoError(f"sim exited with code {sim.returncode}; see {log_dir}/sim.log")
+        wait_until(lambda: len(watcher.risks) >= args.steps, 30, "the last risks", procs)
+        wait_until(lambda: watcher.recognized == watcher.labels[
+            int(np.argmin(watcher.risks[-1]))], 10, "the final label")
+        codes = [stop(strategy), stop(recognize)]
+        recognised = watcher.recognized
+        verdict = "correct" if recognised == truth else "WRONG"
+        print(f"\nrecognised: {recognised}   truth: {truth}   ({verdict}; "
+              f"{len(watcher.risks)} observations)", flush=True)
+        if any(codes):
+            print(f"warning: a node exited with {codes}; see {log_dir}/", flush=True)
+        from lfo_recognizer.plot import plot_run
+        out = plot_run(random_map(map_seed), watcher.positions, np.array(watcher.risks),
+                       watcher.labels, root / args.out,
+                       title=f"live recognition on random map {map_seed} ({args.score} "
+                             f"score, Model 1)", truth=truth)
+        print(f"picture: {out.relative_to(root) if out.is_relative_to(root) else out} "
+              f"({time.monotonic() - t0:.0f} s in all)", flush=True)
+        return 0
+    finally:
+        for proc in procs:
+            stop(proc)
+        watcher.close()
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(
+        prog="python -m lfo_recognizer.demo", description=__doc__.splitlines()[0],
+        epilog="example: make demo   (or: python -m lfo_recognizer.demo --seed 7)")
+    parser.add_argument("--seed", type=int, default=None, help="draw of map and strategy")
+    parser.add_argument("--steps", type=int, default=1500, help="lockstep steps (1500)")
+    parser.add_argument("--score", choices=("policy", "joint"), default="policy")
+    parser.add_argument("--bags", default="bags", help="sample bags directory (bags)")
+    parser.add_argument("--out", default="out/demo.png", help="PNG to write")
+    args = parser.parse_args(argv)
+    try:
+        return run(args)
+    except LfoError as exc:
+        print(f"demo: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        return 130
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,211 @@
+"""Pairing survives reordered delivery (unit test, no DDS): ObservationPairer fed real
+sensor_msgs/LaserScan and geometry_msgs/TwistStamped / Twist objects out of order."""
+
+from __future__ import annotations
+
+import math
+import random
+
+import pytest
+from geometry_msgs.msg import Twist, TwistStamped
+from sensor_msgs.msg import LaserScan
+
+from lfo_recognizer.observations import (
+    ACTION_VELOCITIES,
+    ObservationPairer,
+    discretize_scan,
+    stamp_to_ns,
+    twist_to_action,
+)
+from roomba_sim.sensors import grid_ranges
+from roomba_sim.world import random_map
+
+BASE_NS = 1_700_000_000 * 1_000_000_000
+
+
+def make_scan(stamp_ns: int, ranges) -> LaserScan:
+    scan = LaserScan()
+    scan.header.stamp.sec, scan.header.stamp.nanosec = divmod(stamp_ns, 1_000_000_000)
+    scan.angle_min, scan.angle_increment = 0.0, math.pi / 2
+    scan.angle_max, scan.range_max = 3 * math.pi / 2, 100.0
+    scan.ranges = [float(r) for r in ranges]
+    return scan
+
+
+def make_command(stamp_ns: int | None, action: int):
+    vx, vy = ACTION_VELOCITIES[action]
+    if stamp_ns is None:
+        msg = twist = Twist()
+    else:
+        msg = TwistStamped()
+        msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(stamp_ns, 1_000_000_000)
+        twist = msg.twist
+    twist.linear.x, twist.linear.y = vx, vy
+    return msg
+
+
+def feed(pairer: ObservationPairer, msg):
+    """What recognize_node does with one message."""
+    if isinstance(msg, LaserScan):
+        return pairer.add_scan(discretize_scan(msg), stamp_to_ns(msg.header.stamp))
+    stamp = stamp_to_ns(msg.header.stamp) if isinstance(msg, TwistStamped) else None
+    return pairer.add_command(twist_to_action(msg), stamp)
+
+
+@pytest.fixture
+def episode():
+    """60 steps of (stamp, scan, command) from a random map, stamps 1 ms + jitter apart."""
+    grid = random_map(7)
+    rng = random.Random(3)
+    row, col = grid.start
+    steps = []
+    stamp = BASE_NS
+    for _ in range(60):
+        stamp += 1_000_000 + rng.randrange(1000)     # unique, increasing, not round numbers
+        action = rng.randrange(4)
+        steps.append((stamp, grid.percept(row, col), action,
+                      make_scan(stamp, grid_ranges(grid, row, col))))
+        row, col = grid.step(row, col, action)
+    return steps
+
+
+def test_scan_message_gives_the_grid_percept(episode):
+    for _, percept, _, scan in episode:
+        assert discretize_scan(scan) == percept
+
+
+def test_in_order_stamped(episode):
+    pairer = ObservationPairer(stamped=True)
+    out = []
+    for stamp, _, action, scan in episode:
+        out += feed(pairer, scan)
+        out += feed(pairer, make_command(stamp, action))
+    assert [(o.stamp_ns, o.percept, o.action) for o in out] == [
+        (s, x, y) for s, x, y, _ in episode]
+    assert pairer.stats.as_dict() == {"paired": 60, "unpaired_scans": 0,
+                                      "unpaired_commands": 0, "duplicate_scans": 0,
+                                      "duplicate_commands": 0, "late": 0, "invalid": 0}
+
+
+def interleave(scans, commands, rng, max_lead=6):
+    """A random interleaving of two in-order streams (DDS keeps each topic's order, not the
+    order across topics); either stream runs up to ``max_lead`` messages ahead."""
+    i = j = 0
+    out = []
+    while i < len(scans) or j < len(commands):
+        can_scan = i < len(scans) and i - j < max_lead
+        can_cmd = j < len(commands) and j - i < max_lead
+        if can_scan and (not can_cmd or rng.random() < 0.5):
+            out.append(scans[i])
+            i += 1
+        else:
+            out.append(commands[j])
+            j += 1
+    return out
+
+
+@pytest.mark.parametrize("shuffle_seed", range(10))
+def test_out_of_order_stamped_pairs_exactly(episode, shuffle_seed):
+    """Commands before their scans, scans several steps ahead: pairs stay exact, in order."""
+    scans = [scan for *_, scan in episode]
+    commands = [make_command(stamp, action) for stamp, _, action, _ in episode]
+    messages = interleave(scans, commands, random.Random(shuffle_seed))
+    pairer = ObservationPairer(stamped=True)
+    out = []
+    for msg in messages:
+        out += feed(pairer, msg)
+    assert [(o.stamp_ns, o.percept, o.action) for o in out] == [
+        (s, x, y) for s, x, y, _ in episode]          # all released without a flush
+    stats = pairer.stats
+    assert (stats.paired, stats.unpaired_scans, stats.unpaired_commands, stats.late,
+            stats.duplicate_scans, stats.duplicate_commands) == (60, 0, 0, 0, 0, 0)
+
+
+def test_scans_overtaking_each_other(episode):
+    """scan 2 before scan 1, and the command of step 1 before scan 1: still exact."""
+    (s1, x1, a1, scan1), (s2, x2, a2, scan2), (s3, x3, a3, scan3) = episode[:3]
+    pairer = ObservationPairer(stamped=True)
+    out = []
+    for msg in (scan2, make_command(s1, a1), make_command(s2, a2), scan3, scan1,
+                make_command(s3, a3)):
+        out += feed(pairer, msg)
+    assert [(o.stamp_ns, o.percept, o.action) for o in out] == [
+        (s1, x1, a1), (s2, x2, a2), (s3, x3, a3)]
+
+
+def test_a_whole_step_overtaken_is_counted_not_mixed_in(episode):
+    """Both messages of step 1 after the complete step 2: step 2 was already released, so
+    step 1 is reported (late command, duplicate scan) and never inserted out of order."""
+    (s1, _, a1, scan1), (s2, x2, a2, scan2) = episode[:2]
+    pairer = ObservationPairer(stamped=True)
+    out = []
+    for msg in (scan2, make_command(s2, a2), scan1, make_command(s1, a1)):
+        out += feed(pairer, msg)
+    assert [(o.stamp_ns, o.percept, o.action) for o in out] == [(s2, x2, a2)]
+    stats = pairer.stats
+    assert (stats.paired, stats.duplicate_scans, stats.late) == (1, 1, 1)
+
+
+def test_command_first_then_scan(episode):
+    stamp, percept, action, scan = episode[0]
+    pairer = ObservationPairer(stamped=True)
+    assert feed(pairer, make_command(stamp, action)) == []
+    (obs,) = feed(pairer, scan)
+    assert (obs.stamp_ns, obs.percept, obs.action) == (stamp, percept, action)
+
+
+def test_duplicates_and_late_commands_are_counted(episode):
+    pairer = ObservationPairer(stamped=True)
+    (s0, _, a0, scan0), (s1, _, a1, scan1) = episode[:2]
+    feed(pairer, scan0)
+    feed(pairer, scan0)                                   # the lockstep sim's re-send
+    assert len(feed(pairer, make_command(s0, a0))) == 1
+    assert feed(pairer, make_command(s0, a0)) == []       # answered twice: after release
+    feed(pairer, scan1)
+    feed(pairer, make_command(s1, a1))
+    assert feed(pairer, scan0) == []                      # a scan already paired
+    stats = pairer.stats
+    assert (stats.paired, stats.duplicate_scans, stats.late) == (2, 2, 1)
+
+
+def test_a_scan_never_answered_is_given_up_after_the_window(episode):
+    pairer = ObservationPairer(stamped=True, reorder_window=4)
+    out = feed(pairer, episode[0][3])                     # scan 0 never gets a command
+    for stamp, _, action, scan in episode[1:10]:
+        out += feed(pairer, scan)
+        out += feed(pairer, make_command(stamp, action))
+    assert [o.stamp_ns for o in out] == [s for s, *_ in episode[1:10]]
+    assert pairer.stats.unpaired_scans == 1
+
+
+def test_a_command_whose_scan_never_comes_is_unpaired_at_flush(episode):
+    pairer = ObservationPairer(stamped=True)
+    feed(pairer, make_command(episode[0][0], episode[0][2]))
+    assert pairer.flush() == []
+    assert pairer.stats.unpaired_commands == 1 and pairer.stats.paired == 0
+
+
+def test_unstamped_twist_pairs_with_latest_scan(episode):
+    pairer = ObservationPairer(stamped=False)
+    (s0, x0, _, scan0), (s1, x1, a1, scan1), (s2, x2, a2, scan2) = episode[:3]
+    assert feed(pairer, make_command(None, a1)) == []     # no scan yet
+    feed(pairer, scan0)
+    feed(pairer, scan1)                                   # scan0 never answered
+    (obs,) = feed(pairer, make_command(None, a1))
+    assert (obs.stamp_ns, obs.percept, obs.action) == (s1, x1, a1)
+    assert feed(pairer, make_command(None, a2)) == []     # a second command for scan1
+    feed(pairer, scan2)
+    (obs,) = feed(pairer, make_command(None, a2))
+    assert (obs.percept, obs.action) == (x2, a2)
+    stats = pairer.stats
+    assert (stats.paired, stats.unpaired_commands, stats.unpaired_scans,
+            stats.duplicate_commands) == (2, 1, 1, 1)
+
+
+def test_unstamped_ignores_header_stamps_of_stamped_messages(episode):
+    """In plain-Twist mode the command's order of arrival is what counts."""
+    pairer = ObservationPairer(stamped=False)
+    stamp, percept, action, scan = episode[5]
+    feed(pairer, make_scan(0, scan.ranges))               # a robot that never stamps scans
+    (obs,) = pairer.add_command(action, None)
+    assert (obs.percept, obs.action) == (percept, action)
