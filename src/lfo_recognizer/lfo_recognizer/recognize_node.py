@@ -9,7 +9,8 @@ bags), and for every paired observation updates a :class:`~lfo_recognizer.recogn
 RiskStream` (O(number of PFAs)) and publishes:
 
 * ``~/risk`` (std_msgs/Float64MultiArray): the whole-run risk, one value per PFA;
-* ``~/window_risk`` (same type): the risk over the last ``window`` observations;
+* ``~/window_risk`` (same type): the risk over the last ``window`` observations (published
+  only while something subscribes to it);
 * ``~/labels`` (std_msgs/String, reliable + transient_local): the PFA names, comma-separated,
   in the order of the risk arrays;
 * ``~/recognized`` (std_msgs/String, reliable + transient_local): the label of the smallest
@@ -158,8 +159,9 @@ class RecognizeNode(Node):
         risk = stream.risk
         self.risk_msg.data = risk.tolist()
         self.risk_pub.publish(self.risk_msg)
-        self.window_msg.data = stream.window_risk.tolist()
-        self.window_pub.publish(self.window_msg)
+        if self.window_pub.get_subscription_count():    # a publish costs more than the PFAs
+            self.window_msg.data = stream.window_risk.tolist()
+            self.window_pub.publish(self.window_msg)
         label = self.labels[int(risk.argmin())]
         logged = self.log_every and stream.steps % self.log_every == 0
         if label != self.current or logged:
