@@ -8,7 +8,12 @@
    private ROS_DOMAIN_ID with localhost-only discovery;
 3. prints the streaming risks every 100 steps, then the recognised behaviour beside the
    truth, ends every process cleanly and writes ``out/demo.png`` (map + trajectory beside
-   the per-PFA risk over time).
+   the per-PFA risk over time);
+4. act 2: the PFA of that same strategy, trained from the bags, drives a robot on a new random
+   map through ``lfo_cloner clone`` (the executable: no import of lfo_cloner, which depends on
+   this package), and a fresh ``recognize`` names the behaviour it clones
+   (``out/demo_clone.png``). A Model-1 clone has no memory, so it reproduces its strategy's
+   action statistics per percept, which is what a Model-1 recognizer sees.
 
 Options: ``--seed`` (the draw of map and strategy; default: new every run), ``--steps``
 (1500), ``--score`` (policy), ``--out`` (out/demo.png), ``--bags`` (bags).
@@ -161,6 +166,82 @@ def stop(proc: subprocess.Popen) -> int:
     return proc.wait(timeout=10)
 
 
+class Session:
+    """Nodes of the demo as separate processes, on a private domain; all ended on close."""
+
+    def __init__(self, root: Path):
+        self.root = root
+        os.environ["ROS_DOMAIN_ID"] = str(os.getpid() % 100 + 110)
+        os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+        self.env = dict(os.environ, PYTHONUNBUFFERED="1")
+        self.log_dir = root / "out" / "demo_logs"
+        self.log_dir.mkdir(parents=True, exist_ok=True)
+        self.procs: list[subprocess.Popen] = []
+
+    def start(self, package: str, name: str, *params: str) -> subprocess.Popen:
+        cmd = [executable(self.root, package, name), "--ros-args"]
+        for p in params:
+            cmd += ["-p", p]
+        log = open(self.log_dir / f"{name}.log", "a")
+        proc = subprocess.Popen(cmd, env=self.env, stdout=log, stderr=subprocess.STDOUT,
+                                start_new_session=True)
+        self.procs.append(proc)
+        return proc
+
+    def close(self) -> None:
+        for proc in self.procs:
+            stop(proc)
+
+
+def live_run(session: Session, models: Path, args, driver: tuple[str, str, tuple[str, ...]],
+             map_seed: int) -> Watcher:
+    """recognize + a driver (strategy or clone) + sim on a random map, until ``args.steps``."""
+    watcher = Watcher(args.steps)
+    procs = []
+    try:
+        recognize = session.start("lfo_recognizer", "recognize", f"models:={models}",
+                                  f"score:={args.score}", "log_every:=0")
+        procs.append(recognize)
+        wait_until(lambda: watcher.labels and watcher.risk_sub.get_publisher_count(), 30,
+                   "recognize to come up", procs)
+        package, name, params = driver
+        procs.append(session.start(package, name, *params, "wait_subscribers:=2"))
+        sim = session.start("roomba_sim", "sim", "map:=random", f"seed:={map_seed}",
+                            f"max_steps:={args.steps}", "wait_subscribers:=3")
+        procs.append(sim)
+        print("streaming risk per PFA (lower = more likely), best first:", flush=True)
+        wait_until(lambda: sim.poll() is not None, 120, "the sim to finish", procs)
+        if sim.returncode != 0:
+            raise LfoError(f"sim exited with code {sim.returncode}; see "
+                           f"{session.log_dir}/sim.log")
+        wait_until(lambda: len(watcher.risks) >= args.steps, 30, "the last risks", procs)
+        wait_until(lambda: watcher.recognized == watcher.labels[
+            int(np.argmin(watcher.risks[-1]))], 10, "the final label")
+        codes = [stop(p) for p in procs]
+        if any(codes):
+            print(f"warning: a node exited with {codes}; see {session.log_dir}/", flush=True)
+        return watcher
+    finally:
+        for proc in procs:
+            stop(proc)
+        watcher.close()
+
+
+def report(root: Path, args, watcher: Watcher, truth: str, map_seed: int, what: str,
+           png: Path) -> None:
+    recognised = watcher.recognized
+    verdict = "correct" if recognised == truth else "WRONG"
+    print(f"\nrecognised: {recognised}   truth: {truth}   ({verdict}; "
+          f"{len(watcher.risks)} observations)", flush=True)
+    from lfo_recognizer.plot import plot_run
+    out = plot_run(random_map(map_seed), watcher.positions, np.array(watcher.risks),
+                   watcher.labels, root / png,
+                   title=f"{what} on random map {map_seed} ({args.score} score, Model 1)",
+                   truth=truth, risk_label="running risk R (Eq. 5)" if args.score == "joint"
+                   else "running policy risk −mean log P(y|q)")
+    print(f"picture: {out.relative_to(root) if out.is_relative_to(root) else out}", flush=True)
+
+
 def run(args) -> int:
     root = find_root()
     t0 = time.monotonic()
@@ -172,63 +253,33 @@ def run(args) -> int:
     seed = args.seed if args.seed is not None else random.SystemRandom().randrange(10**6)
     rng = np.random.default_rng(seed)
     truth = str(rng.choice(RANDOM_STRATEGIES))
-    map_seed = int(rng.integers(2**31))
-    print(f"demo seed {seed}: a random map (seed {map_seed}), a hidden strategy; "
-          f"{args.steps} lockstep steps", flush=True)
-
-    os.environ["ROS_DOMAIN_ID"] = str(os.getpid() % 100 + 110)
-    os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
-    env = dict(os.environ, PYTHONUNBUFFERED="1")
-    log_dir = root / "out" / "demo_logs"
-    log_dir.mkdir(parents=True, exist_ok=True)
-    procs: list[subprocess.Popen] = []
-
-    def start(package, name, *params):
-        cmd = [executable(root, package, name), "--ros-args"]
-        for p in params:
-            cmd += ["-p", p]
-        log = open(log_dir / f"{name}.log", "w")
-        proc = subprocess.Popen(cmd, env=env, stdout=log, stderr=subprocess.STDOUT,
-                                start_new_session=True)
-        procs.append(proc)
-        return proc
-
-    watcher = Watcher(args.steps)
+    map_seed, clone_map_seed = (int(s) for s in rng.integers(2**31, size=2))
+    session = Session(root)
     try:
-        recognize = start("lfo_recognizer", "recognize", f"models:={models}",
-                          f"score:={args.score}", "log_every:=0")
-        wait_until(lambda: watcher.labels and watcher.risk_sub.get_publisher_count(), 30,
-                   "recognize to come up", procs)
-        strategy = start("roomba_sim", "strategy", f"strategy:={truth}", f"seed:={map_seed}",
-                         "wait_subscribers:=2")
-        sim = start("roomba_sim", "sim", "map:=random", f"seed:={map_seed}",
-                    f"max_steps:={args.steps}", "wait_subscribers:=3")
-        print("streaming risk per PFA (lower = more likely), best first:", flush=True)
-        wait_until(lambda: sim.poll() is not None, 120, "the sim to finish", procs)
-        if sim.returncode != 0:
-            raise LfoError(f"sim exited with code {sim.returncode}; see {log_dir}/sim.log")
-        wait_until(lambda: len(watcher.risks) >= args.steps, 30, "the last risks", procs)
-        wait_until(lambda: watcher.recognized == watcher.labels[
-            int(np.argmin(watcher.risks[-1]))], 10, "the final label")
-        codes = [stop(strategy), stop(recognize)]
-        recognised = watcher.recognized
-        verdict = "correct" if recognised == truth else "WRONG"
-        print(f"\nrecognised: {recognised}   truth: {truth}   ({verdict}; "
-              f"{len(watcher.risks)} observations)", flush=True)
-        if any(codes):
-            print(f"warning: a node exited with {codes}; see {log_dir}/", flush=True)
-        from lfo_recognizer.plot import plot_run
-        out = plot_run(random_map(map_seed), watcher.positions, np.array(watcher.risks),
-                       watcher.labels, root / args.out,
-                       title=f"live recognition on random map {map_seed} ({args.score} "
-                             f"score, Model 1)", truth=truth)
-        print(f"picture: {out.relative_to(root) if out.is_relative_to(root) else out} "
-              f"({time.monotonic() - t0:.0f} s in all)", flush=True)
+        print(f"\n== act 1: recognition. Demo seed {seed}: a robot with a hidden strategy on a "
+              f"random map (seed {map_seed}), {args.steps} lockstep steps", flush=True)
+        watcher = live_run(session, models, args, ("roomba_sim", "strategy", (
+            f"strategy:={truth}", f"seed:={map_seed}")), map_seed)
+        report(root, args, watcher, truth, map_seed, "live recognition", Path(args.out))
+        if args.no_clone:
+            return 0
+        clone_model = models / f"{truth}.json"
+        print(f"\n== act 2: cloning. The {truth} PFA ({clone_model.name}, trained from the "
+              f"bags) drives a robot on a new random map (seed {clone_map_seed}) through "
+              f"'lfo_cloner clone'; recognize is not told what it clones", flush=True)
+        try:
+            executable(root, "lfo_cloner", "clone")
+        except LfoError:
+            print("note: lfo_cloner is not built; skipping act 2", flush=True)
+            return 0
+        watcher = live_run(session, models, args, ("lfo_cloner", "clone", (
+            f"model:={clone_model}", f"seed:={clone_map_seed}")), clone_map_seed)
+        clone_png = Path(args.out).with_name(Path(args.out).stem + "_clone.png")
+        report(root, args, watcher, truth, clone_map_seed, f"clone of {truth}", clone_png)
+        print(f"({time.monotonic() - t0:.0f} s in all)", flush=True)
         return 0
     finally:
-        for proc in procs:
-            stop(proc)
-        watcher.close()
+        session.close()
 
 
 def main(argv=None) -> int:
@@ -239,7 +290,9 @@ def main(argv=None) -> int:
     parser.add_argument("--steps", type=int, default=1500, help="lockstep steps (1500)")
     parser.add_argument("--score", choices=("policy", "joint"), default="policy")
     parser.add_argument("--bags", default="bags", help="sample bags directory (bags)")
-    parser.add_argument("--out", default="out/demo.png", help="PNG to write")
+    parser.add_argument("--out", default="out/demo.png", help="PNG to write (act 2 writes "
+                        "the same name with _clone)")
+    parser.add_argument("--no-clone", action="store_true", help="skip act 2 (cloning)")
     args = parser.parse_args(argv)
     try:
         return run(args)

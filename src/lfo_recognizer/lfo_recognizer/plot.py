@@ -60,7 +60,8 @@ class MapImage:
 
 
 def plot_run(grid_or_none, positions, risk_history, labels: Sequence[str], path,
-             title: str | None = None, truth: str | None = None) -> Path:
+             title: str | None = None, truth: str | None = None,
+             risk_label: str = "running risk R (Eq. 5)") -> Path:
     """Write a PNG: map + trajectory (left), running risk per PFA over the steps (right).
 
     grid_or_none: a :class:`MapImage`, a roomba_sim ``Grid``, or None (blank, odometry extent).
@@ -109,7 +110,7 @@ def plot_run(grid_or_none, positions, risk_history, labels: Sequence[str], path,
             ax_risk.plot(steps, col, lw=2.2 if j == best else 1.1,
                          label=f"{label} ({final[j]:.3f})")
         ax_risk.set_xlabel("step")
-        ax_risk.set_ylabel("running risk R (Eq. 5)")
+        ax_risk.set_ylabel(risk_label)
         ax_risk.legend(fontsize=8, loc="upper right")
         verdict = f"recognised {labels[best]}" if best is not None else "no state yet"
         if truth:
@@ -224,7 +225,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         plot_run(image, positions, risks, [p.label for p in pfas], out,
                  title=f"{args.bag} — {stats.steps} steps"
-                       + (f", memory model {pfas[0].model}" if pfas else ""))
+                       + (f", memory model {pfas[0].model}" if pfas else ""),
+                 risk_label="running risk R (Eq. 5)" if args.score == "joint"
+                 else "running policy risk −mean log P(y|q)")
     except OSError as exc:
         raise LfoError(f"cannot write {out} ({exc.strerror})") from None
     verdict = ""
