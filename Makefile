@@ -30,7 +30,9 @@ demo: install/.built
 	$(ENV) $(BIN)/python -m lfo_recognizer.demo
 
 experiment: install/.built
-	$(ENV) install/lfo_recognizer/lib/lfo_recognizer/experiment
+	mkdir -p out
+	$(ENV) install/lfo_recognizer/lib/lfo_recognizer/experiment --json out/recognition.json --plots out
+	$(ENV) install/lfo_cloner/lib/lfo_cloner/experiment --json out/cloning.json --plots out
 
 test: install/.built
 	$(ENV) $(BIN)/python -m pytest
