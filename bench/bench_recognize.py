@@ -1,18 +1,36 @@
 """``recognize``'s highest sustained observation rate with zero loss, beside a raw rclpy
 subscriber's ceiling in the same run, and the latency from ``cmd_vel`` publish to ``~/risk``.
 
-This process publishes rounds of N (LaserScan, TwistStamped) pairs with equal stamps at a
-fixed rate (reliable, depth 1000), with a pause between rounds. The receiver, a separate
-process, is first a raw rclpy subscriber to both topics (reliable, depth 1000, the same
-SingleThreadedExecutor ``rclpy.spin``) that only counts, then ``install/.../recognize``
-(6 Model-1 PFAs); each reports per round how many pairs it got (recognize: its observations,
-logged when the pause exceeds ``stale_after``). The highest rate at which every pair of a
-round arrived (and, for recognize, was paired and scored; a lossy round is retried once)
-is the sustained rate; the ratio
-is recognize / raw (target >= 0.8). Latency: at 200 pairs/s this process also subscribes
-``recognize/risk`` and times cmd_vel publish -> risk receipt (an upper bound of the
-publish -> publish latency: it includes one more DDS hop). Usage:
-``python bench/bench_recognize.py [--pairs N]`` (after ``make``; under a minute).
+Method (every trial is its own receiver process, so trials can never be merged):
+
+1. This process (the publisher: LaserScan on ``scan`` + TwistStamped on ``cmd_vel``, reliable,
+   depth 1000, equal stamps per pair) starts ONE receiver, waits until both its publishers
+   see the receiver's subscriptions (``get_subscription_count``) plus 0.5 s, publishes
+   ``rate x duration`` pairs at the offered rate, waits until the receiver's CPU time (from
+   ``/proc/PID/stat``) stops growing, sends SIGINT and reads the receiver's final count:
+   the raw receiver prints ``COUNT <scans> <commands>``, ``recognize`` its shutdown summary
+   ``<n> observations ... paired <n>`` (run with ``stale_after:=0``, so nothing resets).
+2. Receivers: "raw" is a minimal rclpy node (the same two subscriptions, reliable, depth 1000,
+   ``rclpy.spin`` on the SingleThreadedExecutor) whose callbacks only count; "recognize" is
+   ``install/.../recognize`` with 6 Model-1 PFAs (``score:=policy``, ``log_every:=0``),
+   publishing ``~/risk`` for every observation.
+3. The ceiling of each is found by bisection on the offered rate (geometric, from
+   ``--low``..``--high`` pairs/s), raw and recognize trials interleaved at every step so both
+   see the same machine noise. A trial passes when every pair arrived (raw: min(scans,
+   commands) = N; recognize: N observations and nothing unpaired/late/invalid/lost); a
+   failed trial is retried (``ATTEMPTS`` = 3 in all) before the rate counts as too high.
+   The sustained rate is the *achieved* publish rate of the fastest passing trial;
+   ratio = recognize / raw (target >= 0.8).
+4. Latency: a fresh recognize process, this process subscribes ``recognize/risk`` (reliable);
+   it first sends single pairs until a risk arrives (so both ends have matched), then
+   publishes open-loop at each ``--latency-rates`` rate; the k-th risk received belongs to the
+   k-th pair published (reliable, in order; the count is checked), the first
+   ``--warmup`` samples are discarded, p50/p99 of cmd_vel publish -> risk receipt are
+   reported (an upper bound of recognize's publish -> publish: it includes one more hop).
+
+Usage: ``python bench/bench_recognize.py [--duration 2] [--steps 6] [--sweeps 1]``
+(after ``make``; about two minutes). Other DDS traffic on the machine makes single trials
+noisy: compare the ratio, not the absolute rates, and repeat (``--sweeps``).
 """
 
 from __future__ import annotations
@@ -21,6 +39,9 @@ import argparse
 import math
 import os
 import re
+import signal
+import statistics
+import struct
 import subprocess
 import sys
 import tempfile
@@ -28,11 +49,11 @@ import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-RATES = (500, 1000, 1500, 2000, 2500, 3000, 3500, 4000, 5000, 6000, 8000)
-GAP = 0.6            # s between rounds; the receivers close a round after 0.3 s of silence
+ATTEMPTS = 3         # a rate counts as too high after this many lossy trials in a row
+CLK_TCK = os.sysconf("SC_CLK_TCK")
+PAGE = os.sysconf("SC_PAGE_SIZE")
 
 RAW_RECEIVER = r'''
-import time
 import rclpy
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
@@ -41,25 +62,25 @@ from sensor_msgs.msg import LaserScan
 qos = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
 rclpy.init()
 node = Node("raw_receiver")
-count = {"scan": 0, "cmd": 0, "last": time.monotonic()}
-def on(kind):
-    def cb(msg):
-        count[kind] += 1
-        count["last"] = time.monotonic()
-    return cb
-node.create_subscription(LaserScan, "scan", on("scan"), qos)
-node.create_subscription(TwistStamped, "cmd_vel", on("cmd"), qos)
-def check():
-    if (count["scan"] or count["cmd"]) and time.monotonic() - count["last"] > 0.3:
-        print(f"ROUND {min(count['scan'], count['cmd'])}", flush=True)
-        count["scan"] = count["cmd"] = 0
-node.create_timer(0.05, check)
+count = {"scan": 0, "cmd": 0}
+def on_scan(msg):
+    count["scan"] += 1
+def on_cmd(msg):
+    count["cmd"] += 1
+node.create_subscription(LaserScan, "scan", on_scan, qos)
+node.create_subscription(TwistStamped, "cmd_vel", on_cmd, qos)
 try:
     rclpy.spin(node)
 except (KeyboardInterrupt, rclpy.executors.ExternalShutdownException):
     pass
-rclpy.try_shutdown()
+finally:
+    print(f"COUNT {count['scan']} {count['cmd']}", flush=True)
+    rclpy.try_shutdown()
 '''
+
+#: (ranges right/up/left/down, linear x, linear y) cycled through by the published pairs
+PATTERN = [((0.5, 1.5, 2.5, 3.5), 1.0, 0.0), ((1.5, 0.5, 4.5, 1.5), 0.0, -1.0),
+           ((2.5, 3.5, 0.5, 0.5), -1.0, 0.0), ((0.5, 0.5, 1.5, 2.5), 0.0, 1.0)]
 
 
 def exe(package: str, name: str) -> str:
@@ -67,47 +88,116 @@ def exe(package: str, name: str) -> str:
                  ROOT / "install" / "lib" / package / name):
         if path.exists():
             return str(path)
-    sys.exit(f"bench_recognize: {name} not built; run `make` first")
+    sys.exit(f"bench: {name} not built; run `make` first")
 
 
-class Bench:
-    def __init__(self):
+def private_domain() -> dict[str, str]:
+    """A private ROS_DOMAIN_ID (from the pid), localhost-only discovery, for us and children."""
+    os.environ.update(ROS_DOMAIN_ID=str(os.getpid() % 100 + 120),
+                      ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
+    return dict(os.environ, PYTHONUNBUFFERED="1")
+
+
+def train_models(model: int = 1) -> Path:
+    """6 PFAs (one per strategy) from the training maps, in a temporary directory."""
+    from lfo_recognizer.pfa import PFA
+    from lfo_recognizer.recognition import training_traces
+    models = Path(tempfile.mkdtemp(prefix="bench_models_"))
+    for name, traces in training_traces().items():
+        PFA(model=model, label=name).fit(traces).save(models / f"{name}.json")
+    return models
+
+
+def cpu_seconds(pid: int) -> float:
+    """utime + stime of a process (its threads included)."""
+    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / CLK_TCK
+
+
+def rss_mb(pid: int) -> float:
+    """Resident set size of a process, MB (from /proc/PID/statm)."""
+    return int(Path(f"/proc/{pid}/statm").read_text().split()[1]) * PAGE / 1e6
+
+
+def wait_quiet(pid: int, timeout: float = 10.0, window: float = 0.25,
+               idle: float = 0.01) -> None:
+    """Until the process used less than ``idle`` CPU-seconds during ``window`` s."""
+    deadline = time.monotonic() + timeout
+    before = cpu_seconds(pid)
+    while time.monotonic() < deadline:
+        time.sleep(window)
+        now = cpu_seconds(pid)
+        if now - before < idle:
+            return
+        before = now
+
+
+class Publisher:
+    """The bench's ROS side: the scan/cmd_vel publishers and pre-built messages."""
+
+    def __init__(self, name: str = "bench_recognize", namespace: str = ""):
         import rclpy
         from geometry_msgs.msg import TwistStamped
         from rclpy.node import Node
         from rclpy.qos import QoSProfile, ReliabilityPolicy
         from sensor_msgs.msg import LaserScan
 
-        rclpy.init()
+        if not rclpy.ok():
+            rclpy.init()
         self.rclpy = rclpy
-        self.node = Node("bench_recognize")
+        self.node = Node(name, namespace=namespace)
         qos = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
         self.scan_pub = self.node.create_publisher(LaserScan, "scan", qos)
         self.cmd_pub = self.node.create_publisher(TwistStamped, "cmd_vel", qos)
-        self.scan = LaserScan()
-        self.scan.angle_increment = math.pi / 2
-        self.scan.angle_max = 3 * math.pi / 2
-        self.scan.range_max = 100.0
-        self.cmd = TwistStamped()
+        self.scans, self.cmds = [], []
+        for ranges, vx, vy in PATTERN:
+            scan = LaserScan()
+            scan.angle_increment = math.pi / 2
+            scan.angle_max = 3 * math.pi / 2
+            scan.range_max = 100.0
+            scan.ranges = list(ranges)
+            cmd = TwistStamped()
+            cmd.twist.linear.x, cmd.twist.linear.y = vx, vy
+            self.scans.append(scan)
+            self.cmds.append(cmd)
         self.stamp_ns = time.time_ns()
-        self.pattern = [([0.5, 1.5, 2.5, 3.5], 1.0, 0.0), ([1.5, 0.5, 4.5, 1.5], 0.0, -1.0),
-                        ([2.5, 3.5, 0.5, 0.5], -1.0, 0.0), ([0.5, 0.5, 1.5, 2.5], 0.0, 1.0)]
+        from rclpy.serialization import serialize_message
+        # serialized (CDR) copies: the header stamp is bytes 4..12 (after the encapsulation)
+        self.raw = [(bytearray(serialize_message(s)), bytearray(serialize_message(c)))
+                    for s, c in zip(self.scans, self.cmds)]
+        self._stamp = struct.Struct("<iI")
 
-    def publish_pair(self, i: int) -> float:
+    def publish_pair_raw(self, i: int) -> float:
+        """As :meth:`publish_pair`, from pre-serialized messages (about twice as fast)."""
         self.stamp_ns += 1000
         sec, nsec = divmod(self.stamp_ns, 1_000_000_000)
-        ranges, vx, vy = self.pattern[i % 4 if i % 7 else (i // 7) % 4]
-        self.scan.header.stamp.sec = self.cmd.header.stamp.sec = sec
-        self.scan.header.stamp.nanosec = self.cmd.header.stamp.nanosec = nsec
-        self.scan.ranges = ranges
-        self.cmd.twist.linear.x, self.cmd.twist.linear.y = vx, vy
-        self.scan_pub.publish(self.scan)
+        scan, cmd = self.raw[i % 4 if i % 7 else (i // 7) % 4]
+        self._stamp.pack_into(scan, 4, sec, nsec)
+        self._stamp.pack_into(cmd, 4, sec, nsec)
+        self.scan_pub.publish(bytes(scan))
         t = time.perf_counter()
-        self.cmd_pub.publish(self.cmd)
+        self.cmd_pub.publish(bytes(cmd))
         return t
 
-    def round(self, rate: float, pairs: int, spin=None) -> tuple[float, list[float]]:
-        """Publish ``pairs`` pairs at ``rate``; return the achieved rate and publish times."""
+    def publish_pair(self, i: int, scan=None, cmd=None) -> float:
+        """Pair ``i`` of the pattern (or the given messages) with a fresh stamp; returns the
+        perf_counter time of the cmd_vel publish."""
+        self.stamp_ns += 1000
+        sec, nsec = divmod(self.stamp_ns, 1_000_000_000)
+        k = i % 4 if i % 7 else (i // 7) % 4
+        scan = scan or self.scans[k]
+        cmd = cmd or self.cmds[k]
+        scan.header.stamp.sec = cmd.header.stamp.sec = sec
+        scan.header.stamp.nanosec = cmd.header.stamp.nanosec = nsec
+        self.scan_pub.publish(scan)
+        t = time.perf_counter()
+        self.cmd_pub.publish(cmd)
+        return t
+
+    def publish(self, rate: float, pairs: int, spin=None, pair=None) -> tuple[float, list]:
+        """Publish ``pairs`` pairs at ``rate`` pairs/s (open loop, catching up if late);
+        returns the achieved rate and the cmd_vel publish times."""
+        pair = pair or self.publish_pair
         times = []
         t0 = time.perf_counter()
         for i in range(pairs):
@@ -115,123 +205,236 @@ class Bench:
             while time.perf_counter() < target:
                 if spin:
                     spin()
-            times.append(self.publish_pair(i))
-        achieved = pairs / max(time.perf_counter() - t0, 1e-9) if pairs > 1 else rate
-        return achieved, times
+            times.append(pair(i))
+        elapsed = time.perf_counter() - t0
+        return (pairs - 1) / elapsed if pairs > 1 and elapsed > 0 else rate, times
 
-    def wait_matched(self, timeout=20.0):
+    def matched(self) -> int:
+        return min(self.scan_pub.get_subscription_count(),
+                   self.cmd_pub.get_subscription_count())
+
+    def wait_matched(self, count: int = 1, timeout: float = 30.0, proc=None) -> None:
         deadline = time.monotonic() + timeout
-        while not (self.scan_pub.get_subscription_count() and
-                   self.cmd_pub.get_subscription_count()):
-            if time.monotonic() > deadline:
-                sys.exit("bench_recognize: the receiver never subscribed")
+        while self.matched() < count:
+            if time.monotonic() > deadline or (proc is not None and proc.poll() is not None):
+                raise RuntimeError("the receiver never subscribed scan and cmd_vel")
             time.sleep(0.02)
-        time.sleep(0.3)          # let the matching settle on the receiver's side too
+
+    def wait_unmatched(self, timeout: float = 10.0) -> None:
+        deadline = time.monotonic() + timeout
+        while self.matched() and time.monotonic() < deadline:
+            time.sleep(0.02)
+
+    def close(self) -> None:
+        self.node.destroy_node()
+        self.rclpy.try_shutdown()
 
 
-def read_rounds(log_path: Path, pattern: str, expected: int, timeout: float = 10.0):
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        found = [int(m) for m in re.findall(pattern, log_path.read_text())]
-        if len(found) >= expected:
-            return found
-        time.sleep(0.05)
-    return [int(m) for m in re.findall(pattern, log_path.read_text())]
+def recognize_cmd(models: Path, *params: str) -> list[str]:
+    cmd = [exe("lfo_recognizer", "recognize"), "--ros-args", "-p", f"models:={models}",
+           "-p", "score:=policy"]
+    for p in params:
+        cmd += ["-p", p]
+    return cmd
 
 
-def sweep(bench: Bench, cmd: list[str], env, pattern: str, pairs: int, label: str):
-    log = Path(tempfile.mkstemp(prefix="bench_recognize_", suffix=".log")[1])
-    with open(log, "w") as out:
+def start(cmd: list[str], env) -> tuple[subprocess.Popen, Path]:
+    fd, log = tempfile.mkstemp(prefix="bench_recv_", suffix=".log")
+    with os.fdopen(fd, "w") as out:
         proc = subprocess.Popen(cmd, env=env, stdout=out, stderr=subprocess.STDOUT,
                                 start_new_session=True)
+    return proc, Path(log)
+
+
+def stop(proc: subprocess.Popen, log: Path, sig: int = signal.SIGINT) -> tuple[int, str]:
+    if proc.poll() is None:
+        os.killpg(proc.pid, sig)
     try:
-        bench.wait_matched()
-        best, results = 0.0, []
-        k = 0
-        for rate in RATES:
-            for _attempt in range(2):           # a loss is retried once (machine noise)
-                achieved, _ = bench.round(rate, pairs)
-                time.sleep(GAP)
-                got = read_rounds(log, pattern, k + 1)
-                n = got[k] if len(got) > k else 0
-                k = max(k + 1, len(got))
-                results.append((rate, achieved, n))
-                print(f"  {label:9s} offered {rate:5d} pairs/s (achieved {achieved:6.0f}): "
-                      f"{n}/{pairs} {'ok' if n == pairs else 'LOSS'}", flush=True)
-                if n == pairs:
+        rc = proc.wait(timeout=15)
+    except subprocess.TimeoutExpired:
+        os.killpg(proc.pid, signal.SIGKILL)
+        rc = proc.wait(timeout=5)
+    text = log.read_text()
+    log.unlink()
+    return rc, text
+
+
+def parse_recognize(text: str) -> tuple[int, dict[str, int]]:
+    """(observations, pairing stats) from recognize's shutdown summary line."""
+    m = re.search(r"(\d+) observations, recognized \S+; pairing: (.*)", text)
+    if not m:
+        return -1, {}
+    stats = {k: int(v) for v, k in
+             ((p.split()[-1], " ".join(p.split()[:-1])) for p in m.group(2).split(", "))
+             if v.isdigit()}
+    return int(m.group(1)), stats
+
+
+class Trials:
+    def __init__(self, pub: Publisher, env, models: Path, duration: float):
+        self.pub, self.env, self.models, self.duration = pub, env, models, duration
+        self.cmds = {"raw": [sys.executable, "-c", RAW_RECEIVER],
+                     "recognize": recognize_cmd(models, "log_every:=0", "stale_after:=0.0")}
+
+    def trial(self, kind: str, rate: float) -> tuple[bool, float, int, int, str]:
+        """One receiver process, one burst: (passed, achieved rate, received, offered, note)."""
+        pairs = max(500, int(rate * self.duration))
+        self.pub.wait_unmatched()
+        proc, log = start(self.cmds[kind], self.env)
+        try:
+            self.pub.wait_matched(proc=proc)
+            time.sleep(0.5)
+            achieved, _ = self.pub.publish(rate, pairs)
+            wait_quiet(proc.pid)
+        finally:
+            rc, text = stop(proc, log)
+        note = "" if rc == 0 else f"exit {rc}"
+        if kind == "raw":
+            m = re.search(r"COUNT (\d+) (\d+)", text)
+            got = min(int(m.group(1)), int(m.group(2))) if m else -1
+            ok = got == pairs
+        else:
+            got, stats = parse_recognize(text)
+            bad = {k: v for k, v in stats.items() if k != "paired"}
+            ok = got == pairs and not bad
+            note += " ".join(f"{k} {v}" for k, v in bad.items())
+        return ok and rc == 0, achieved, got, pairs, note
+
+
+def bisect(trials: Trials, low: float, high: float, steps: int) -> dict[str, float]:
+    """Interleaved bisection of both receivers' zero-loss ceilings (achieved pairs/s)."""
+    kinds = ("raw", "recognize")
+    lo = dict.fromkeys(kinds, low)
+    hi = dict.fromkeys(kinds, high)
+    best = dict.fromkeys(kinds, 0.0)
+    rows = []
+    for step in range(-1, steps):
+        for kind in kinds:
+            rate = low if step < 0 else math.sqrt(lo[kind] * hi[kind])
+            for _attempt in range(ATTEMPTS):
+                ok, achieved, got, pairs, note = trials.trial(kind, rate)
+                starved = achieved < 0.95 * rate
+                print(f"  {kind:9s} offered {rate:6.0f} pairs/s (achieved {achieved:6.0f}): "
+                      f"{got:6d}/{pairs:<6d} {'ok' if ok else 'LOSS'} {note}"
+                      f"{' (publisher starved: retried)' if starved and not ok else ''}",
+                      flush=True)
+                rows.append((kind, rate, achieved, got, pairs, ok))
+                if ok:
                     break
-            if n == pairs:
-                best = max(best, achieved)
+            if ok:
+                lo[kind] = rate
+                best[kind] = max(best[kind], achieved)
             else:
-                break
-        return best, proc, log
-    except BaseException:
-        proc.terminate()
-        raise
+                hi[kind] = rate
+                if step < 0:
+                    print(f"  {kind}: loses pairs even at {low:.0f} pairs/s", flush=True)
+    return best
+
+
+def latency(pub: Publisher, env, models: Path, rates: list[float], samples: int,
+            warmup: int) -> list[tuple[float, int, float, float, float]]:
+    """(rate, samples, p50, p99, max) ms of cmd_vel publish -> ~/risk receipt, per rate."""
+    from rclpy.qos import QoSProfile, ReliabilityPolicy
+    from std_msgs.msg import Float64MultiArray
+
+    arrivals: list[float] = []
+    sub = pub.node.create_subscription(
+        Float64MultiArray, "recognize/risk", lambda m: arrivals.append(time.perf_counter()),
+        QoSProfile(depth=10000, reliability=ReliabilityPolicy.RELIABLE))
+    pub.wait_unmatched()
+    proc, log = start(recognize_cmd(models, "log_every:=0", "stale_after:=0.0"), env)
+    out = []
+
+    def spin():
+        pub.rclpy.spin_once(pub.node, timeout_sec=0)
+
+    def drain(seconds: float):
+        end = time.monotonic() + seconds
+        while time.monotonic() < end:
+            pub.rclpy.spin_once(pub.node, timeout_sec=0.01)
+
+    try:
+        pub.wait_matched(proc=proc)
+        deadline = time.monotonic() + 20
+        while sub.get_publisher_count() == 0 and time.monotonic() < deadline:
+            time.sleep(0.02)
+        # prime: single pairs until recognize's risk publisher has matched us
+        i = 0
+        while not arrivals and time.monotonic() < deadline:
+            pub.publish_pair(i)
+            i += 1
+            drain(0.02)
+        drain(0.5)
+        for rate in rates:
+            arrivals.clear()
+            n = warmup + samples
+            _, published = pub.publish(rate, n, spin=spin)
+            end = time.monotonic() + 5
+            while len(arrivals) < n and time.monotonic() < end:
+                pub.rclpy.spin_once(pub.node, timeout_sec=0.01)
+            if len(arrivals) != n:
+                print(f"  latency at {rate:.0f}/s: {len(arrivals)} risks for {n} pairs; "
+                      f"cannot align, skipped", flush=True)
+                drain(1.0)
+                continue
+            lat = sorted((a - p) * 1e3 for a, p in
+                         zip(arrivals[warmup:], published[warmup:]))
+            out.append((rate, len(lat), statistics.median(lat),
+                        lat[min(len(lat) - 1, math.ceil(len(lat) * 0.99) - 1)], lat[-1]))
+            drain(0.3)
+    finally:
+        stop(proc, log)
+        pub.node.destroy_subscription(sub)
+    return out
 
 
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--pairs", type=int, default=3000, help="pairs per round (3000)")
+    parser.add_argument("--duration", type=float, default=2.0,
+                        help="seconds of traffic per trial (2; pairs = rate x duration)")
+    parser.add_argument("--low", type=float, default=500, help="lowest rate, pairs/s (500)")
+    parser.add_argument("--high", type=float, default=12000,
+                        help="highest rate, pairs/s (12000)")
+    parser.add_argument("--steps", type=int, default=6, help="bisection steps (6)")
+    parser.add_argument("--sweeps", type=int, default=1,
+                        help="repeat the bisection (1; 0: latency only)")
+    parser.add_argument("--latency-rates", default="200,1000",
+                        help="pairs/s of the latency runs (200,1000)")
+    parser.add_argument("--samples", type=int, default=2000, help="latency samples (2000)")
+    parser.add_argument("--warmup", type=int, default=300,
+                        help="latency samples discarded first (300)")
     args = parser.parse_args()
-    domain = str(os.getpid() % 100 + 20)
-    os.environ.update(ROS_DOMAIN_ID=domain, ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
-    env = dict(os.environ, PYTHONUNBUFFERED="1")
+    env = private_domain()
+    models = train_models()
+    pub = Publisher()
+    try:
+        ratios = []
+        for sweep in range(args.sweeps):
+            print(f"sweep {sweep + 1}: bisection {args.low:.0f}..{args.high:.0f} pairs/s, "
+                  f"{args.duration:g} s per trial, raw and recognize interleaved", flush=True)
+            best = bisect(Trials(pub, env, models, args.duration), args.low, args.high,
+                          args.steps)
+            ratio = best["recognize"] / best["raw"] if best["raw"] else float("nan")
+            ratios.append((best["raw"], best["recognize"], ratio))
+        lat = latency(pub, env, models, [float(r) for r in args.latency_rates.split(",")],
+                      args.samples, args.warmup)
+    finally:
+        pub.close()
 
-    models = Path(tempfile.mkdtemp(prefix="bench_models_"))
-    from lfo_recognizer.pfa import PFA
-    from lfo_recognizer.recognition import training_traces
-    for name, traces in training_traces().items():
-        PFA(model=1, label=name).fit(traces).save(models / f"{name}.json")
-
-    bench = Bench()
-    print(f"rounds of {args.pairs} (LaserScan, TwistStamped) pairs, rates {RATES[0]}.."
-          f"{RATES[-1]} pairs/s, stop at the first loss", flush=True)
-    raw_best, raw_proc, _ = sweep(bench, [sys.executable, "-c", RAW_RECEIVER], env,
-                                  r"ROUND (\d+)", args.pairs, "raw")
-    raw_proc.terminate()
-    raw_proc.wait(timeout=10)
-    rec_cmd = [exe("lfo_recognizer", "recognize"), "--ros-args", "-p", f"models:={models}",
-               "-p", "score:=policy", "-p", "log_every:=0", "-p", "stale_after:=0.3"]
-    rec_best, rec_proc, rec_log = sweep(bench, rec_cmd, env,
-                                        r"no scan/cmd_vel for 0.3 s after (\d+) observations",
-                                        args.pairs, "recognize")
-
-    # latency at a moderate rate: cmd_vel publish -> ~/risk receipt in this process
-    from rclpy.qos import QoSProfile, ReliabilityPolicy
-    from std_msgs.msg import Float64MultiArray
-    arrivals: list[float] = []
-    sub = bench.node.create_subscription(
-        Float64MultiArray, "recognize/risk", lambda m: arrivals.append(time.perf_counter()),
-        QoSProfile(depth=5000, reliability=ReliabilityPolicy.RELIABLE))
-    deadline = time.monotonic() + 10
-    while sub.get_publisher_count() == 0 and time.monotonic() < deadline:
-        time.sleep(0.02)
-    time.sleep(0.3)
-
-    def spin():
-        bench.rclpy.spin_once(bench.node, timeout_sec=0)
-    n_lat = 1000
-    _, published = bench.round(200, n_lat, spin=spin)
-    end = time.monotonic() + 3
-    while len(arrivals) < n_lat and time.monotonic() < end:
-        bench.rclpy.spin_once(bench.node, timeout_sec=0.01)
-    latencies = sorted((a - p) * 1e3 for a, p in zip(arrivals, published))
-    rec_proc.send_signal(2)
-    rec_proc.wait(timeout=10)
-    bench.node.destroy_node()
-    bench.rclpy.try_shutdown()
-
-    ratio = rec_best / raw_best if raw_best else float("nan")
-    print(f"raw rclpy subscriber ceiling: {raw_best:8.0f} pairs/s with zero loss")
-    print(f"recognize sustained:          {rec_best:8.0f} observations/s with zero loss")
-    print(f"ratio: {ratio:.2f} (target >= 0.80) {'OK' if ratio >= 0.8 else 'BELOW TARGET'}")
-    if latencies:
-        p50 = latencies[len(latencies) // 2]
-        p99 = latencies[min(len(latencies) - 1, int(len(latencies) * 0.99))]
-        print(f"latency cmd_vel publish -> ~/risk received (200 pairs/s, {len(latencies)} "
-              f"samples): p50 {p50:.2f} ms, p99 {p99:.2f} ms")
-    print(f"(recognize log: {rec_log})")
+    print()
+    print("| sweep | raw rclpy ceiling (pairs/s) | recognize sustained (obs/s) | ratio |")
+    print("|---|---|---|---|")
+    for k, (raw, rec, ratio) in enumerate(ratios, 1):
+        print(f"| {k} | {raw:.0f} | {rec:.0f} | {ratio:.2f} |")
+    if ratios:
+        med = statistics.median(r for _, _, r in ratios)
+        print(f"median ratio {med:.2f} (target >= 0.80): "
+              f"{'OK' if med >= 0.8 else 'BELOW TARGET'}")
+    print()
+    print("| offered (pairs/s) | samples | p50 (ms) | p99 (ms) | max (ms) |")
+    print("|---|---|---|---|---|")
+    for rate, n, p50, p99, mx in lat:
+        print(f"| {rate:.0f} | {n} | {p50:.2f} | {p99:.2f} | {mx:.2f} |")
     return 0
 
 

@@ -45,6 +45,21 @@ from roomba_sim.world import random_map
 STEPS = 1500
 STRATEGY, SEED = "RND_WALK", 11          # sim seed (random map) = strategy seed
 ADDRESSES = ("10.231.0.1/24", "10.231.0.2/24")
+# UDP socket buffers of the DDS participants in the namespaces (Fast DDS XML profile; the
+# kernel caps them at net.core.rmem_max/wmem_max). 0 keeps Fast DDS's defaults (the system's
+# 208 KiB), with which a loaded machine overflows the receive buffers on B: see
+# docs/reliability_multihost_fleet.md.
+SOCKET_BUFFER = int(os.environ.get("LFO_MULTIHOST_SOCKET_BUFFER", 4 << 20))
+FASTDDS_PROFILE = """<?xml version="1.0" encoding="UTF-8"?>
+<profiles xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">
+  <participant profile_name="multihost" is_default_profile="true">
+    <rtps>
+      <sendSocketBufferSize>{size}</sendSocketBufferSize>
+      <listenSocketBufferSize>{size}</listenSocketBufferSize>
+    </rtps>
+  </participant>
+</profiles>
+"""
 RISK_LINE = re.compile(r"step (\d+): (.*) -> (\w+)")
 
 
@@ -121,6 +136,10 @@ def hosts():
 def netns_processes(ros_env, tmp_path):
     env = {**ros_env, "ROS_AUTOMATIC_DISCOVERY_RANGE": "SUBNET"}
     env.pop("ROS_STATIC_PEERS", None)
+    if SOCKET_BUFFER:
+        profile = tmp_path / "fastdds_multihost.xml"
+        profile.write_text(FASTDDS_PROFILE.format(size=SOCKET_BUFFER))
+        env["FASTRTPS_DEFAULT_PROFILES_FILE"] = str(profile)
     procs = NetnsProcesses(env, tmp_path)
     yield procs
     procs.stop_all()
@@ -130,6 +149,14 @@ def _tx_bytes(ns: str) -> int:
     """Bytes sent by the veth end in ``ns`` (its own name)."""
     (link,) = json.loads(_ip("-n", ns, "-j", "-s", "link", "show", ns).stdout)
     return int(link["stats64"]["tx"]["bytes"])
+
+
+def _udp_counters(ns: str) -> dict[str, int]:
+    """The UDP counters of ``ns`` (/proc/net/snmp is per network namespace)."""
+    lines = [line.split() for line in subprocess.run(
+        ["ip", "netns", "exec", ns, "cat", "/proc/net/snmp"], capture_output=True, text=True,
+        timeout=30).stdout.splitlines() if line.startswith("Udp:")]
+    return dict(zip(lines[0][1:], map(int, lines[1][1:]))) if len(lines) >= 2 else {}
 
 
 def _logged_risks(log: str, step: int) -> tuple[dict[str, float], str]:
@@ -168,11 +195,16 @@ def test_two_hosts_over_veth(hosts, netns_processes, models, tmp_path):  # noqa:
     assert sim.wait(timeout=120) == 0, procs.output(sim)
     sim_log = procs.output(sim)
     assert f"max_steps {STEPS} reached" in sim_log and "0 stale and 0 bad" in sim_log, sim_log
+    udp = _udp_counters(b)
     wait_for(lambda: recorded(bag, "/scan") >= STEPS and recorded(bag, "/cmd_vel") >= STEPS,
-             timeout=30, what="the recorder on B to catch up with the sim on A")
+             timeout=20, what=f"the recorder on B to catch up with the sim on A (it has "
+             f"{recorded(bag, '/scan')} scans, {recorded(bag, '/cmd_vel')} commands; UDP in B: "
+             f"{ {k: udp.get(k) for k in ('InDatagrams', 'RcvbufErrors', 'InErrors')} }; "
+             f"{sim_log.splitlines()[-1]})")
     wait_for(lambda: f"step {STEPS}:" in procs.output(recognize), timeout=30,
              what=f"recognize on B to reach step {STEPS}")
     sent = _tx_bytes(a) - tx_before
+    drops = _udp_counters(b).get("RcvbufErrors")
     for proc in (strategy, record, recognize):
         assert procs.interrupt(proc) == 0, procs.output(proc)
     elapsed = time.monotonic() - t0
@@ -198,4 +230,5 @@ def test_two_hosts_over_veth(hosts, netns_processes, models, tmp_path):  # noqa:
     # data crossed the veth (UDP), at least one scan per step per remote reader
     assert sent > STEPS * 2 * 100, f"only {sent} bytes left A over the veth"
     print(f"\nmulti-host: {STEPS} steps, {sent / 1e6:.2f} MB A->B over the veth, "
-          f"{elapsed:.1f} s from the first node to the last exit; {sim_log.splitlines()[-1]}")
+          f"{drops} UDP receive-buffer drops on B, {elapsed:.1f} s from the first node to the "
+          f"last exit; {sim_log.splitlines()[-1]}")

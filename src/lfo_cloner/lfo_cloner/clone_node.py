@@ -19,12 +19,15 @@ from rclpy.qos import QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import LaserScan
 
 from lfo_cloner.policies import load_policy
+from roomba_sim import node_params
 from roomba_sim.commands import ACTION_VELOCITIES
 from roomba_sim.errors import LfoError
 from roomba_sim.node_params import ParameterError, at_least, declare_all, spin
 from roomba_sim.sensors import DEFAULT_OBSTACLE_RANGE, ObservationError, discretize_scan
 
 RELIABLE = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
+#: cmd_vel: a deep writer history so a lagging recorder/recognizer misses no command
+PUBLISHED = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
 PARAMETERS = {
     "model": ("", "policy file: an lfo-pfa model (train) or an lfo-cloner learner (fit)"),
     "seed": (0, "seed of the policy's uniforms (numpy default_rng)"),
@@ -56,7 +59,7 @@ class CloneNode(Node):
         self.last_command = None
         self.answered = 0
         self.cmd_pub = self.create_publisher(TwistStamped if self.stamped else Twist,
-                                             "cmd_vel", RELIABLE)
+                                             "cmd_vel", PUBLISHED)
         self.scan_sub = self.create_subscription(LaserScan, "scan", self.on_scan, RELIABLE)
         self.get_logger().info(f"cloning with {loaded.name} (Model {loaded.model}) from "
                                f"{p['model']}, seed {p['seed']}")
@@ -94,7 +97,8 @@ class CloneNode(Node):
 
 
 def main(args=None) -> int:
-    rclpy.init(args=args)
+    if not node_params.init("clone", args):
+        return 2
     node = None
     try:
         node = CloneNode()

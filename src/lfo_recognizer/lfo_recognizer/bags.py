@@ -230,10 +230,14 @@ class BagWriter:
                  "none": CompressionType.NONE, "": CompressionType.NONE}
         if compression not in kinds:
             raise BagError(f"unknown compression {compression!r}; choose zstd, lz4 or none")
-        self.path.mkdir(parents=True, exist_ok=True)
         self.file_name = f"{self.path.name}_0.mcap"
         self.chunk_seconds = float(chunk_seconds)
-        self._stream = open(self.path / self.file_name, "wb")
+        try:
+            self.path.mkdir(parents=True, exist_ok=True)
+            self._stream = open(self.path / self.file_name, "wb")
+        except OSError as exc:
+            raise BagError(f"{self.path}: cannot create the bag ({exc.strerror or exc}); "
+                           f"choose a writable location") from None
         self._writer = Writer(self._stream, chunk_size=chunk_size,
                               compression=kinds[compression])
         self._writer.start(profile="ros2", library="lfo_recognizer.bags")
@@ -604,59 +608,77 @@ class BagReader:
             if not complete:
                 self.truncated = True
 
+        from mcap.exceptions import McapError
+        corrupt = (struct.error, UnicodeDecodeError, ValueError, EOFError, IndexError,
+                   KeyError, McapError, zstandard.ZstdError,
+                   RuntimeError)                                        # lz4 raises RuntimeError
         with open(path, "rb") as f:
             self._check_magic(path, f)
+            file_size = os.fstat(f.fileno()).st_size
             f.seek(8)
-            read = f.read
-            while True:
-                head = read(9)
-                if len(head) < 9:
-                    if head or not footer_seen:
-                        self.truncated = header_seen
-                    break
-                opcode, length = unpack_header(head)
-                if opcode in _SKIPPED_OPCODES:             # indexes, summary: not needed here
-                    f.seek(length, os.SEEK_CUR)
-                    continue
-                body = read(length)
-                if opcode == 0x06:                         # Chunk
-                    if len(body) < 41:
+            read, tell = f.read, f.tell
+            try:
+                while True:
+                    head = read(9)
+                    if len(head) < 9:
+                        if not header_seen:
+                            raise BagError(f"{path}: truncated or corrupt MCAP file before its "
+                                           f"header")
+                        if head or not footer_seen:
+                            self.truncated = True
+                        break
+                    opcode, length = unpack_header(head)
+                    if not header_seen and opcode != 0x01:
+                        raise BagError(f"{path}: corrupt MCAP file: no header record first")
+                    if opcode in _SKIPPED_OPCODES:         # indexes, summary: not needed here
+                        if length > file_size - tell():
+                            self.truncated = True          # runs past the end: cut short
+                            break
+                        f.seek(length, os.SEEK_CUR)
+                        continue
+                    # a length past the end of the file: a cut (or corrupt) file; never
+                    # allocate more than the file holds
+                    body = read(min(length, max(0, file_size - tell())))
+                    if opcode == 0x06:                     # Chunk
+                        if len(body) < 41:
+                            self.truncated = True
+                            break
+                        _, _, size, _, clen = struct.unpack_from("<QQQII", body)
+                        compression = body[32:32 + clen].decode()
+                        (dlen,) = struct.unpack_from("<Q", body, 32 + clen)
+                        data = body[40 + clen:40 + clen + dlen]
+                        yield from chunk_messages(_RawChunk(compression, data, size))
+                        if len(body) < length or len(data) < dlen:
+                            self.truncated = True
+                            break
+                        continue
+                    if len(body) < length:
+                        if not header_seen:
+                            raise BagError(f"{path}: truncated or corrupt MCAP file before "
+                                           f"its header")
                         self.truncated = True
                         break
-                    _, _, size, _, clen = struct.unpack_from("<QQQII", body)
-                    compression = body[32:32 + clen].decode()
-                    (dlen,) = struct.unpack_from("<Q", body, 32 + clen)
-                    data = body[40 + clen:40 + clen + dlen]
-                    yield from chunk_messages(_RawChunk(compression, data, size))
-                    if len(body) < length or len(data) < dlen:
-                        self.truncated = True
+                    if opcode == 0x01:                     # Header
+                        (plen,) = struct.unpack_from("<I", body)
+                        self._check_profile(path, body[4:4 + plen].decode(errors="replace"))
+                        header_seen = True
+                    elif opcode in (0x03, 0x04):           # Schema, Channel
+                        from mcap.data_stream import ReadDataStream
+                        sub = ReadDataStream(io.BytesIO(body))
+                        (on_schema if opcode == 0x03 else on_channel)(
+                            (Schema if opcode == 0x03 else Channel).read(sub))
+                    elif opcode == 0x05:                   # Message outside chunks
+                        cid, _, log_time, publish_time = unpack_message(body, 0)
+                        channel = channels.get(cid)
+                        if channel is not None:
+                            yield channel, log_time, publish_time, body[22:]
+                    elif opcode == 0x02:                   # Footer
+                        footer_seen = True
                         break
-                    continue
-                if len(body) < length:
-                    self.truncated = header_seen
-                    if not header_seen:
-                        raise BagError(f"{path}: truncated or corrupt MCAP file before its "
-                                       f"header") from None
-                    break
-                if opcode == 0x01:                         # Header
-                    (plen,) = struct.unpack_from("<I", body)
-                    self._check_profile(path, body[4:4 + plen].decode(errors="replace"))
-                    header_seen = True
-                elif opcode in (0x03, 0x04):               # Schema, Channel
-                    from mcap.data_stream import ReadDataStream
-                    sub = ReadDataStream(io.BytesIO(body))
-                    (on_schema if opcode == 0x03 else on_channel)(
-                        (Schema if opcode == 0x03 else Channel).read(sub))
-                elif opcode == 0x05:                       # Message outside chunks
-                    cid, _, log_time, publish_time = unpack_message(body, 0)
-                    channel = channels.get(cid)
-                    if channel is not None:
-                        yield channel, log_time, publish_time, body[22:]
-                elif opcode == 0x02:                       # Footer
-                    footer_seen = True
-                    break
-                if not header_seen:
-                    raise BagError(f"{path}: corrupt MCAP file: no header record first")
+            except corrupt as exc:
+                raise BagError(f"{path}: corrupt MCAP file near byte {tell()} "
+                               f"({exc.__class__.__name__}); it cannot be read as a rosbag2 "
+                               f"bag (re-record or re-copy it)") from None
 
 
 @dataclass
@@ -689,6 +711,7 @@ class BagTraceStats:
     scans: int = 0
     commands: int = 0
     truncated: bool = False
+    undecodable: int = 0            # messages whose CDR bytes do not decode (counted invalid)
     pairing: PairingStats = field(default_factory=PairingStats)
 
     @property
@@ -701,13 +724,18 @@ class BagTraceStats:
                 f"{self.cmd_type.rsplit('/', 1)[-1]} ({'stamped' if self.stamped else 'latest'}"
                 f" pairing); unpaired {p.unpaired_scans} scans / {p.unpaired_commands} commands"
                 f", duplicates {p.duplicate_scans + p.duplicate_commands}, late {p.late}, "
-                f"invalid {p.invalid}")
+                f"invalid {p.invalid}"
+                + (f" ({self.undecodable} undecodable)" if self.undecodable else ""))
         return text + (" [file cut short: read up to the last complete chunk]"
                        if self.truncated else "")
 
     @property
     def stamped(self) -> bool:
         return self.cmd_type == TWIST_STAMPED_TYPE
+
+
+#: memo value of a message whose bytes do not deserialise
+_UNDECODABLE = object()
 
 
 def _stamp_reader(data: bytes):
@@ -759,17 +787,23 @@ def extract_observations(bag: str | os.PathLike | BagReader, scan_topic: str = "
     action_memos = [_MEMOS.setdefault((cmd.type, e), {}) for e in (0, 1)]
     observations = []
 
+    undecodable = _UNDECODABLE
+
     def percept_of(data: bytes):
         try:
             return discretize_scan(deserialize_message(data, scan_cls), obstacle_range)
         except ObservationError:
             return None
+        except RuntimeError:                # rclpy's RMWError: not valid CDR of the type
+            return undecodable
 
     def action_of(data: bytes):
         try:
             return twist_to_action(deserialize_message(data, cmd_cls))
         except ObservationError:
             return None
+        except RuntimeError:
+            return undecodable
 
     missing = object()
     try:
@@ -784,8 +818,9 @@ def extract_observations(bag: str | os.PathLike | BagReader, scan_topic: str = "
                         percept = percept_of(data)
                         if len(percepts) < _MEMO_LIMIT:
                             percepts[key] = percept
-                    if percept is None:
+                    if percept is None or percept is undecodable:
                         stats.pairing.invalid += 1
+                        stats.undecodable += percept is undecodable
                         continue
                     sec, nsec = _stamp_reader(data)
                     observations += pairer.add_scan(percept, sec * 1_000_000_000 + nsec)
@@ -798,8 +833,9 @@ def extract_observations(bag: str | os.PathLike | BagReader, scan_topic: str = "
                         action = action_of(data)
                         if len(actions) < _MEMO_LIMIT:
                             actions[key] = action
-                    if action is None:
+                    if action is None or action is undecodable:
                         stats.pairing.invalid += 1
+                        stats.undecodable += action is undecodable
                         continue
                     if stamped:
                         sec, nsec = _stamp_reader(data)
@@ -814,6 +850,10 @@ def extract_observations(bag: str | os.PathLike | BagReader, scan_topic: str = "
     if stats.scans == 0 and stats.commands == 0:
         raise BagError(f"{reader.path}: the bag holds no messages on {scan.name} or {cmd.name}"
                        f" (empty bag)")
+    if stats.undecodable and not observations:
+        raise BagError(f"{reader.path}: {stats.undecodable} message(s) on {scan.name} / "
+                       f"{cmd.name} do not decode as {scan.type} / {cmd.type} (corrupt data or "
+                       f"another definition of the type) and no step is left; re-record the bag")
     return observations, stats
 
 

@@ -24,12 +24,15 @@ import sys
 import time
 
 import rclpy
+from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 
 from lfo_recognizer.bags import BagWriter, get_message, qos_to_dict
+from roomba_sim import node_params
 from roomba_sim.errors import LfoError
+from roomba_sim.node_params import ParameterError, at_least, declare
 
 DEFAULT_TOPICS = ["scan", "cmd_vel", "obstacles", "odom", "map"]
 LATCHED = {"map"}
@@ -40,11 +43,20 @@ class Recorder(Node):
 
     def __init__(self):
         super().__init__("record")
-        bag = self.declare_parameter("bag", "").value or time.strftime("bag_%Y%m%d_%H%M%S")
-        names = list(self.declare_parameter("topics", DEFAULT_TOPICS).value)
-        types = list(self.declare_parameter("types", [""]).value)
-        chunk_seconds = float(self.declare_parameter("chunk_seconds", 0.5).value)
-        compression = self.declare_parameter("compression", "zstd").value
+        # typed with one-line errors (node_params), never rclpy's traceback for -p x:=abc
+        bag = declare(self, "bag", "", "output bag directory") or time.strftime(
+            "bag_%Y%m%d_%H%M%S")
+        names = self._string_list("topics", DEFAULT_TOPICS)
+        types = self._string_list("types", [""])
+        chunk_seconds = at_least("chunk_seconds", declare(self, "chunk_seconds", 0.5),
+                                 0.0, strict=True)
+        compression = declare(self, "compression", "zstd")
+        if not names:
+            raise ParameterError("parameter 'topics' is empty; give the topics to record, "
+                                 "e.g. -p \"topics:=[scan, cmd_vel]\"")
+        for type_name in types:
+            if type_name:
+                get_message(type_name)     # a bad type fails before the bag directory exists
         self.bag = BagWriter(bag, chunk_seconds=chunk_seconds, compression=compression)
         self._pending = {self.resolve_topic_name(n): (n.rsplit("/", 1)[-1] in LATCHED,
                                                       types[i] if i < len(types) else "")
@@ -55,6 +67,19 @@ class Recorder(Node):
         self._discovery_timer = self.create_timer(0.1, self._discover)
         self._flush_timer = self.create_timer(min(chunk_seconds / 2, 0.25),
                                               self.bag.flush_if_due)
+
+    def _string_list(self, name: str, default: list[str]) -> list[str]:
+        """A string-array parameter; a plain string is taken as a comma-separated list."""
+        self.declare_parameter(name, default, ParameterDescriptor(dynamic_typing=True))
+        value = self.get_parameter(name).value
+        if value is None:                            # -p "topics:=[]" leaves it unset
+            value = []
+        if isinstance(value, str):
+            value = [v.strip() for v in value.split(",")]
+        if not isinstance(value, (list, tuple)) or not all(isinstance(v, str) for v in value):
+            raise ParameterError(f"parameter {name!r} must be a list of strings, e.g. "
+                                 f"-p \"{name}:=[scan, cmd_vel]\", got {value!r}")
+        return list(value)
 
     # -------------------------------------------------------------- subscribing
     def _subscribe_known(self) -> None:
@@ -108,7 +133,8 @@ class Recorder(Node):
 
 
 def main(args=None):
-    rclpy.init(args=args)
+    if not node_params.init("record", args):
+        raise SystemExit(2)
     node, code = None, 0
     try:
         node = Recorder()
@@ -116,7 +142,7 @@ def main(args=None):
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except LfoError as exc:
-        print(f"record: error: {exc}", file=sys.stderr, flush=True)
+        rclpy.logging.get_logger("record").error(str(exc))
         code = 2
     finally:
         if node is not None:

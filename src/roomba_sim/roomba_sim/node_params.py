@@ -76,8 +76,38 @@ def spin(node, future=None) -> None:
     timer and ignores SIGTERM, so it is not used.)
     """
     import rclpy
+    from rclpy.executors import ExternalShutdownException
 
-    if future is None:
-        rclpy.spin(node)
-    else:
-        rclpy.spin_until_future_complete(node, future)
+    try:
+        if future is None:
+            rclpy.spin(node)
+        else:
+            rclpy.spin_until_future_complete(node, future)
+    except RuntimeError:
+        # SIGTERM/SIGINT shut the context down while the executor was building its wait
+        # set: rclpy raises RCLError ("the given context is not valid") instead of
+        # ExternalShutdownException. Report it as the shutdown it is (the node exits 0).
+        if node.context.ok():
+            raise
+        raise ExternalShutdownException() from None
+
+
+def init(name: str, args=None) -> bool:
+    """``rclpy.init(args)``; on unparseable ``--ros-args`` (a malformed ``-p NAME:=VALUE``,
+    a missing or broken ``--params-file``, an unknown ROS flag) log one ``[ERROR]`` line as
+    ``name`` and return False instead of raising rclpy's ``RCLError`` with a traceback.
+    (rcl itself may print one more line, ``Failed to parse global arguments``.)
+    """
+    import rclpy
+    from rclpy.logging import get_logger
+
+    try:
+        rclpy.init(args=args)
+    except RuntimeError as exc:       # RCLError, UnknownROSArgsError (both RuntimeError)
+        text = str(exc).removeprefix("failed to initialize rcl: ").split(". Error:")[0]
+        if type(exc).__name__ == "UnknownROSArgsError":
+            text = f"unknown ROS arguments {text}"
+        get_logger(name).error(f"cannot parse the command line: {text}; check the "
+                               f"-p NAME:=VALUE (YAML values) and --params-file arguments")
+        return False
+    return True

@@ -32,6 +32,7 @@ from rclpy.task import Future
 from sensor_msgs.msg import LaserScan
 from std_msgs.msg import UInt8
 
+from roomba_sim import node_params
 from roomba_sim.commands import twist_to_action
 from roomba_sim.errors import LfoError
 from roomba_sim.node_params import at_least, choice, declare_all, spin
@@ -49,6 +50,10 @@ MODES = ("lockstep", "rate")
 LATCHED = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
                      durability=DurabilityPolicy.TRANSIENT_LOCAL)
 RELIABLE = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
+#: scan / obstacles / odom: a deep writer history, so a subscriber that lags (a recorder
+#: with several sessions on the machine) is sent every message instead of losing the
+#: ones the writer overwrote (reliable keep-last drops the oldest unacknowledged sample).
+PUBLISHED = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
 
 PARAMETERS = {
     "map": ("random", "training-map name, 'random' or the path of a map file"),
@@ -93,9 +98,9 @@ class SimNode(Node):
         self.last_publish = 0
         self.done = Future()
 
-        self.scan_pub = self.create_publisher(LaserScan, "scan", RELIABLE)
-        self.obstacles_pub = self.create_publisher(UInt8, "obstacles", RELIABLE)
-        self.odom_pub = self.create_publisher(Odometry, "odom", RELIABLE)
+        self.scan_pub = self.create_publisher(LaserScan, "scan", PUBLISHED)
+        self.obstacles_pub = self.create_publisher(UInt8, "obstacles", PUBLISHED)
+        self.odom_pub = self.create_publisher(Odometry, "odom", PUBLISHED)
         self.map_pub = self.create_publisher(OccupancyGrid, "map", LATCHED)
         self.cmd_sub = self.create_subscription(
             TwistStamped if self.stamped else Twist, "cmd_vel",
@@ -218,7 +223,8 @@ class SimNode(Node):
 
 
 def main(args=None) -> int:
-    rclpy.init(args=args)
+    if not node_params.init("sim", args):
+        return 2
     node = None
     try:
         node = SimNode()

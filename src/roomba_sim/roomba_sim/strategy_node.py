@@ -25,6 +25,7 @@ from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import LaserScan
 
+from roomba_sim import node_params
 from roomba_sim.commands import ACTION_VELOCITIES
 from roomba_sim.errors import LfoError
 from roomba_sim.node_params import at_least, declare_all, spin
@@ -32,6 +33,8 @@ from roomba_sim.sensors import DEFAULT_OBSTACLE_RANGE, ObservationError, discret
 from roomba_sim.strategies import make_strategy
 
 RELIABLE = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
+#: cmd_vel: a deep writer history so a lagging recorder/recognizer misses no command
+PUBLISHED = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
 PARAMETERS = {
     "strategy": ("RND_WALK", "one of WALK, RND_WALK, CRASH, RND_CRASH, ZIGZAG, RND_ZIGZAG"),
     "seed": (0, "seed of the strategy's uniforms (numpy default_rng)"),
@@ -60,7 +63,7 @@ class StrategyNode(Node):
         self.last_command = None
         self.answered = self.repeated = self.unanswered = 0
         self.cmd_pub = self.create_publisher(TwistStamped if self.stamped else Twist,
-                                             "cmd_vel", RELIABLE)
+                                             "cmd_vel", PUBLISHED)
         self.scan_sub = self.create_subscription(LaserScan, "scan", self.on_scan, RELIABLE)
         self.get_logger().info(f"strategy {self.strategy.name}, seed {p['seed']}")
 
@@ -96,7 +99,8 @@ class StrategyNode(Node):
 
 
 def main(args=None) -> int:
-    rclpy.init(args=args)
+    if not node_params.init("strategy", args):
+        return 2
     node = None
     try:
         node = StrategyNode()

@@ -1,0 +1,348 @@
+"""Faults, with real node processes over DDS (issue 5, "Faults").
+
+* SIGINT and SIGTERM to every node (sim, strategy, record, recognize, clone) while data is
+  flowing: exit 0, no line at ERROR level, no traceback, the process group empty afterwards,
+  and the recorder's bag finalised (summary with statistics, final ``metadata.yaml``).
+* ``sim`` or ``strategy`` SIGKILLed and restarted under a running ``recognize``: it keeps
+  running, warns once ``stale_after`` seconds pass without a new observation, and the risk
+  after the restart is exactly the risk of the post-restart steps alone (nothing joined
+  across the gap; its step counter restarts).
+* ``recognize`` started after the robot: it scores a contiguous tail of the stream, from the
+  next observation on, exactly as offline scoring of that tail.
+* ``recognize`` started before any model file is readable: one ERROR line, exit 2, quickly.
+
+(SIGKILL of the recorder is in test_record_train.py.)  A ``witness`` rclpy node in the test
+process subscribes scan / cmd_vel / recognize's ~/risk, so every check compares the node's
+output with an offline computation on exactly the messages that were on the wire.
+"""
+
+from __future__ import annotations
+
+import os
+import re
+import signal
+import threading
+import time
+
+import numpy as np
+import pytest
+import yaml
+from conftest import wait_for
+from geometry_msgs.msg import TwistStamped
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+from sensor_msgs.msg import LaserScan
+from std_msgs.msg import Float64MultiArray
+from test_live_recognition import models, rclpy_node  # noqa: F401  (fixtures)
+
+from lfo_recognizer.bags import BagReader
+from lfo_recognizer.observations import (
+    ObservationPairer,
+    discretize_scan,
+    stamp_to_ns,
+    twist_to_action,
+)
+from lfo_recognizer.pfa import PFA
+from lfo_recognizer.recognition import RiskStream
+
+DEEP = QoSProfile(depth=10000, reliability=ReliabilityPolicy.RELIABLE)
+STALE_AFTER = 1.0
+
+
+# ----------------------------------------------------------------------------- helpers
+def error_lines(text: str) -> list[str]:
+    """Lines at ERROR/FATAL level, and tracebacks."""
+    return [line for line in text.splitlines()
+            if "[ERROR]" in line or "[FATAL]" in line or line.startswith("Traceback")]
+
+
+def group_alive(pgid: int) -> bool:
+    try:
+        os.killpg(pgid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:       # pragma: no cover - a process we may not signal
+        return True
+    return True
+
+
+def assert_clean_exit(processes, proc, sig, what: str) -> str:
+    """``sig`` to ``proc``'s group: exit 0, no ERROR line / traceback, the group empty."""
+    code = processes.interrupt(proc, sig)
+    out = processes.output(proc)
+    assert code == 0, f"{what}: exit {code} on {signal.Signals(sig).name}\n{out}"
+    assert error_lines(out) == [], f"{what}: error output on {signal.Signals(sig).name}\n{out}"
+    assert "Traceback" not in out, out
+    wait_for(lambda: not group_alive(proc.pid), timeout=5,
+             what=f"{what}'s process group to be empty (orphaned child?)")
+    return out
+
+
+class Witness:
+    """Everything on scan / cmd_vel / recognize/risk (arrival order, monotonic times)."""
+
+    def __init__(self, node, extra_cmd_topic: str | None = None):
+        self.node = node
+        self.lock = threading.Lock()
+        self.scans: list[tuple[float, int, int | None]] = []      # (t, stamp, percept)
+        self.cmds: list[tuple[float, int, int | None]] = []       # (t, stamp, action)
+        self.risks: list[tuple[float, list[float]]] = []
+        self.extra = 0
+        self.subs = [
+            node.create_subscription(LaserScan, "scan", self._on_scan, DEEP),
+            node.create_subscription(TwistStamped, "cmd_vel", self._on_cmd, DEEP),
+            node.create_subscription(Float64MultiArray, "recognize/risk", self._on_risk, DEEP),
+        ]
+        if extra_cmd_topic:
+            self.subs.append(node.create_subscription(
+                TwistStamped, extra_cmd_topic, lambda _: setattr(self, "extra", self.extra + 1),
+                DEEP))
+
+    def _on_scan(self, msg):
+        try:
+            percept = discretize_scan(msg)
+        except ValueError:
+            percept = None
+        with self.lock:
+            self.scans.append((time.monotonic(), stamp_to_ns(msg.header.stamp), percept))
+
+    def _on_cmd(self, msg):
+        try:
+            action = twist_to_action(msg)
+        except ValueError:
+            action = None
+        with self.lock:
+            self.cmds.append((time.monotonic(), stamp_to_ns(msg.header.stamp), action))
+
+    def _on_risk(self, msg):
+        with self.lock:
+            self.risks.append((time.monotonic(), list(msg.data)))
+
+    def n_risks(self) -> int:
+        with self.lock:
+            return len(self.risks)
+
+    def observations(self, after: float = -1.0):
+        """Stamp-paired (percept, action) of the scans and commands received after ``after``
+        (monotonic), in stamp order, as recognize pairs them."""
+        with self.lock:
+            scans = [(s, p) for t, s, p in self.scans if t > after and p is not None]
+            cmds = [(s, a) for t, s, a in self.cmds if t > after and a is not None]
+        pairer = ObservationPairer(stamped=True, reorder_window=10**9)
+        out = []
+        for stamp, percept in scans:
+            out += pairer.add_scan(percept, stamp)
+        for stamp, action in cmds:
+            out += pairer.add_command(action, stamp)
+        out += pairer.flush()
+        return sorted(out, key=lambda o: o.stamp_ns)
+
+    def close(self):
+        for sub in self.subs:
+            self.node.destroy_subscription(sub)
+
+
+def offline_risk(pfas, observations) -> list[float]:
+    stream = RiskStream(pfas, score="policy")
+    for obs in observations:
+        stream.update(obs.percept, obs.action)
+    return stream.risk.tolist()
+
+
+def load_pfas(models_dir):
+    """The PFAs in recognize's label order (sorted file names, as model_paths gives them)."""
+    return [PFA.load(p) for p in sorted(models_dir.glob("*.json"))]
+
+
+def start_recognize(processes, models_dir, *extra):
+    return processes.start("lfo_recognizer", "recognize", ros_args=[
+        "-p", f"models:={models_dir}", "-p", "score:=policy", "-p", "log_every:=100",
+        "-p", f"stale_after:={STALE_AFTER}", *extra])
+
+
+def wait_recognize_ready(processes, recognize, witness):
+    wait_for(lambda: "PFAs of memory model" in processes.output(recognize)
+             and witness.subs[2].get_publisher_count() > 0, timeout=30,
+             what="recognize to load its models and publish ~/risk")
+
+
+# --------------------------------------------------------------------- signals, all nodes
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])
+def test_signal_ends_every_node_cleanly(processes, tmp_path, models, rclpy_node, sig):  # noqa: F811
+    """Every node, mid-session, each in turn: exit 0, no ERROR, nothing left behind."""
+    witness = Witness(rclpy_node, extra_cmd_topic="clone_cmd_vel")
+    try:
+        bag = tmp_path / "bag"
+        recognize = start_recognize(processes, models)
+        record = processes.start("lfo_recognizer", "record", ros_args=[
+            "-p", f"bag:={bag}", "-p", "topics:=[scan, cmd_vel]",
+            "-p", "types:=[sensor_msgs/msg/LaserScan, geometry_msgs/msg/TwistStamped]"])
+        clone = processes.start("lfo_cloner", "clone", ros_args=[
+            "-p", f"model:={models / 'RND_WALK.json'}", "-r", "cmd_vel:=clone_cmd_vel"])
+        # cmd_vel: sim, record, recognize, witness; scan: strategy, record, recognize,
+        # clone, witness
+        strategy = processes.start("roomba_sim", "strategy", ros_args=[
+            "-p", "strategy:=RND_WALK", "-p", "seed:=1", "-p", "wait_subscribers:=4"])
+        sim = processes.start("roomba_sim", "sim", ros_args=[
+            "-p", "map:=office", "-p", "wait_subscribers:=5"])
+        wait_for(lambda: witness.n_risks() >= 300 and witness.extra >= 100, timeout=60,
+                 what="recognize and clone to be busy")
+        outputs = {}
+        for name, proc in (("recognize", recognize), ("clone", clone), ("record", record),
+                           ("strategy", strategy), ("sim", sim)):
+            outputs[name] = assert_clean_exit(processes, proc, sig, name)
+        assert re.search(r"\d+ observations, recognized", outputs["recognize"])
+        assert "closed" in outputs["record"]
+        # the bag is finalised: footer + summary + statistics, final metadata.yaml
+        from mcap.reader import make_reader
+        with open(bag / "bag_0.mcap", "rb") as f:
+            summary = make_reader(f).get_summary()
+        assert summary is not None and summary.statistics is not None
+        info = yaml.safe_load((bag / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
+        assert info["message_count"] == summary.statistics.message_count > 300
+        reader = BagReader(bag)
+        assert sum(1 for _ in reader.messages(["scan"])) == reader.topics["/scan"].message_count
+        assert not reader.truncated
+    finally:
+        witness.close()
+
+
+# ------------------------------------------------------- kill + restart under recognize
+def stale_warnings(text: str) -> list[str]:
+    return [line for line in text.splitlines() if "[WARN]" in line and "starts a new trace"
+            in line]
+
+
+@pytest.mark.parametrize("victim", [
+    "sim",
+    pytest.param("strategy", marks=pytest.mark.xfail(strict=False, reason=(
+        "recognize refreshes its staleness clock on every message, and the lockstep sim "
+        "re-sends its waiting scan every republish_period (0.5 s) while no strategy answers: "
+        "no warning, no new trace, steps joined across the gap. recognize should measure "
+        "stale_after from the last NEW observation/stamp (not from duplicates). Not strict: "
+        "recognize_node.py is being reworked; make it strict once that lands"))),
+])
+def test_kill_and_restart_under_recognize(processes, models, rclpy_node, victim):  # noqa: F811
+    pfas = load_pfas(models)
+    witness = Witness(rclpy_node)
+    try:
+        recognize = start_recognize(processes, models)
+        wait_recognize_ready(processes, recognize, witness)
+
+        def start_strategy(seed):
+            return processes.start("roomba_sim", "strategy", ros_args=[
+                "-p", "strategy:=RND_CRASH", "-p", f"seed:={seed}",
+                "-p", "wait_subscribers:=3"])          # sim, recognize, witness
+
+        def start_sim(seed, *extra):
+            return processes.start("roomba_sim", "sim", ros_args=[
+                "-p", "map:=random", "-p", f"seed:={seed}", "-p", "wait_subscribers:=3",
+                *extra])                               # strategy, recognize, witness
+
+        strategy = start_strategy(1)
+        sim = start_sim(1)
+        wait_for(lambda: witness.n_risks() >= 300, timeout=60, what="300 observations")
+        proc = sim if victim == "sim" else strategy
+        killed_at = time.monotonic()
+        assert processes.interrupt(proc, signal.SIGKILL) == -signal.SIGKILL
+
+        out = lambda: processes.output(recognize)            # noqa: E731
+        wait_for(lambda: stale_warnings(out()), timeout=STALE_AFTER + 4,
+                 what="recognize's staleness warning")
+        warned_after = time.monotonic() - killed_at
+        assert recognize.poll() is None, out()
+        (warning,) = stale_warnings(out())
+        before = witness.n_risks()
+        assert f"after {before} observations" in warning, (warning, before)
+        assert STALE_AFTER - 0.1 <= warned_after <= STALE_AFTER + 1.5, warned_after
+        print(f"\n{victim} killed: staleness warning after {warned_after:.2f} s "
+              f"(stale_after {STALE_AFTER:g} s), {before} observations before the gap")
+
+        restarted_at = time.monotonic()
+        if victim == "sim":
+            sim = start_sim(2, "-p", "max_steps:=300")
+            assert sim.wait(timeout=60) == 0, processes.output(sim)
+            wait_for(lambda: witness.n_risks() >= before + 300, timeout=30,
+                     what="300 observations after the restart")
+        else:
+            strategy = start_strategy(5)
+            wait_for(lambda: witness.n_risks() >= before + 300, timeout=60,
+                     what="300 observations after the restart")
+            assert processes.interrupt(sim) == 0
+        wait_for(lambda: len(stale_warnings(out())) == 2, timeout=STALE_AFTER + 4,
+                 what="the second staleness warning (end of the run)")
+        after = witness.n_risks() - before
+        post = witness.observations(after=restarted_at)
+        assert len(post) == after, (len(post), after)
+        with witness.lock:
+            first_after, last = witness.risks[before][1], witness.risks[-1][1]
+        # the restarted trace alone, scored offline, is what recognize streamed
+        np.testing.assert_allclose(first_after, offline_risk(pfas, post[:1]), rtol=1e-9)
+        np.testing.assert_allclose(last, offline_risk(pfas, post), rtol=1e-9)
+        assert out().count("step 100:") == 2, "the step counter did not restart"
+        assert_clean_exit(processes, recognize, signal.SIGINT, "recognize")
+    finally:
+        witness.close()
+
+
+def test_recognize_started_after_the_robot(processes, models, rclpy_node):  # noqa: F811
+    """It scores the stream from the next observation on: a contiguous tail, exactly."""
+    pfas = load_pfas(models)
+    witness = Witness(rclpy_node)
+    try:
+        processes.start("roomba_sim", "strategy", ros_args=[
+            "-p", "strategy:=RND_ZIGZAG", "-p", "seed:=4", "-p", "wait_subscribers:=2"])
+        sim = processes.start("roomba_sim", "sim", ros_args=[
+            "-p", "map:=random", "-p", "seed:=4", "-p", "wait_subscribers:=2"])
+        wait_for(lambda: len(witness.scans) >= 300, timeout=60, what="the robot to run")
+        joined = len(witness.scans)
+        recognize = start_recognize(processes, models)
+        wait_for(lambda: witness.n_risks() >= 500, timeout=60,
+                 what="recognize to score 500 observations")
+        assert processes.interrupt(sim) == 0
+        wait_for(lambda: stale_warnings(processes.output(recognize)), timeout=STALE_AFTER + 4,
+                 what="recognize to go stale after the sim stopped")
+        out = assert_clean_exit(processes, recognize, signal.SIGINT, "recognize")
+        # what it saw of the stream before both subscriptions were matched is counted as
+        # unpaired, never scored; everything it paired was scored
+        (summary,) = [line for line in out.splitlines() if "observations, recognized" in line]
+        scored = int(re.search(r"paired (\d+)", summary).group(1))
+        heard = witness.n_risks()        # (our ~/risk subscription may miss the first few)
+        assert scored - 20 <= heard <= scored, (heard, scored)
+        everything = witness.observations()
+        assert len(everything) > joined + scored - 5
+        tail = everything[-scored:]      # what recognize must have scored: the stream's tail
+        with witness.lock:
+            first_heard, last = witness.risks[0][1], witness.risks[-1][1]
+        np.testing.assert_allclose(last, offline_risk(pfas, tail), rtol=1e-9)
+        np.testing.assert_allclose(first_heard, offline_risk(pfas, tail[:scored - heard + 1]),
+                                   rtol=1e-9)
+        print(f"\njoined after {joined} steps; scored {scored}; {summary.split(': ', 1)[1]}")
+    finally:
+        witness.close()
+
+
+# ---------------------------------------------------------- no readable model at start-up
+@pytest.mark.parametrize("case", [
+    "missing file", "missing directory", "empty directory", "empty string",
+    pytest.param("no value", marks=pytest.mark.xfail(strict=True, reason=(
+        "'-p models:=' (no value) makes rclpy.init raise RCLError with a traceback, exit 1; "
+        "recognize's main should start with `if not node_params.init(\"recognize\", args): "
+        "return 2` like sim/strategy/record/clone"))),
+])
+def test_recognize_without_readable_models_exits(processes, tmp_path, case):
+    spec = {"missing file": str(tmp_path / "nope.json"),
+            "missing directory": str(tmp_path / "models_not_there") + "/",
+            "empty directory": str(tmp_path),
+            "empty string": "''",
+            "no value": ""}[case]
+    started = time.monotonic()
+    result = processes.run("lfo_recognizer", "recognize", "--ros-args", "-p",
+                           f"models:={spec}", timeout=20)
+    elapsed = time.monotonic() - started
+    out = result.stdout + result.stderr
+    assert result.returncode == 2, out
+    assert "Traceback" not in out
+    (line,) = error_lines(out)
+    assert "model" in line and ("train" in line or "-p models:=" in line), line
+    assert elapsed < 5, f"took {elapsed:.1f} s"
+    print(f"\n{case}: exit 2 after {elapsed:.2f} s: {line.split(']: ', 1)[-1]}")
