@@ -20,9 +20,11 @@ chunks and is flagged ``truncated``, not rejected.
 
 Traces (:func:`read_traces`): one trace per bag, built with the shared observation pipeline
 (:func:`~lfo_recognizer.observations.discretize_scan`, ``twist_to_action``,
-:class:`~lfo_recognizer.observations.ObservationPairer`) in the bag's receive order: stamped
-pairing for ``geometry_msgs/msg/TwistStamped`` command topics, latest-scan pairing for plain
-``geometry_msgs/msg/Twist``, chosen from the topic's type in the bag. Messages are deserialised
+:class:`~lfo_recognizer.observations.ObservationPairer`): for ``geometry_msgs/msg/TwistStamped``
+command topics the whole bag's scans and commands are paired by stamp
+(:func:`~lfo_recognizer.observations.pair_by_stamp`, however late a command was logged); for
+plain ``geometry_msgs/msg/Twist`` a command pairs with the latest scan before it in the bag's
+receive order. The kind is chosen from the topic's type in the bag. Messages are deserialised
 with rclpy; results are memoised on the message bytes after the stamp (the pipeline does not
 look at stamps or frame ids), which changes nothing but the speed.
 """
@@ -49,6 +51,7 @@ from lfo_recognizer.observations import (
     PairingStats,
     discretize_scan,
     observations_to_trace,
+    pair_by_stamp,
     twist_to_action,
 )
 from lfo_recognizer.traces import Trace
@@ -786,6 +789,8 @@ def extract_observations(bag: str | os.PathLike | BagReader, scan_topic: str = "
     percept_memos = [_MEMOS.setdefault(("scan", float(obstacle_range), e), {}) for e in (0, 1)]
     action_memos = [_MEMOS.setdefault((cmd.type, e), {}) for e in (0, 1)]
     observations = []
+    stamped_scans: list[tuple[int, int]] = []      # stamped: paired by stamp after reading
+    stamped_commands: list[tuple[int, int]] = []
 
     undecodable = _UNDECODABLE
 
@@ -823,7 +828,10 @@ def extract_observations(bag: str | os.PathLike | BagReader, scan_topic: str = "
                         stats.undecodable += percept is undecodable
                         continue
                     sec, nsec = _stamp_reader(data)
-                    observations += pairer.add_scan(percept, sec * 1_000_000_000 + nsec)
+                    if stamped:
+                        stamped_scans.append((sec * 1_000_000_000 + nsec, percept))
+                    else:
+                        observations += pairer.add_scan(percept, sec * 1_000_000_000 + nsec)
                 else:
                     stats.commands += 1
                     key = data[12:] if stamped else data[4:]
@@ -839,13 +847,14 @@ def extract_observations(bag: str | os.PathLike | BagReader, scan_topic: str = "
                         continue
                     if stamped:
                         sec, nsec = _stamp_reader(data)
-                        observations += pairer.add_command(action, sec * 1_000_000_000 + nsec)
+                        stamped_commands.append((sec * 1_000_000_000 + nsec, action))
                     else:
                         observations += pairer.add_command(action)
     except struct.error:
         raise BagError(f"{reader.path}: a message on {scan.name} or {cmd.name} is too short "
                        f"to be valid CDR") from None
-    observations += pairer.flush()
+    observations += (pair_by_stamp(stamped_scans, stamped_commands, pairer) if stamped
+                     else pairer.flush())
     stats.truncated = reader.truncated
     if stats.scans == 0 and stats.commands == 0:
         raise BagError(f"{reader.path}: the bag holds no messages on {scan.name} or {cmd.name}"

@@ -195,21 +195,20 @@ class ObservationPairer:
         return out
 
 
-def pair_streams(scans: Iterable[tuple[int, int]], commands: Iterable[tuple[int, int]],
-                 stamped: bool = True) -> tuple[Trace, PairingStats]:
-    """Offline: pair (stamp_ns, percept) scans with (stamp_ns, action) commands into a Trace.
+def pair_by_stamp(scans: Iterable[tuple[int, int]], commands: Iterable[tuple[int, int]],
+                  pairer: ObservationPairer) -> list[Observation]:
+    """Offline, stamped: feed whole recorded streams to ``pairer`` in stamp order.
 
-    Messages are interleaved by stamp (receive order for bags is the caller's choice: pass the
-    merged stream to an ObservationPairer directly to keep it).
+    With both streams at hand, a command pairs with its scan however far apart they were
+    received (a lagging recorder may log commands hundreds of steps after their scans, beyond
+    any live reorder window); each step's scan comes just before its command.
     """
     events = sorted([(s, 0, v) for s, v in scans] + [(s, 1, v) for s, v in commands])
-    pairer = ObservationPairer(stamped=stamped)
     observations: list[Observation] = []
     for stamp, kind, value in events:
         observations += (pairer.add_scan(value, stamp) if kind == 0
-                         else pairer.add_command(value, stamp if stamped else None))
-    observations += pairer.flush()
-    return observations_to_trace(observations), pairer.stats
+                         else pairer.add_command(value, stamp))
+    return observations + pairer.flush()
 
 
 def observations_to_trace(observations: Sequence[Observation]) -> Trace:

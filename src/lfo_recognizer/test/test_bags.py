@@ -194,6 +194,21 @@ def test_out_of_order_stamped_messages_pair_exactly(tmp_path):
     np.testing.assert_array_equal(traces[0].actions, y)
 
 
+def test_commands_logged_far_behind_their_scans_still_pair(tmp_path):
+    """A lagging recorder may log commands hundreds of steps after their scans: offline the
+    whole bag is at hand, so stamped pairing matches them all by stamp."""
+    x, y = synthetic(800, seed=5)
+    order = ([(0, i) for i in range(650)] + [(1, i) for i in range(150)]
+             + [e for i in range(650, 800) for e in ((0, i), (1, i - 500))]
+             + [(1, i) for i in range(300, 800)])
+    assert sorted(order) == sorted([(0, i) for i in range(800)] + [(1, i) for i in range(800)])
+    bag = write_bag(tmp_path / "lagging", x, y, order=order, extra=False)
+    traces, stats = read_traces(bag)
+    assert stats[0].steps == 800 and stats[0].pairing.unpaired_scans == 0
+    np.testing.assert_array_equal(traces[0].percepts, x)
+    np.testing.assert_array_equal(traces[0].actions, y)
+
+
 def test_truncated_file_yields_complete_chunks(tmp_path):
     x, y = synthetic(2000, seed=9)
     bag = write_bag(tmp_path / "cut", x, y, chunk_size=4096, extra=False)
