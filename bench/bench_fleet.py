@@ -159,11 +159,12 @@ def offline_label(models: Path, strategy: str, seed: int, steps: int) -> str:
 
 
 def start(robot: Robot, role: str, package: str, name: str, ros_args: list[str],
-          env: dict[str, str], logs: Path) -> Proc:
+          env: dict[str, str], logs: Path, script: str | None = None) -> Proc:
     log_path = logs / f"robot{robot.index}-{role}.log"
+    command = [sys.executable, script] if script else [str(executable(package, name))]
     with open(log_path, "w") as log:
         popen = subprocess.Popen(
-            [str(executable(package, name)), "--ros-args", "-r", f"__ns:={robot.ns}",
+            [*command, "--ros-args", "-r", f"__ns:={robot.ns}",
              *ros_args], env=env, stdout=log, stderr=subprocess.STDOUT,
             start_new_session=True)
     proc = Proc(robot.index, role, popen, log_path)
@@ -201,7 +202,7 @@ def run(args) -> tuple[list[Robot], float, str | None]:
         for r in robots:
             start(r, "recognize", "lfo_recognizer", "recognize", [
                 "-p", f"models:={models}", "-p", "score:=policy", "-p", "stale_after:=0",
-                "-p", f"log_every:={args.steps}"], env, logs)
+                "-p", f"log_every:={args.steps}"], env, logs, args.recognize_script)
         wait_all(lambda: all("PFAs of memory model" in r.procs["recognize"].log()
                              for r in robots), 120, "every recognizer to load its models")
         for r in robots:
@@ -306,6 +307,8 @@ def main(argv=None) -> int:
     parser.add_argument("--timeout", type=float, default=170.0,
                         help="give up (and end every process) after this many seconds")
     parser.add_argument("--logs", help="directory for node logs and models (default: temp)")
+    parser.add_argument("--recognize-script", help="run this Python file instead of the "
+                        "installed recognize (A/B comparisons of node versions)")
     parser.add_argument("--json", help="also write the figures as JSON here")
     args = parser.parse_args(argv)
     robots, wall, error = run(args)

@@ -505,11 +505,6 @@ def test_sim_stays_put_on_bad_commands(processes, rclpy_node):  # noqa: F811
 
 
 
-@pytest.mark.xfail(strict=False, reason=(
-    "recognize only acts on staleness once it has scored a step (on_timer checks "
-    "stream.steps): complete pairs queued behind an unpaired message stay pending forever "
-    "when the robot then falls silent. It should flush the pairer (score what is complete, "
-    "count the rest unpaired) whenever anything is pending after stale_after"))
 def test_recognize_flushes_pending_pairs_when_stale(processes, models, rclpy_node):  # noqa: F811
     pub = Publisher(rclpy_node)
     try:

@@ -214,12 +214,7 @@ def stale_warnings(text: str) -> list[str]:
 
 @pytest.mark.parametrize("victim", [
     "sim",
-    pytest.param("strategy", marks=pytest.mark.xfail(strict=False, reason=(
-        "recognize refreshes its staleness clock on every message, and the lockstep sim "
-        "re-sends its waiting scan every republish_period (0.5 s) while no strategy answers: "
-        "no warning, no new trace, steps joined across the gap. recognize should measure "
-        "stale_after from the last NEW observation/stamp (not from duplicates). Not strict: "
-        "recognize_node.py is being reworked; make it strict once that lands"))),
+    "strategy",
 ])
 def test_kill_and_restart_under_recognize(processes, models, rclpy_node, victim):  # noqa: F811
     pfas = load_pfas(models)
@@ -324,10 +319,7 @@ def test_recognize_started_after_the_robot(processes, models, rclpy_node):  # no
 # ---------------------------------------------------------- no readable model at start-up
 @pytest.mark.parametrize("case", [
     "missing file", "missing directory", "empty directory", "empty string",
-    pytest.param("no value", marks=pytest.mark.xfail(strict=True, reason=(
-        "'-p models:=' (no value) makes rclpy.init raise RCLError with a traceback, exit 1; "
-        "recognize's main should start with `if not node_params.init(\"recognize\", args): "
-        "return 2` like sim/strategy/record/clone"))),
+    "no value",
 ])
 def test_recognize_without_readable_models_exits(processes, tmp_path, case):
     spec = {"missing file": str(tmp_path / "nope.json"),
@@ -342,7 +334,8 @@ def test_recognize_without_readable_models_exits(processes, tmp_path, case):
     out = result.stdout + result.stderr
     assert result.returncode == 2, out
     assert "Traceback" not in out
-    (line,) = error_lines(out)
+    # rcl itself prints "Failed to parse global arguments" before our line for "no value"
+    (line,) = [entry for entry in error_lines(out) if "[rcl]" not in entry]
     assert "model" in line and ("train" in line or "-p models:=" in line), line
     assert elapsed < 5, f"took {elapsed:.1f} s"
     print(f"\n{case}: exit 2 after {elapsed:.2f} s: {line.split(']: ', 1)[-1]}")

@@ -151,6 +151,12 @@ def _tx_bytes(ns: str) -> int:
     return int(link["stats64"]["tx"]["bytes"])
 
 
+def _link_drops(ns: str) -> tuple[int, int]:
+    """(tx dropped, rx dropped) of the veth end in ``ns``."""
+    (link,) = json.loads(_ip("-n", ns, "-j", "-s", "link", "show", ns).stdout)
+    return link["stats64"]["tx"]["dropped"], link["stats64"]["rx"]["dropped"]
+
+
 def _udp_counters(ns: str) -> dict[str, int]:
     """The UDP counters of ``ns`` (/proc/net/snmp is per network namespace)."""
     lines = [line.split() for line in subprocess.run(
@@ -195,11 +201,13 @@ def test_two_hosts_over_veth(hosts, netns_processes, models, tmp_path):  # noqa:
     assert sim.wait(timeout=120) == 0, procs.output(sim)
     sim_log = procs.output(sim)
     assert f"max_steps {STEPS} reached" in sim_log and "0 stale and 0 bad" in sim_log, sim_log
-    udp = _udp_counters(b)
+    udp, udp_a = _udp_counters(b), _udp_counters(a)
     wait_for(lambda: recorded(bag, "/scan") >= STEPS and recorded(bag, "/cmd_vel") >= STEPS,
              timeout=20, what=f"the recorder on B to catch up with the sim on A (it has "
              f"{recorded(bag, '/scan')} scans, {recorded(bag, '/cmd_vel')} commands; UDP in B: "
-             f"{ {k: udp.get(k) for k in ('InDatagrams', 'RcvbufErrors', 'InErrors')} }; "
+             f"{ {k: udp.get(k) for k in ('InDatagrams', 'RcvbufErrors', 'InErrors')} }, "
+             f"UDP in A: { {k: udp_a.get(k) for k in ('OutDatagrams', 'SndbufErrors')} }, "
+             f"veth drops (A tx, B rx): {_link_drops(a)[0]}, {_link_drops(b)[1]}; "
              f"{sim_log.splitlines()[-1]})")
     wait_for(lambda: f"step {STEPS}:" in procs.output(recognize), timeout=30,
              what=f"recognize on B to reach step {STEPS}")

@@ -66,7 +66,7 @@ from lfo_recognizer.observations import (
 from lfo_recognizer.pfa import SCORES, ModelFileError, load_models
 from lfo_recognizer.recognition import RiskStream
 from roomba_sim.errors import LfoError
-from roomba_sim.node_params import at_least, choice, declare_all, spin
+from roomba_sim.node_params import at_least, choice, declare_all, init, spin
 
 LATCHED = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
                      durability=DurabilityPolicy.TRANSIENT_LOCAL)
@@ -205,7 +205,8 @@ class RecognizeNode(Node):
         self.stream = RiskStream(pfas, window=window, score=score)
         self.labels = self.stream.labels
         self.pairer = ObservationPairer(stamped=self.stamped)
-        self.last_message = time.monotonic()
+        self.last_observation = time.monotonic()
+        self.observed_before_gaps = 0              # observations of traces ended by a gap
         self.current: str | None = None
         self.invalid = 0
         self.lost = 0
@@ -249,15 +250,22 @@ class RecognizeNode(Node):
         self.lost += info.total_count_change
 
     def on_timer(self):
-        if self.stream.steps and time.monotonic() - self.last_message > self.stale_after:
-            self.get_logger().warning(
-                f"no scan/cmd_vel for {self.stale_after:g} s after {self.stream.steps} "
-                f"observations (recognized {self.current}); the next observation starts a "
-                f"new trace. Pairing: {self.pairing()}")
-            for obs in self.pairer.flush():
-                self.observe(obs.percept, obs.action)
-            self.pairer.reset()
-            self.stream.reset()
+        """Staleness: no *new* observation for ``stale_after`` s (re-sent scans of a lockstep
+        sim whose driver died do not count). Complete pairs still held behind a missing
+        message are scored first; then the trace ends, so nothing joins the two sides."""
+        if time.monotonic() - self.last_observation <= self.stale_after:
+            return
+        for obs in self.pairer.flush():
+            self.observe(obs.percept, obs.action)
+        if not self.stream.steps:
+            return
+        self.get_logger().warning(
+            f"no new observation for {self.stale_after:g} s after {self.stream.steps} "
+            f"observations (recognized {self.current}); the next observation starts a "
+            f"new trace. Pairing: {self.pairing()}")
+        self.observed_before_gaps += self.stream.steps
+        self.pairer.reset()
+        self.stream.reset()
 
     def on_stats_timer(self):
         stats = self.stats()
@@ -276,7 +284,6 @@ class RecognizeNode(Node):
         subscriptions, merged in stamp order (in receive order: source timestamp, for plain
         Twist); never more than ``RUN_AHEAD`` of one kind while the other queue is empty, so
         the pairer's reorder window is not overrun by one topic's burst."""
-        self.last_message = time.monotonic()
         take_scan = self.scan_sub.handle.take_message
         take_cmd = self.cmd_sub.handle.take_message
         cmd_type = self.cmd_type
@@ -362,6 +369,7 @@ class RecognizeNode(Node):
 
     # ------------------------------------------------------------------- helpers
     def observe(self, percept: int, action: int):
+        self.last_observation = time.monotonic()
         stream = self.stream
         stream.update(percept, action)
         risk = stream.risk
@@ -408,7 +416,8 @@ class RecognizeNode(Node):
 
 
 def main(args=None) -> int:
-    rclpy.init(args=args)
+    if not init("recognize", args):
+        return 2
     node = None
     try:
         node = RecognizeNode()
@@ -422,7 +431,8 @@ def main(args=None) -> int:
         if node is not None:
             # not the node's logger: its rosout publisher is gone once a signal shut us down
             rclpy.logging.get_logger("recognize.summary").info(
-                f"{node.stream.steps} observations, recognized {node.current}; pairing: "
+                f"{node.observed_before_gaps + node.stream.steps} observations, recognized "
+                f"{node.current}; pairing: "
                 f"{node.pairing()}")
             node.destroy_node()
         rclpy.try_shutdown()
