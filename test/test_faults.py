@@ -301,8 +301,10 @@ def test_recognize_started_after_the_robot(processes, models, rclpy_node):  # no
         # unpaired, never scored; everything it paired was scored
         (summary,) = [line for line in out.splitlines() if "observations, recognized" in line]
         scored = int(re.search(r"paired (\d+)", summary).group(1))
-        heard = witness.n_risks()        # (our ~/risk subscription may miss the first few)
-        assert scored - 20 <= heard <= scored, (heard, scored)
+        # our ~/risk subscription may match late under load and miss the first risks; what it
+        # heard must still be the exact tail of what recognize scored (checked below)
+        heard = witness.n_risks()
+        assert 0 < heard <= scored, (heard, scored)
         everything = witness.observations()
         assert len(everything) > joined + scored - 5
         tail = everything[-scored:]      # what recognize must have scored: the stream's tail

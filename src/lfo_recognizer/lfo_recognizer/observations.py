@@ -85,7 +85,7 @@ class ObservationPairer:
     """
 
     stamped: bool = True
-    reorder_window: int = 8
+    reorder_window: int = 32
     stats: PairingStats = field(default_factory=PairingStats)
 
     def __post_init__(self):
