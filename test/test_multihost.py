@@ -48,7 +48,7 @@ ADDRESSES = ("10.231.0.1/24", "10.231.0.2/24")
 # UDP socket buffers of the DDS participants in the namespaces (Fast DDS XML profile; the
 # kernel caps them at net.core.rmem_max/wmem_max). 0 keeps Fast DDS's defaults (the system's
 # 208 KiB), with which a loaded machine overflows the receive buffers on B: see
-# docs/reliability_multihost_fleet.md.
+# docs/reliability.md.
 SOCKET_BUFFER = int(os.environ.get("LFO_MULTIHOST_SOCKET_BUFFER", 4 << 20))
 FASTDDS_PROFILE = """<?xml version="1.0" encoding="UTF-8"?>
 <profiles xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">
