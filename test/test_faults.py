@@ -307,10 +307,15 @@ def test_recognize_started_after_the_robot(processes, models, rclpy_node):  # no
         assert 0 < heard <= scored, (heard, scored)
         everything = witness.observations()
         assert len(everything) > joined + scored - 5
-        tail = everything[-scored:]      # what recognize must have scored: the stream's tail
         with witness.lock:
             first_heard, last = witness.risks[0][1], witness.risks[-1][1]
-        np.testing.assert_allclose(last, offline_risk(pfas, tail), rtol=1e-9)
+        # what recognize scored is a contiguous run ending at the stream's end; the witness may
+        # have paired a final step or two that recognize could not (the sim was stopped)
+        ends = [end for end in range(len(everything), len(everything) - 4, -1)
+                if np.allclose(last, offline_risk(pfas, everything[end - scored:end]),
+                               rtol=1e-9)]
+        assert ends, "recognize's last risk is not that of any tail of the stream"
+        tail = everything[ends[0] - scored:ends[0]]
         np.testing.assert_allclose(first_heard, offline_risk(pfas, tail[:scored - heard + 1]),
                                    rtol=1e-9)
         print(f"\njoined after {joined} steps; scored {scored}; {summary.split(': ', 1)[1]}")

@@ -48,7 +48,6 @@ import numpy as np
 import rclpy
 from geometry_msgs.msg import Twist, TwistStamped
 from rclpy.event_handler import SubscriptionEventCallbacks
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.serialization import deserialize_message
@@ -65,8 +64,7 @@ from lfo_recognizer.observations import (
 )
 from lfo_recognizer.pfa import SCORES, ModelFileError, load_models
 from lfo_recognizer.recognition import RiskStream
-from roomba_sim.errors import LfoError
-from roomba_sim.node_params import at_least, choice, declare_all, init, spin
+from roomba_sim.node_params import at_least, choice, declare_all, run_node
 
 LATCHED = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
                      durability=DurabilityPolicy.TRANSIENT_LOCAL)
@@ -207,6 +205,7 @@ class RecognizeNode(Node):
         self.pairer = ObservationPairer(stamped=self.stamped)
         self.last_observation = time.monotonic()
         self.observed_before_gaps = 0              # observations of traces ended by a gap
+        self.gap_handled = False                   # the current silence was dealt with
         self.current: str | None = None
         self.invalid = 0
         self.lost = 0
@@ -253,8 +252,9 @@ class RecognizeNode(Node):
         """Staleness: no *new* observation for ``stale_after`` s (re-sent scans of a lockstep
         sim whose driver died do not count). Complete pairs still held behind a missing
         message are scored first; then the trace ends, so nothing joins the two sides."""
-        if time.monotonic() - self.last_observation <= self.stale_after:
+        if self.gap_handled or time.monotonic() - self.last_observation <= self.stale_after:
             return
+        self.gap_handled = True           # once per gap: later messages pair afresh
         for obs in self.pairer.flush():
             self.observe(obs.percept, obs.action)
         if not self.stream.steps:
@@ -370,6 +370,7 @@ class RecognizeNode(Node):
     # ------------------------------------------------------------------- helpers
     def observe(self, percept: int, action: int):
         self.last_observation = time.monotonic()
+        self.gap_handled = False
         stream = self.stream
         stream.update(percept, action)
         risk = stream.risk
@@ -415,28 +416,15 @@ class RecognizeNode(Node):
         return ", ".join(f"{k} {v}" for k, v in stats.items()) or "nothing yet"
 
 
+def summarize(node: RecognizeNode) -> None:
+    # not the node's logger: its rosout publisher is gone once a signal shut us down
+    rclpy.logging.get_logger("recognize.summary").info(
+        f"{node.observed_before_gaps + node.stream.steps} observations, recognized "
+        f"{node.current}; pairing: {node.pairing()}")
+
+
 def main(args=None) -> int:
-    if not init("recognize", args):
-        return 2
-    node = None
-    try:
-        node = RecognizeNode()
-        spin(node)
-    except LfoError as exc:
-        rclpy.logging.get_logger("recognize").error(str(exc))
-        return 2
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        if node is not None:
-            # not the node's logger: its rosout publisher is gone once a signal shut us down
-            rclpy.logging.get_logger("recognize.summary").info(
-                f"{node.observed_before_gaps + node.stream.steps} observations, recognized "
-                f"{node.current}; pairing: "
-                f"{node.pairing()}")
-            node.destroy_node()
-        rclpy.try_shutdown()
-    return 0
+    return run_node("recognize", RecognizeNode, args, finish=summarize)
 
 
 if __name__ == "__main__":

@@ -23,16 +23,13 @@ from __future__ import annotations
 import sys
 import time
 
-import rclpy
 from rcl_interfaces.msg import ParameterDescriptor
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 
 from lfo_recognizer.bags import BagWriter, get_message, qos_to_dict
-from roomba_sim import node_params
 from roomba_sim.errors import LfoError
-from roomba_sim.node_params import ParameterError, at_least, declare
+from roomba_sim.node_params import ParameterError, at_least, declare, run_node
 
 DEFAULT_TOPICS = ["scan", "cmd_vel", "obstacles", "odom", "map"]
 LATCHED = {"map"}
@@ -132,26 +129,9 @@ class Recorder(Node):
                   f"({counts or 'no topics seen'})", file=sys.stderr, flush=True)
 
 
-def main(args=None):
-    if not node_params.init("record", args):
-        raise SystemExit(2)
-    node, code = None, 0
-    try:
-        node = Recorder()
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except LfoError as exc:
-        rclpy.logging.get_logger("record").error(str(exc))
-        code = 2
-    finally:
-        if node is not None:
-            node.close()
-            node.destroy_node()
-        rclpy.try_shutdown()
-    if code:
-        raise SystemExit(code)
+def main(args=None) -> int:
+    return run_node("record", Recorder, args, finish=lambda node: node.close())
 
 
 if __name__ == "__main__":
-    main()
+    raise SystemExit(main())

@@ -111,3 +111,34 @@ def init(name: str, args=None) -> bool:
                                f"-p NAME:=VALUE (YAML values) and --params-file arguments")
         return False
     return True
+
+
+def run_node(name: str, make_node, args=None, until=None, finish=None) -> int:
+    """The ``main()`` of every node: init (bad ``--ros-args`` -> one line), build the node,
+    spin (until the future ``until(node)`` completes, if given), and always shut down.
+
+    Bad input (:class:`LfoError`) is one ``[ERROR]`` line and exit code 2; SIGINT and SIGTERM
+    (``KeyboardInterrupt``/``ExternalShutdownException``) are a clean exit 0. ``finish(node)``
+    runs before the node is destroyed (e.g. to close a bag or log a summary).
+    """
+    import rclpy
+    from rclpy.executors import ExternalShutdownException
+
+    if not init(name, args):
+        return 2
+    node, code = None, 0
+    try:
+        node = make_node()
+        spin(node, until(node) if until else None)
+    except LfoError as exc:
+        rclpy.logging.get_logger(name).error(str(exc))
+        code = 2
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        if node is not None:
+            if finish is not None:
+                finish(node)
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return code

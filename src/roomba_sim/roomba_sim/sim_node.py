@@ -22,20 +22,16 @@ from __future__ import annotations
 
 import time
 
-import rclpy
 from geometry_msgs.msg import Twist, TwistStamped
 from nav_msgs.msg import OccupancyGrid, Odometry
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.task import Future
 from sensor_msgs.msg import LaserScan
 from std_msgs.msg import UInt8
 
-from roomba_sim import node_params
 from roomba_sim.commands import twist_to_action
-from roomba_sim.errors import LfoError
-from roomba_sim.node_params import at_least, choice, declare_all, spin
+from roomba_sim.node_params import at_least, choice, declare_all, run_node
 from roomba_sim.sensors import (
     SIM_ANGLE_INCREMENT,
     SIM_ANGLE_MIN,
@@ -223,22 +219,7 @@ class SimNode(Node):
 
 
 def main(args=None) -> int:
-    if not node_params.init("sim", args):
-        return 2
-    node = None
-    try:
-        node = SimNode()
-        spin(node, node.done)
-    except LfoError as exc:
-        rclpy.logging.get_logger("sim").error(str(exc))
-        return 2
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
-    return 0
+    return run_node("sim", SimNode, args, until=lambda node: node.done)
 
 
 if __name__ == "__main__":

@@ -1,0 +1,97 @@
+"""The shared shell of every node that drives a robot (``strategy``, ``lfo_cloner clone``).
+
+A driver subscribes ``scan`` (sensor_msgs/LaserScan, any number of beams, discretised with
+:func:`roomba_sim.sensors.discretize_scan`) and answers every scan with one ``cmd_vel``
+(geometry_msgs/TwistStamped whose ``header.stamp`` is the scan's stamp; plain Twist with
+``stamped_cmd_vel:=false``): a unit velocity along the chosen action (REP 103). Subclasses
+only choose the action: ``choose(percept, uniform) -> action``.
+
+Uniforms come from ``numpy.random.default_rng(seed).random()``, one per answered scan, so a run
+reproduces the batch agent (:mod:`roomba_sim.batch`) with the same map, policy and seed. A scan
+repeated with the stamp just answered (the lockstep simulator re-sends a scan until it gets its
+command) is answered again with the same command in stamped mode, without drawing a new
+uniform, and skipped in plain-Twist mode (where a second answer would be taken for the next
+step). Scans arriving while ``cmd_vel`` has fewer than ``wait_subscribers`` subscribers
+(default 1: the simulator; 2 with a recorder or recogniser that must see every step) are not
+answered (the lockstep simulator re-sends them), so no step is lost to discovery.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from geometry_msgs.msg import Twist, TwistStamped
+from rclpy.node import Node
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+from sensor_msgs.msg import LaserScan
+
+from roomba_sim.commands import ACTION_VELOCITIES
+from roomba_sim.node_params import at_least, declare_all
+from roomba_sim.sensors import DEFAULT_OBSTACLE_RANGE, ObservationError, discretize_scan
+
+RELIABLE = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
+#: cmd_vel: a deep writer history so a lagging recorder/recognizer misses no command
+PUBLISHED = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
+DRIVER_PARAMETERS = {
+    "seed": (0, "seed of the uniforms (numpy default_rng), one per answered scan"),
+    "obstacle_range": (DEFAULT_OBSTACLE_RANGE, "a sector reading at most this (m) is an "
+                                               "obstacle"),
+    "stamped_cmd_vel": (True, "publish TwistStamped (true) or Twist (false)"),
+    "frame_id": ("base_link", "header.frame_id of the TwistStamped"),
+    "wait_subscribers": (1, "answer scans only once cmd_vel has this many subscribers"),
+}
+
+
+class DriverNode(Node):
+    """Answers each scan with one command; subclasses implement :meth:`choose`."""
+
+    def __init__(self, name: str, parameters: dict):
+        super().__init__(name)
+        self.params = p = declare_all(self, {**parameters, **DRIVER_PARAMETERS})
+        self.rng = np.random.default_rng(p["seed"])
+        self.obstacle_range = at_least("obstacle_range", p["obstacle_range"], 0.0, strict=True)
+        self.stamped = p["stamped_cmd_vel"]
+        self.frame_id = p["frame_id"]
+        self.wait_subscribers = at_least("wait_subscribers", p["wait_subscribers"], 0)
+        self.last_stamp: tuple[int, int] | None = None
+        self.last_command = None
+        self.answered = self.repeated = self.unanswered = 0
+        self.cmd_pub = self.create_publisher(TwistStamped if self.stamped else Twist,
+                                             "cmd_vel", PUBLISHED)
+        self.scan_sub = self.create_subscription(LaserScan, "scan", self.on_scan, RELIABLE)
+
+    def choose(self, percept: int, uniform: float) -> int:
+        """The action answering ``percept``; ``uniform`` is this step's random number."""
+        raise NotImplementedError
+
+    def on_scan(self, scan: LaserScan):
+        if self.cmd_pub.get_subscription_count() < self.wait_subscribers:
+            self.unanswered += 1
+            return
+        key = (scan.header.stamp.sec, scan.header.stamp.nanosec)
+        if key == self.last_stamp:
+            self.repeated += 1
+            if self.stamped:
+                self.cmd_pub.publish(self.last_command)
+            return
+        try:
+            percept = discretize_scan(scan, self.obstacle_range)
+        except ObservationError as exc:
+            self.get_logger().warning(f"{exc}; scan not answered", throttle_duration_sec=1.0)
+            return
+        msg = self.command(self.choose(percept, self.rng.random()), scan)
+        self.cmd_pub.publish(msg)
+        self.last_stamp, self.last_command = key, msg
+        self.answered += 1
+
+    def command(self, action: int, scan: LaserScan):
+        """The cmd_vel message of ``action``, stamped with ``scan``'s stamp when stamped."""
+        vx, vy = ACTION_VELOCITIES[action]
+        if self.stamped:
+            msg = TwistStamped()
+            msg.header.stamp = scan.header.stamp
+            msg.header.frame_id = self.frame_id
+            twist = msg.twist
+        else:
+            msg = twist = Twist()
+        twist.linear.x, twist.linear.y = vx, vy
+        return msg
