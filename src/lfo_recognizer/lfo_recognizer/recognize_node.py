@@ -254,9 +254,9 @@ class RecognizeNode(Node):
         message are scored first; then the trace ends, so nothing joins the two sides."""
         if self.gap_handled or time.monotonic() - self.last_observation <= self.stale_after:
             return
-        self.gap_handled = True           # once per gap: later messages pair afresh
         for obs in self.pairer.flush():
             self.observe(obs.percept, obs.action)
+        self.gap_handled = True           # once per gap: later messages pair afresh
         if not self.stream.steps:
             return
         self.get_logger().warning(
