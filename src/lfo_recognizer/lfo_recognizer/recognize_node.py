@@ -256,9 +256,9 @@ class RecognizeNode(Node):
             return
         for obs in self.pairer.flush():
             self.observe(obs.percept, obs.action)
-        self.gap_handled = True           # once per gap: later messages pair afresh
         if not self.stream.steps:
-            return
+            return                        # no trace to end yet: keep watching
+        self.gap_handled = True           # once per gap: later messages pair afresh
         self.get_logger().warning(
             f"no new observation for {self.stale_after:g} s after {self.stream.steps} "
             f"observations (recognized {self.current}); the next observation starts a "
