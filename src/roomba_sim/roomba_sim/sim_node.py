@@ -60,6 +60,8 @@ PARAMETERS = {
     "max_steps": (0, "stop after this many steps (0 = unlimited)"),
     "stamped_cmd_vel": (True, "cmd_vel is TwistStamped (true) or Twist (false)"),
     "wait_subscribers": (0, "publish the first scan only once scan has this many subscribers"),
+    "start_delay": (0.5, "with wait_subscribers: wait this many more seconds, so that the "
+                         "readers' side of discovery completes too"),
     "republish_period": (0.5, "lockstep: republish the waiting scan after this many seconds"),
     "frame_id": ("base_link", "frame of scan and child frame of odom"),
 }
@@ -75,6 +77,8 @@ class SimNode(Node):
         self.max_steps = at_least("max_steps", p["max_steps"], 0)
         self.stamped = p["stamped_cmd_vel"]
         self.wait_subscribers = at_least("wait_subscribers", p["wait_subscribers"], 0)
+        self.start_delay = at_least("start_delay", p["start_delay"], 0.0)
+        self.ready_since: float | None = None
         self.republish_ns = int(at_least("republish_period", p["republish_period"], 0.0,
                                          strict=True) * 1e9)
         rate_hz = at_least("rate_hz", p["rate_hz"], 0.0, strict=True)
@@ -124,7 +128,7 @@ class SimNode(Node):
     # ----------------------------------------------------------------- callbacks
     def on_lockstep_timer(self):
         if not self.started:
-            if self.scan_pub.get_subscription_count() >= self.wait_subscribers:
+            if self.subscribers_ready():
                 self.started = True
                 self.t_start = time.monotonic()
                 self.publish_state()
@@ -153,7 +157,7 @@ class SimNode(Node):
 
     def on_rate_timer(self):
         if not self.started:
-            if self.scan_pub.get_subscription_count() < self.wait_subscribers:
+            if not self.subscribers_ready():
                 return
             self.started = True
             self.t_start = time.monotonic()
@@ -162,6 +166,20 @@ class SimNode(Node):
         self.step(self.held_action)
 
     # ------------------------------------------------------------------- helpers
+    def subscribers_ready(self) -> bool:
+        """``wait_subscribers`` matched, ``start_delay`` ago. A writer sees a reader match
+        before that reader has matched the writer; samples sent in between never reach it
+        (volatile), which once cost a recorder the first 54 steps of a session."""
+        if self.scan_pub.get_subscription_count() < self.wait_subscribers:
+            self.ready_since = None
+            return False
+        if self.wait_subscribers == 0:
+            return True
+        now = time.monotonic()
+        if self.ready_since is None:
+            self.ready_since = now
+        return now - self.ready_since >= self.start_delay
+
     def parse(self, msg) -> int | None:
         try:
             return twist_to_action(msg)
