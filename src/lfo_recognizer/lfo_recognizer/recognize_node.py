@@ -203,7 +203,8 @@ class RecognizeNode(Node):
         self.stream = RiskStream(pfas, window=window, score=score)
         self.labels = self.stream.labels
         self.pairer = ObservationPairer(stamped=self.stamped)
-        self.last_observation = time.monotonic()
+        self.last_observation = self.last_activity = time.monotonic()
+        self.newest_scan = self.newest_command = -1  # stamps: activity is a new one
         self.observed_before_gaps = 0              # observations of traces ended by a gap
         self.gap_handled = False                   # the current silence was dealt with
         self.current: str | None = None
@@ -249,10 +250,12 @@ class RecognizeNode(Node):
         self.lost += info.total_count_change
 
     def on_timer(self):
-        """Staleness: no *new* observation for ``stale_after`` s (re-sent scans of a lockstep
-        sim whose driver died do not count). Complete pairs still held behind a missing
-        message are scored first; then the trace ends, so nothing joins the two sides."""
-        if self.gap_handled or time.monotonic() - self.last_observation <= self.stale_after:
+        """Staleness: no new observation and no message with a new stamp for ``stale_after``
+        s (re-sent scans of a lockstep sim whose driver died do not count). Complete pairs
+        still held behind a missing message are scored first; then the trace ends, so
+        nothing joins the two sides."""
+        quiet = time.monotonic() - max(self.last_observation, self.last_activity)
+        if self.gap_handled or quiet <= self.stale_after:
             return
         for obs in self.pairer.flush():
             self.observe(obs.percept, obs.action)
@@ -360,10 +363,14 @@ class RecognizeNode(Node):
         return (stamp if self.stamped else info["source_timestamp"]), stamp, action
 
     def feed_scan(self, item: tuple[int, int, int]):
+        if item[1] > self.newest_scan:          # a re-sent scan (same stamp) is no activity
+            self.newest_scan, self.last_activity = item[1], time.monotonic()
         for obs in self.pairer.add_scan(item[2], item[1]):
             self.observe(obs.percept, obs.action)
 
     def feed_command(self, item: tuple[int, int | None, int]):
+        if item[0] > self.newest_command:
+            self.newest_command, self.last_activity = item[0], time.monotonic()
         for obs in self.pairer.add_command(item[2], item[1]):
             self.observe(obs.percept, obs.action)
 
