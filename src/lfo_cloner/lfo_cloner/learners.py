@@ -35,12 +35,12 @@ every learner is deterministic, with ``random_state=0`` where randomness exists)
 
 from __future__ import annotations
 
-import hashlib
 import json
 from pathlib import Path
 
 import numpy as np
 
+from lfo_recognizer.model_files import FileKind, digest
 from lfo_recognizer.pfa import PFA
 from lfo_recognizer.traces import (
     as_traces,
@@ -63,6 +63,11 @@ EXTRA_LEARNER_NAMES = ("PFA-X",)
 
 class LearnerFileError(LfoError):
     """A learner file is missing, truncated, tampered with or of another version."""
+
+
+LEARNER_FILE = FileKind(LEARNER_FORMAT, LEARNER_VERSION, "learner file", LearnerFileError,
+                        "write one with Learner.save() or 'ros2 run lfo_cloner fit'", "refit",
+                        "lfo_cloner")
 
 
 class NotFittedError(LfoError):
@@ -198,7 +203,7 @@ class Learner:
             "action_table": self.action_table_.tolist(),
             "payload": self._payload(),
         }
-        content["sha256"] = _digest(content)
+        content["sha256"] = digest(content)
         return content
 
     @classmethod
@@ -534,22 +539,9 @@ def make_learner(name: str, model: int = 1, **params) -> Learner:
 
 
 # ------------------------------------------------------------------------------ files
-def _digest(content: dict) -> str:
-    canonical = json.dumps(content, sort_keys=True, separators=(",", ":"))
-    return hashlib.sha256(canonical.encode("utf-8")).hexdigest()
-
-
 def learner_from_dict(data: dict, source: str = "learner") -> Learner:
     """Rebuild a fitted learner from ``to_dict()`` output, checking every field."""
-    if not isinstance(data, dict) or data.get("format") != LEARNER_FORMAT:
-        raise LearnerFileError(f"{source} is not an lfo-cloner learner file; write one with "
-                               f"Learner.save()")
-    if data.get("version") != LEARNER_VERSION:
-        raise LearnerFileError(f"{source} has learner file version {data.get('version')!r}; "
-                               f"this lfo_cloner reads version {LEARNER_VERSION}: refit it")
-    if data.get("sha256") != _digest({k: v for k, v in data.items() if k != "sha256"}):
-        raise LearnerFileError(f"{source} fails its checksum (edited or corrupted); refit or "
-                               f"restore it")
+    LEARNER_FILE.check(data, source)
     try:
         learner = make_learner(data["learner"], data["memory_model"], **data["params"])
         table = np.asarray(data["action_table"], dtype=np.float64)
@@ -566,19 +558,5 @@ def learner_from_dict(data: dict, source: str = "learner") -> Learner:
 
 def load_learner(path: str | Path) -> Learner:
     """Read a learner file written by ``Learner.save`` (JSON only, nothing is executed)."""
-    path = Path(path)
-    try:
-        text = path.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise LearnerFileError(f"learner file {str(path)!r} does not exist; check the path or "
-                               f"save one with Learner.save()") from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise LearnerFileError(f"cannot read learner file {str(path)!r} "
-                               f"({exc.__class__.__name__}); give a file written by "
-                               f"lfo_cloner") from None
-    try:
-        data = json.loads(text)
-    except (json.JSONDecodeError, RecursionError):
-        raise LearnerFileError(f"learner file {str(path)!r} is not valid JSON (truncated?); "
-                               f"refit or restore it") from None
+    data = LEARNER_FILE.read(path)
     return learner_from_dict(data, source=f"learner file {str(path)!r}")

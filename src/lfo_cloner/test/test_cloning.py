@@ -319,7 +319,7 @@ def test_corrupt_learner_files(train, tmp_path):
     with pytest.raises(LearnerFileError, match="not an lfo-cloner"):
         load_learner(tmp_path / "other.json")
     # a consistent checksum over inconsistent content is still rejected
-    from lfo_cloner.learners import _digest
+    from lfo_recognizer.model_files import digest as _digest
     data = json.loads(text)
     data["payload"]["weights"][3] = [50.0, -50.0, 0.0, 0.0]
     data["sha256"] = _digest({k: v for k, v in data.items() if k != "sha256"})

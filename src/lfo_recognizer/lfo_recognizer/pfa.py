@@ -19,13 +19,13 @@ content, so a truncated or tampered file is rejected with one clear :class:`Mode
 
 from __future__ import annotations
 
-import hashlib
 import json
 import math
 from pathlib import Path
 
 import numpy as np
 
+from lfo_recognizer.model_files import FileKind, digest
 from lfo_recognizer.traces import (
     Trace,
     as_traces,
@@ -47,6 +47,11 @@ SCORES = ("joint", "policy")
 
 class ModelFileError(LfoError):
     """A model file is missing, truncated, tampered with or of another version."""
+
+
+PFA_FILE = FileKind(MODEL_FORMAT, MODEL_VERSION, "model file", ModelFileError,
+                    "train one with 'ros2 run lfo_recognizer train'", "retrain",
+                    "lfo_recognizer")
 
 
 class NotFittedError(LfoError):
@@ -212,7 +217,7 @@ class PFA:
             "state_action_counts": sparse(self.state_action_counts_),
             "transition_counts": sparse(self.transition_counts_),
         }
-        content["sha256"] = _digest(content)
+        content["sha256"] = digest(content)
         return content
 
     def save(self, path: str | Path) -> Path:
@@ -225,15 +230,7 @@ class PFA:
     @classmethod
     def from_dict(cls, data: dict, source: str = "model") -> PFA:
         """Rebuild a fitted PFA from :meth:`to_dict` output, checking every field."""
-        if not isinstance(data, dict) or data.get("format") != MODEL_FORMAT:
-            raise ModelFileError(f"{source} is not an lfo-pfa model file; train one with "
-                                 f"'ros2 run lfo_recognizer train'")
-        if data.get("version") != MODEL_VERSION:
-            raise ModelFileError(f"{source} has model file version {data.get('version')!r}; "
-                                 f"this lfo_recognizer reads version {MODEL_VERSION}: retrain it")
-        if data.get("sha256") != _digest({k: v for k, v in data.items() if k != "sha256"}):
-            raise ModelFileError(f"{source} fails its checksum (edited or corrupted); "
-                                 f"retrain or restore it")
+        PFA_FILE.check(data, source)
         try:
             model = check_model(data["memory_model"])
             if data["n_percepts"] != N_PERCEPTS or data["n_actions"] != N_ACTIONS:
@@ -256,31 +253,13 @@ class PFA:
     @classmethod
     def load(cls, path: str | Path) -> PFA:
         """Read a model file written by :meth:`save` (JSON only, nothing is executed)."""
-        path = Path(path)
-        try:
-            text = path.read_text(encoding="utf-8")
-        except FileNotFoundError:
-            raise ModelFileError(f"model file {str(path)!r} does not exist; check the path or "
-                                 f"train one with 'ros2 run lfo_recognizer train'") from None
-        except (OSError, UnicodeDecodeError) as exc:
-            raise ModelFileError(f"cannot read model file {str(path)!r} ({exc.__class__.__name__})"
-                                 f"; give a model file written by lfo_recognizer") from None
-        try:
-            data = json.loads(text)
-        except (json.JSONDecodeError, RecursionError):
-            raise ModelFileError(f"model file {str(path)!r} is not valid JSON (truncated?); "
-                                 f"retrain or restore it") from None
+        data = PFA_FILE.read(path)
         return cls.from_dict(data, source=f"model file {str(path)!r}")
 
 
 def cat(parts: list[np.ndarray]) -> np.ndarray:
     """Concatenate integer arrays (an empty int array for none)."""
     return np.concatenate(parts) if parts else np.zeros(0, np.int64)
-
-
-def _digest(content: dict) -> str:
-    canonical = json.dumps(content, sort_keys=True, separators=(",", ":"))
-    return hashlib.sha256(canonical.encode("utf-8")).hexdigest()
 
 
 def _dense(pairs, shape: tuple[int, ...]) -> np.ndarray:

@@ -338,7 +338,7 @@ def test_missing_file_is_rejected(tmp_path):
 
 def test_consistent_checksum_but_bad_counts_is_rejected(model_file):
     # a hand-edited file whose checksum was recomputed must still be checked for consistency
-    from lfo_recognizer.pfa import _digest
+    from lfo_recognizer.model_files import digest as _digest
 
     def edit(data):
         data["state_counts"][0][1] += 5
