@@ -35,12 +35,11 @@ every learner is deterministic, with ``random_state=0`` where randomness exists)
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
 import numpy as np
 
-from lfo_recognizer.model_files import FileKind, digest
+from lfo_recognizer.model_files import FileKind, digest, write_json
 from lfo_recognizer.pfa import PFA
 from lfo_recognizer.traces import (
     as_traces,
@@ -211,10 +210,8 @@ class Learner:
         return learner_from_dict(data, source)
 
     def save(self, path: str | Path) -> Path:
-        path = Path(path)
-        path.write_text(json.dumps(self.to_dict(), separators=(",", ":")) + "\n",
-                        encoding="utf-8")
-        return path
+        """Write the learner file (compact JSON); returns the path."""
+        return write_json(path, self.to_dict())
 
     @classmethod
     def load(cls, path: str | Path) -> Learner:

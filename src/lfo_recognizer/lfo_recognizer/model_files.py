@@ -71,3 +71,10 @@ def read_json(path: str | Path, noun: str, error: type, make_hint: str, redo: st
     except (json.JSONDecodeError, RecursionError):
         raise error(f"{noun} {str(path)!r} is not valid JSON (truncated?); {redo} or "
                     f"restore it") from None
+
+
+def write_json(path: str | Path, content: dict) -> Path:
+    """Write a model file as compact JSON; returns the path."""
+    path = Path(path)
+    path.write_text(json.dumps(content, separators=(",", ":")) + "\n", encoding="utf-8")
+    return path

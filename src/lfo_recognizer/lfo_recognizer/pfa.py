@@ -19,13 +19,12 @@ content, so a truncated or tampered file is rejected with one clear :class:`Mode
 
 from __future__ import annotations
 
-import json
 import math
 from pathlib import Path
 
 import numpy as np
 
-from lfo_recognizer.model_files import FileKind, digest
+from lfo_recognizer.model_files import FileKind, digest, write_json
 from lfo_recognizer.traces import (
     Trace,
     as_traces,
@@ -222,10 +221,7 @@ class PFA:
 
     def save(self, path: str | Path) -> Path:
         """Write the model file (compact JSON); returns the path."""
-        path = Path(path)
-        path.write_text(json.dumps(self.to_dict(), separators=(",", ":")) + "\n",
-                        encoding="utf-8")
-        return path
+        return write_json(path, self.to_dict())
 
     @classmethod
     def from_dict(cls, data: dict, source: str = "model") -> PFA:
