@@ -286,8 +286,12 @@ def test_recognize_started_after_the_robot(processes, models, rclpy_node):  # no
     try:
         processes.start("roomba_sim", "strategy", ros_args=[
             "-p", "strategy:=RND_ZIGZAG", "-p", "seed:=4", "-p", "wait_subscribers:=2"])
+        # a steady 200 Hz robot (rate mode): joining a lockstep robot running at ~1000 Hz on a
+        # loaded machine makes the two topics arrive in bursts that overrun the live reorder
+        # window, which this test does not try to measure
         sim = processes.start("roomba_sim", "sim", ros_args=[
-            "-p", "map:=random", "-p", "seed:=4", "-p", "wait_subscribers:=2"])
+            "-p", "map:=random", "-p", "seed:=4", "-p", "wait_subscribers:=2",
+            "-p", "mode:=rate", "-p", "rate_hz:=200"])
         wait_for(lambda: len(witness.scans) >= 300, timeout=60, what="the robot to run")
         joined = len(witness.scans)
         recognize = start_recognize(processes, models)
