@@ -22,9 +22,9 @@ setup(
     license='Apache-2.0',
     entry_points={
         'console_scripts': [
-            'experiment = lfo_cloner.experiment:entry_point',
-            'clone = lfo_cloner.clone_node:main',
-            'fit = lfo_cloner.fit:entry_point',
+            'experiment = lfo_cloner.entry:experiment',
+            'clone = lfo_cloner.entry:clone',
+            'fit = lfo_cloner.entry:fit',
         ],
     },
 )

@@ -22,11 +22,11 @@ setup(
     license='Apache-2.0',
     entry_points={
         'console_scripts': [
-            'experiment = lfo_recognizer.experiment:entry_point',
-            'record = lfo_recognizer.record_node:main',
-            'train = lfo_recognizer.train:entry_point',
-            'recognize = lfo_recognizer.recognize_node:main',
-            'plot = lfo_recognizer.plot:entry_point',
+            'experiment = lfo_recognizer.entry:experiment',
+            'record = lfo_recognizer.entry:record',
+            'train = lfo_recognizer.entry:train',
+            'recognize = lfo_recognizer.entry:recognize',
+            'plot = lfo_recognizer.entry:plot',
         ],
     },
 )

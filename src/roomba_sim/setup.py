@@ -23,8 +23,8 @@ setup(
     license='Apache-2.0',
     entry_points={
         'console_scripts': [
-            'sim = roomba_sim.sim_node:main',
-            'strategy = roomba_sim.strategy_node:main',
+            'sim = roomba_sim.entry:sim',
+            'strategy = roomba_sim.entry:strategy',
         ],
     },
 )

@@ -13,7 +13,7 @@ from __future__ import annotations
 import numpy as np
 
 from lfo_cloner.policies import load_policy
-from roomba_sim.driver_node import DriverNode
+from roomba_sim.driver_node import DriverNode, driver_parameters
 from roomba_sim.node_params import ParameterError, run_node
 
 PARAMETERS = {
@@ -42,7 +42,10 @@ class CloneNode(DriverNode):
 
 
 def main(args=None) -> int:
-    return run_node("clone", CloneNode, args)
+    return run_node("clone", CloneNode, args, finish=CloneNode.wait_for_readers,
+                    parameters=driver_parameters(PARAMETERS),
+                    example="ros2 run lfo_cloner clone --ros-args "
+                            "-p model:=models/RND_CRASH.model1.json -p seed:=4")
 
 
 if __name__ == "__main__":

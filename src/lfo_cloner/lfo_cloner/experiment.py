@@ -30,7 +30,8 @@ from lfo_cloner.learners import EXTRA_LEARNER_NAMES, LEARNER_NAMES, make_learner
 from lfo_cloner.metrics import mc_distance, predictive_accuracy, winner_distribution
 from lfo_cloner.paper_tables import TABLE4_ACCURACY, TABLE5_MC_DISTANCE, TABLE6_WINNERS
 from lfo_cloner.rollout import TablePolicy, stuck_agents
-from lfo_recognizer.cli import markdown_table, run_tool
+from lfo_recognizer import cli
+from lfo_recognizer.cli import markdown_table, natural, run_tool
 from lfo_recognizer.recognition import (
     DEFAULT_SEED,
     DEFAULT_STEPS,
@@ -231,7 +232,7 @@ def plot_tables(results: dict[int, CloningTables], directory: Path) -> list[Path
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
+    parser = cli.ArgumentParser(
         prog="experiment", description=__doc__.split("\n")[0],
         epilog="example: ros2 run lfo_cloner experiment --json cloning.json --plots plots/",
         formatter_class=argparse.ArgumentDefaultsHelpFormatter)
@@ -240,10 +241,10 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--learners", nargs="+", default=list(LEARNER_NAMES),
                         metavar="NAME",
                         help=f"learners among {', '.join(LEARNER_NAMES + EXTRA_LEARNER_NAMES)}")
-    parser.add_argument("--seed", type=int, default=DEFAULT_SEED, help="master random seed")
-    parser.add_argument("--maps", type=int, default=DEFAULT_TEST_MAPS, help="random test maps")
-    parser.add_argument("--steps", type=int, default=DEFAULT_STEPS, help="steps per trace")
-    parser.add_argument("--obstacles", type=int, default=DEFAULT_OBSTACLES,
+    parser.add_argument("--seed", type=natural, default=DEFAULT_SEED, help="master random seed")
+    parser.add_argument("--maps", type=natural, default=DEFAULT_TEST_MAPS, help="random test maps")
+    parser.add_argument("--steps", type=natural, default=DEFAULT_STEPS, help="steps per trace")
+    parser.add_argument("--obstacles", type=natural, default=DEFAULT_OBSTACLES,
                         help="obstacles per random map")
     parser.add_argument("--json", type=Path, metavar="PATH", help="also write the tables here")
     parser.add_argument("--plots", type=Path, metavar="DIR", help="write heatmaps here")

@@ -14,26 +14,31 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from lfo_cloner.learners import LEARNER_NAMES, make_learner
+from lfo_recognizer import cli
 from lfo_recognizer.bags import read_traces
-from lfo_recognizer.cli import run_tool
+from lfo_recognizer.cli import any_case, output_file, positive_float, run_tool
 from roomba_sim.errors import LfoError
 from roomba_sim.sensors import DEFAULT_OBSTACLE_RANGE
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
+    parser = cli.ArgumentParser(
         prog="fit", description=__doc__.split("\n")[0],
         epilog="example: fit bags/RND_CRASH_* --learner DT --model 3 --out rnd_crash.dt3.json",
         formatter_class=argparse.ArgumentDefaultsHelpFormatter)
     parser.add_argument("bags", nargs="+", type=Path, help="bag directories, .mcap files or "
                                                            "directories of bags")
-    parser.add_argument("--learner", default="DT", choices=LEARNER_NAMES)
+    parser.add_argument("--learner", default="DT", type=any_case(LEARNER_NAMES),
+                        choices=LEARNER_NAMES, help="cloning learner (any letter case)")
     parser.add_argument("--model", type=int, default=1, choices=[1, 2, 3],
                         help="memory model")
-    parser.add_argument("--out", type=Path, required=True, help="learner file to write")
-    parser.add_argument("--scan-topic", default="scan")
-    parser.add_argument("--cmd-topic", default="cmd_vel")
-    parser.add_argument("--obstacle-range", type=float, default=DEFAULT_OBSTACLE_RANGE)
+    parser.add_argument("--out", type=output_file([".json"]), required=True,
+                        help="learner file to write (.json)")
+    parser.add_argument("--scan-topic", default="scan", help="sensor_msgs/LaserScan topic")
+    parser.add_argument("--cmd-topic", default="cmd_vel",
+                        help="geometry_msgs/Twist or TwistStamped topic")
+    parser.add_argument("--obstacle-range", type=positive_float, default=DEFAULT_OBSTACLE_RANGE,
+                        help="a sector reading at most this many metres is an obstacle")
     return parser
 
 

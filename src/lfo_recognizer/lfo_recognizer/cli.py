@@ -1,9 +1,12 @@
-"""Shared helpers for the command-line tools: one-line errors, progress bars, tables."""
+"""Shared helpers for the command-line tools: one-line errors, argument types, tables."""
 
 from __future__ import annotations
 
+import argparse
+import math
 import sys
 from collections.abc import Callable, Sequence
+from pathlib import Path
 
 from roomba_sim.errors import LfoError
 
@@ -21,6 +24,87 @@ def run_tool(main: Callable[[Sequence[str] | None], int | None],
         return 130
     except BrokenPipeError:
         return 0
+    except Exception as exc:
+        if interrupted(exc):     # Ctrl-C inside a C extension, re-raised as another error
+            return 130
+        raise
+
+
+def interrupted(exc: BaseException) -> bool:
+    """Whether ``exc`` comes from a ``KeyboardInterrupt`` (pybind11 turns one raised inside
+    a call, e.g. ``rclpy.serialization.deserialize_message``, into a ``TypeError``)."""
+    seen = set()
+    while exc is not None and id(exc) not in seen:
+        if isinstance(exc, KeyboardInterrupt):
+            return True
+        seen.add(id(exc))
+        exc = exc.__cause__ or exc.__context__
+    return False
+
+
+class ArgumentParser(argparse.ArgumentParser):
+    """argparse's parser, but a usage error is one line (``prog: error: ... (see prog
+    --help)``) and exit code 2, like every other bad input, instead of the usage block."""
+
+    def error(self, message: str):
+        self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+
+
+def natural(text: str) -> int:
+    """argparse type: an integer >= 0 (seeds, counts), checked before any work starts."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"{value} is negative; give an integer >= 0")
+    return value
+
+
+def positive_float(text: str) -> float:
+    """argparse type: a finite number > 0 (ranges in metres, durations)."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
+    if not math.isfinite(value) or value <= 0:
+        raise argparse.ArgumentTypeError(f"{text} must be a finite number > 0")
+    return value
+
+
+def any_case(choices: Sequence[str]) -> Callable[[str], str]:
+    """argparse type: the one of ``choices`` that the argument names, in any letter case
+    (``--learner dt`` is ``DT``); use with ``choices=choices``."""
+    def convert(text: str) -> str:
+        return next((c for c in choices if c.lower() == text.lower()), text)
+    convert.__name__ = "choice"
+    return convert
+
+
+def output_file(suffixes: Sequence[str]) -> Callable[[str], Path]:
+    """argparse type: a path to write whose suffix is one of ``suffixes`` and whose parent
+    is a writable directory (or can be created), checked before any work starts."""
+    def convert(text: str) -> Path:
+        path = Path(text)
+        if path.suffix.lower() not in suffixes:
+            raise argparse.ArgumentTypeError(
+                f"{text!r}: the file name must end in {' or '.join(suffixes)}")
+        if path.is_dir():
+            raise argparse.ArgumentTypeError(f"{text!r} is a directory; give a file name")
+        return path
+    convert.__name__ = "file name"
+    return convert
+
+
+def output_dir(text: str) -> Path:
+    """argparse type: a directory to write into: existing, or creatable (not a file)."""
+    path = Path(text)
+    if path.exists() and not path.is_dir():
+        raise argparse.ArgumentTypeError(f"{text!r} exists and is not a directory")
+    parent = next((p for p in [path, *path.parents] if p.exists()), Path("."))
+    if not parent.is_dir():
+        raise argparse.ArgumentTypeError(f"{text!r}: {parent} is not a directory")
+    return path
 
 
 def markdown_table(header: Sequence[str], rows: Sequence[Sequence[str]]) -> str:

@@ -21,7 +21,6 @@ Options: ``--seed`` (the draw of map and strategy; default: new every run), ``--
 
 from __future__ import annotations
 
-import argparse
 import os
 import random
 import signal
@@ -33,6 +32,8 @@ from pathlib import Path
 
 import numpy as np
 
+from lfo_recognizer import cli
+from lfo_recognizer.cli import any_case, natural
 from lfo_recognizer.pfa import PFA
 from roomba_sim.errors import LfoError
 from roomba_sim.strategies import STRATEGY_NAMES
@@ -283,12 +284,13 @@ def run(args) -> int:
 
 
 def main(argv=None) -> int:
-    parser = argparse.ArgumentParser(
+    parser = cli.ArgumentParser(
         prog="python -m lfo_recognizer.demo", description=__doc__.splitlines()[0],
         epilog="example: make demo   (or: python -m lfo_recognizer.demo --seed 7)")
-    parser.add_argument("--seed", type=int, default=None, help="draw of map and strategy")
-    parser.add_argument("--steps", type=int, default=1500, help="lockstep steps (1500)")
-    parser.add_argument("--score", choices=("policy", "joint"), default="policy")
+    parser.add_argument("--seed", type=natural, default=None, help="draw of map and strategy")
+    parser.add_argument("--steps", type=natural, default=1500, help="lockstep steps (1500)")
+    parser.add_argument("--score", type=any_case(("policy", "joint")),
+                        choices=("policy", "joint"), default="policy")
     parser.add_argument("--bags", default="bags", help="sample bags directory (bags)")
     parser.add_argument("--out", default="out/demo.png", help="PNG to write (act 2 writes "
                         "the same name with _clone)")

@@ -17,7 +17,8 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
-from lfo_recognizer.cli import markdown_table, run_tool
+from lfo_recognizer import cli
+from lfo_recognizer.cli import markdown_table, natural, run_tool
 from lfo_recognizer.paper_tables import TABLE2_MEAN_RISK, TABLE3_CONFUSION
 from lfo_recognizer.pfa import PFA
 from lfo_recognizer.recognition import (
@@ -145,16 +146,16 @@ def plot_confusions(tables: dict[int, RecognitionTables], directory: Path) -> li
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
+    parser = cli.ArgumentParser(
         prog="experiment", description=__doc__.split("\n")[0],
         epilog="example: ros2 run lfo_recognizer experiment --json out.json --plots plots/",
         formatter_class=argparse.ArgumentDefaultsHelpFormatter)
     parser.add_argument("--models", type=int, nargs="+", default=[1, 2, 3], choices=[1, 2, 3],
                         help="memory models to run")
-    parser.add_argument("--seed", type=int, default=DEFAULT_SEED, help="master random seed")
-    parser.add_argument("--maps", type=int, default=DEFAULT_TEST_MAPS, help="random test maps")
-    parser.add_argument("--steps", type=int, default=DEFAULT_STEPS, help="steps per trace")
-    parser.add_argument("--obstacles", type=int, default=DEFAULT_OBSTACLES,
+    parser.add_argument("--seed", type=natural, default=DEFAULT_SEED, help="master random seed")
+    parser.add_argument("--maps", type=natural, default=DEFAULT_TEST_MAPS, help="random test maps")
+    parser.add_argument("--steps", type=natural, default=DEFAULT_STEPS, help="steps per trace")
+    parser.add_argument("--obstacles", type=natural, default=DEFAULT_OBSTACLES,
                         help="obstacles per random map")
     parser.add_argument("--concatenate", action="store_true",
                         help="merge each strategy's six training traces into one (paper §3.3)")

@@ -18,8 +18,9 @@ from pathlib import Path
 
 import numpy as np
 
+from lfo_recognizer import cli
 from lfo_recognizer.bags import BagError, BagReader, extract_observations, get_message
-from lfo_recognizer.cli import run_tool
+from lfo_recognizer.cli import any_case, output_file, positive_float, run_tool
 from lfo_recognizer.observations import DEFAULT_OBSTACLE_RANGE
 from lfo_recognizer.pfa import SCORES, ModelFileError, load_models
 from roomba_sim.errors import LfoError
@@ -188,7 +189,7 @@ def model_files(paths: Sequence[Path], model: int | None) -> list[Path]:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
+    parser = cli.ArgumentParser(
         prog="plot", description=__doc__.split("\n")[0], epilog=EXAMPLE,
         formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("bag", type=Path, help="bag directory or .mcap file")
@@ -196,13 +197,14 @@ def build_parser() -> argparse.ArgumentParser:
                         help="model files, or directories of them, of one memory model")
     parser.add_argument("--model", type=int, choices=(1, 2, 3),
                         help="in directories, take only NAME.model{N}.json")
-    parser.add_argument("--out", type=Path, help="PNG to write (default: <bag>.png)")
+    parser.add_argument("--out", type=output_file([".png", ".pdf", ".svg"]),
+                        help="picture to write: .png, .pdf or .svg (default: <bag>.png)")
     parser.add_argument("--scan-topic", default="scan")
     parser.add_argument("--cmd-topic", default="cmd_vel")
     parser.add_argument("--map-topic", default="map")
     parser.add_argument("--odom-topic", default="odom")
-    parser.add_argument("--obstacle-range", type=float, default=DEFAULT_OBSTACLE_RANGE)
-    parser.add_argument("--score", choices=SCORES, default="joint",
+    parser.add_argument("--obstacle-range", type=positive_float, default=DEFAULT_OBSTACLE_RANGE)
+    parser.add_argument("--score", type=any_case(SCORES), choices=SCORES, default="joint",
                         help="joint: Eq. 5; policy: actions only (default: joint)")
     return parser
 

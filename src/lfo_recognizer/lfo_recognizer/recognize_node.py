@@ -425,13 +425,13 @@ class RecognizeNode(Node):
 
 def summarize(node: RecognizeNode) -> None:
     # not the node's logger: its rosout publisher is gone once a signal shut us down
-    rclpy.logging.get_logger("recognize.summary").info(
+    rclpy.logging.get_logger(f"{node.get_logger().name}.summary").info(
         f"{node.observed_before_gaps + node.stream.steps} observations, recognized "
         f"{node.current}; pairing: {node.pairing()}")
 
 
 def main(args=None) -> int:
-    return run_node("recognize", RecognizeNode, args, finish=summarize)
+    return run_node("recognize", RecognizeNode, args, finish=summarize, parameters=PARAMETERS)
 
 
 if __name__ == "__main__":

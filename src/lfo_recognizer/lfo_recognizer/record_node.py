@@ -23,16 +23,25 @@ from __future__ import annotations
 import sys
 import time
 
-from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 
 from lfo_recognizer.bags import BagWriter, get_message, qos_to_dict
 from roomba_sim.errors import LfoError
-from roomba_sim.node_params import ParameterError, at_least, declare, run_node
+from roomba_sim.node_params import ParameterError, at_least, choice, declare_all, run_node
 
 DEFAULT_TOPICS = ["scan", "cmd_vel", "obstacles", "odom", "map"]
 LATCHED = {"map"}
+PARAMETERS = {
+    "bag": ("", "output bag directory (must not exist, or be empty); '' = bag_<YYYYmmdd_HHMMSS>"),
+    "topics": (DEFAULT_TOPICS, "topics to record; relative names resolve in the node's "
+                               "namespace"),
+    "types": ([""], "optional pkg/msg/Type per topic, same order ('' = learn it from the "
+                    "graph)"),
+    "chunk_seconds": (0.5, "close + flush the open chunk at least this often (s)"),
+    "compression": ("zstd", "zstd, lz4 or none"),
+}
+EXAMPLE = 'ros2 run lfo_recognizer record --ros-args -p bag:=run1 -p "topics:=[scan, cmd_vel]"'
 
 
 class Recorder(Node):
@@ -41,13 +50,11 @@ class Recorder(Node):
     def __init__(self):
         super().__init__("record")
         # typed with one-line errors (node_params), never rclpy's traceback for -p x:=abc
-        bag = declare(self, "bag", "", "output bag directory") or time.strftime(
-            "bag_%Y%m%d_%H%M%S")
-        names = self._string_list("topics", DEFAULT_TOPICS)
-        types = self._string_list("types", [""])
-        chunk_seconds = at_least("chunk_seconds", declare(self, "chunk_seconds", 0.5),
-                                 0.0, strict=True)
-        compression = declare(self, "compression", "zstd")
+        p = declare_all(self, PARAMETERS)
+        bag = p["bag"] or time.strftime("bag_%Y%m%d_%H%M%S")
+        names, types = p["topics"], p["types"]
+        chunk_seconds = at_least("chunk_seconds", p["chunk_seconds"], 0.0, strict=True)
+        compression = choice("compression", p["compression"], ("zstd", "lz4", "none"))
         if not names:
             raise ParameterError("parameter 'topics' is empty; give the topics to record, "
                                  "e.g. -p \"topics:=[scan, cmd_vel]\"")
@@ -64,19 +71,6 @@ class Recorder(Node):
         self._discovery_timer = self.create_timer(0.1, self._discover)
         self._flush_timer = self.create_timer(min(chunk_seconds / 2, 0.25),
                                               self.bag.flush_if_due)
-
-    def _string_list(self, name: str, default: list[str]) -> list[str]:
-        """A string-array parameter; a plain string is taken as a comma-separated list."""
-        self.declare_parameter(name, default, ParameterDescriptor(dynamic_typing=True))
-        value = self.get_parameter(name).value
-        if value is None:                            # -p "topics:=[]" leaves it unset
-            value = []
-        if isinstance(value, str):
-            value = [v.strip() for v in value.split(",")]
-        if not isinstance(value, (list, tuple)) or not all(isinstance(v, str) for v in value):
-            raise ParameterError(f"parameter {name!r} must be a list of strings, e.g. "
-                                 f"-p \"{name}:=[scan, cmd_vel]\", got {value!r}")
-        return list(value)
 
     # -------------------------------------------------------------- subscribing
     def _subscribe_known(self) -> None:
@@ -125,12 +119,14 @@ class Recorder(Node):
             self.bag.close()
             counts = ", ".join(f"{t.name} {t.count}" for t in self.bag._topics.values())
             # printed: after SIGINT/SIGTERM the context (and the rosout publisher) is gone
-            print(f"[record]: closed {self.bag.path}/: {self.bag.message_count} messages "
+            print(f"[{self.get_logger().name}]: closed {self.bag.path}/: "
+                  f"{self.bag.message_count} messages "
                   f"({counts or 'no topics seen'})", file=sys.stderr, flush=True)
 
 
 def main(args=None) -> int:
-    return run_node("record", Recorder, args, finish=lambda node: node.close())
+    return run_node("record", Recorder, args, finish=lambda node: node.close(),
+                    parameters=PARAMETERS, example=EXAMPLE)
 
 
 if __name__ == "__main__":

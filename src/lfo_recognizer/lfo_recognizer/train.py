@@ -16,10 +16,10 @@ import re
 import sys
 import time
 from collections.abc import Sequence
-from pathlib import Path
 
+from lfo_recognizer import cli
 from lfo_recognizer.bags import BagError, read_traces
-from lfo_recognizer.cli import run_tool
+from lfo_recognizer.cli import output_dir, positive_float, run_tool
 from lfo_recognizer.observations import DEFAULT_OBSTACLE_RANGE
 from lfo_recognizer.pfa import PFA
 from lfo_recognizer.traces import MEMORY_MODELS
@@ -32,14 +32,14 @@ EXAMPLE = """examples:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
+    parser = cli.ArgumentParser(
         prog="train", description=__doc__.split("\n")[0], epilog=EXAMPLE,
         formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("bags", nargs="+", metavar="BAG_OR_DIR",
                         help="bag directories, .mcap files or directories of bags")
     parser.add_argument("--label", required=True,
                         help="behaviour name stored in the models and used in file names")
-    parser.add_argument("--out", required=True, type=Path, metavar="DIR",
+    parser.add_argument("--out", required=True, type=output_dir, metavar="DIR",
                         help="directory for NAME.model{N}.json (created if missing)")
     parser.add_argument("--model", type=int, choices=MEMORY_MODELS, action="append",
                         help="memory model to fit (repeatable; default: 1, 2 and 3)")
@@ -47,7 +47,7 @@ def build_parser() -> argparse.ArgumentParser:
                         help="sensor_msgs/LaserScan topic (default: scan)")
     parser.add_argument("--cmd-topic", default="cmd_vel",
                         help="geometry_msgs/Twist or TwistStamped topic (default: cmd_vel)")
-    parser.add_argument("--obstacle-range", type=float, default=DEFAULT_OBSTACLE_RANGE,
+    parser.add_argument("--obstacle-range", type=positive_float, default=DEFAULT_OBSTACLE_RANGE,
                         help="a sector reading at most this many metres is an obstacle "
                              "(default: %(default)s)")
     parser.add_argument("--concatenate", action="store_true",

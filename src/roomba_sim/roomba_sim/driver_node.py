@@ -18,8 +18,11 @@ answered (the lockstep simulator re-sends them), so no step is lost to discovery
 
 from __future__ import annotations
 
+import sys
+
 import numpy as np
 from geometry_msgs.msg import Twist, TwistStamped
+from rclpy.duration import Duration
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import LaserScan
@@ -38,7 +41,14 @@ DRIVER_PARAMETERS = {
     "stamped_cmd_vel": (True, "publish TwistStamped (true) or Twist (false)"),
     "frame_id": ("base_link", "header.frame_id of the TwistStamped"),
     "wait_subscribers": (1, "answer scans only once cmd_vel has this many subscribers"),
+    "ack_timeout": (5.0, "on shutdown: wait up to this many seconds until every reliable "
+                         "subscriber has acknowledged every command"),
 }
+
+
+def driver_parameters(parameters: dict) -> dict:
+    """The whole parameter spec of a driver: its own ``parameters``, then the shared ones."""
+    return {**parameters, **DRIVER_PARAMETERS}
 
 
 class DriverNode(Node):
@@ -46,8 +56,9 @@ class DriverNode(Node):
 
     def __init__(self, name: str, parameters: dict):
         super().__init__(name)
-        self.params = p = declare_all(self, {**parameters, **DRIVER_PARAMETERS})
-        self.rng = np.random.default_rng(p["seed"])
+        self.params = p = declare_all(self, driver_parameters(parameters))
+        self.rng = np.random.default_rng(at_least("seed", p["seed"], 0))
+        self.ack_timeout = at_least("ack_timeout", p["ack_timeout"], 0.0)
         self.obstacle_range = at_least("obstacle_range", p["obstacle_range"], 0.0, strict=True)
         self.stamped = p["stamped_cmd_vel"]
         self.frame_id = p["frame_id"]
@@ -58,6 +69,19 @@ class DriverNode(Node):
         self.cmd_pub = self.create_publisher(TwistStamped if self.stamped else Twist,
                                              "cmd_vel", PUBLISHED)
         self.scan_sub = self.create_subscription(LaserScan, "scan", self.on_scan, RELIABLE)
+
+    def wait_for_readers(self) -> None:
+        """Before the writer goes: wait (at most ``ack_timeout`` s) until every matched
+        reliable reader acknowledged every command; warn if it timed out."""
+        try:
+            acked = self.cmd_pub.wait_for_all_acked(
+                Duration(nanoseconds=int(self.ack_timeout * 1e9)))
+        except Exception:       # noqa: BLE001  (the context may already be shut down)
+            return
+        if not acked:
+            print(f"[{self.get_logger().name}]: {self.cmd_pub.topic_name}: not every "
+                  f"subscriber acknowledged every command within ack_timeout "
+                  f"{self.ack_timeout:g} s", file=sys.stderr, flush=True)
 
     def choose(self, percept: int, uniform: float) -> int:
         """The action answering ``percept``; ``uniform`` is this step's random number."""

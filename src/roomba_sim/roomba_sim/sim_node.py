@@ -24,6 +24,7 @@ import time
 
 from geometry_msgs.msg import Twist, TwistStamped
 from nav_msgs.msg import OccupancyGrid, Odometry
+from rclpy.duration import Duration
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.task import Future
@@ -64,7 +65,10 @@ PARAMETERS = {
                          "readers' side of discovery completes too"),
     "republish_period": (0.5, "lockstep: republish the waiting scan after this many seconds"),
     "frame_id": ("base_link", "frame of scan and child frame of odom"),
+    "ack_timeout": (5.0, "at max_steps: wait up to this many seconds until every reliable "
+                         "subscriber has acknowledged every message, then exit"),
 }
+EXAMPLE = "ros2 run roomba_sim sim --ros-args -p map:=office -p seed:=3 -p max_steps:=1500"
 
 
 class SimNode(Node):
@@ -83,8 +87,10 @@ class SimNode(Node):
                                          strict=True) * 1e9)
         rate_hz = at_least("rate_hz", p["rate_hz"], 0.0, strict=True)
         self.frame_id = p["frame_id"]
-        if p["map"] == "random":
-            self.grid = random_map(p["seed"], at_least("obstacles", p["obstacles"], 0))
+        seed = at_least("seed", p["seed"], 0)
+        self.ack_timeout = at_least("ack_timeout", p["ack_timeout"], 0.0)
+        if p["map"].lower() == "random":
+            self.grid = random_map(seed, at_least("obstacles", p["obstacles"], 0))
         else:
             self.grid = load_map(p["map"])
         self.row, self.col = self.grid.start
@@ -166,6 +172,19 @@ class SimNode(Node):
         self.step(self.held_action)
 
     # ------------------------------------------------------------------- helpers
+    def wait_for_readers(self):
+        """Block until every matched reliable reader acknowledged every sample (so a reader
+        that lags, e.g. a recorder on a loaded machine, still gets the last steps before
+        the writer is destroyed), at most ``ack_timeout`` s in all; warn if it timed out."""
+        deadline = time.monotonic() + self.ack_timeout
+        for pub in (self.scan_pub, self.obstacles_pub, self.odom_pub, self.map_pub):
+            left = max(0.0, deadline - time.monotonic())
+            if not pub.wait_for_all_acked(Duration(nanoseconds=int(left * 1e9))):
+                self.get_logger().warning(
+                    f"{pub.topic_name}: not every subscriber acknowledged every message "
+                    f"within ack_timeout {self.ack_timeout:g} s; a slow reader may miss the "
+                    f"last steps")
+
     def subscribers_ready(self) -> bool:
         """``wait_subscribers`` matched, ``start_delay`` ago. A writer sees a reader match
         before that reader has matched the writer; samples sent in between never reach it
@@ -204,6 +223,7 @@ class SimNode(Node):
                     f"in {elapsed:.3f} s ({self.steps / elapsed:.0f} steps/s); "
                     f"{self.stale_commands} stale and {self.bad_commands} bad commands; "
                     f"exiting")
+                self.wait_for_readers()
                 self.done.set_result(self.steps)
             return
         self.publish_state()
@@ -237,7 +257,8 @@ class SimNode(Node):
 
 
 def main(args=None) -> int:
-    return run_node("sim", SimNode, args, until=lambda node: node.done)
+    return run_node("sim", SimNode, args, until=lambda node: node.done, parameters=PARAMETERS,
+                    example=EXAMPLE)
 
 
 if __name__ == "__main__":

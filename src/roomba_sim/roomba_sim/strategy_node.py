@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from roomba_sim.driver_node import DriverNode
+from roomba_sim.driver_node import DriverNode, driver_parameters
 from roomba_sim.node_params import run_node
 from roomba_sim.strategies import make_strategy
 
@@ -32,7 +32,10 @@ class StrategyNode(DriverNode):
 
 
 def main(args=None) -> int:
-    return run_node("strategy", StrategyNode, args)
+    return run_node("strategy", StrategyNode, args, finish=StrategyNode.wait_for_readers,
+                    parameters=driver_parameters(PARAMETERS),
+                    example="ros2 run roomba_sim strategy --ros-args -p strategy:=RND_CRASH "
+                            "-p seed:=3")
 
 
 if __name__ == "__main__":

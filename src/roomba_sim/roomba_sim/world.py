@@ -108,12 +108,19 @@ def _map_resource(name: str):
 def load_map(name_or_path: str | Path) -> Grid:
     """Load a training map by name (see :data:`TRAINING_MAPS`) or a map file by path."""
     key = str(name_or_path)
-    if key in TRAINING_MAPS:
-        return parse_map(_map_resource(key).read_text(encoding="utf-8"), name=key)
+    name = next((m for m in TRAINING_MAPS if m.lower() == key.lower()), None)
+    if name is not None and not Path(key).is_file():        # names are case-insensitive
+        return parse_map(_map_resource(name).read_text(encoding="utf-8"), name=name)
     path = Path(key)
+    if path.is_dir():
+        raise MapError(f"map {key!r} is a directory; give a map file (40 lines of 60 "
+                       f"characters) or one of {', '.join(TRAINING_MAPS)}")
     if not path.is_file():
-        raise MapError(f"no map {key!r}: give one of {', '.join(TRAINING_MAPS)} or the path "
-                       f"of a map file")
+        if "/" in key or "\\" in key or path.suffix:
+            raise MapError(f"map file {key!r} does not exist; check the path (or use one of "
+                           f"{', '.join(TRAINING_MAPS)})")
+        raise MapError(f"no map named {key!r}: give one of {', '.join(TRAINING_MAPS)}, "
+                       f"'random' or the path of a map file")
     try:
         text = path.read_text(encoding="utf-8")
     except (OSError, UnicodeDecodeError) as exc:
