@@ -54,7 +54,8 @@ def test_node_help_lists_every_declared_parameter_and_touches_nothing(
         line = next((ln for ln in result.stdout.splitlines()
                      if ln.split()[:1] == [parameter]), None)
         assert line is not None, f"--help does not list {parameter}"
-        assert line.split()[1] == _shown(default) and meaning.split()[0] in line, line
+        assert line.split(None, 1)[1].startswith(_shown(default) + " "), line
+        assert meaning.split()[0] in line, line
     assert "example:" in result.stdout
     assert time.monotonic() - started < 20      # no node, no discovery wait
 
