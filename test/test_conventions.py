@@ -1,8 +1,9 @@
 """A newcomer's first hour (issue 10): every executable answers ``--help`` without touching
 anything, misspelled parameters are warned about with the closest name, start-up-only
 parameters refuse ``ros2 param set``, bad arguments are one line and exit 2 before any work,
-Ctrl-C during start-up is exit 130 without a traceback, nodes under a namespace log with it,
-and a lockstep recording made the documented way holds every step even under CPU load."""
+Ctrl-C during start-up is exit 130 (0 for a node) without a traceback, nodes under a
+namespace log with it, and a lockstep recording made the documented way holds every step
+even under CPU load."""
 
 from __future__ import annotations
 
@@ -168,10 +169,10 @@ def test_choices_are_case_insensitive(ros_env, tmp_path):
 ])
 def test_ctrl_c_in_the_first_second_is_quiet(ros_env, tmp_path, package, name, args):
     """SIGINT while Python imports rclpy/numpy/matplotlib, builds the node or starts the
-    work: exit 130 (0 for a node that already runs) and no traceback. The console-script
-    wrapper's own start-up (about 0.1 s idle, before :mod:`roomba_sim.launcher` runs) is out
-    of the project's reach: a traceback wholly inside it is tolerated, one that reaches our
-    code is not."""
+    work: exit 130 for a tool (0 if it had finished), 0 for a node, and no traceback. The
+    console-script wrapper's own start-up (about 0.1 s idle, before
+    :mod:`roomba_sim.launcher` runs) is out of the project's reach: a traceback wholly inside
+    it is tolerated, one that reaches our code is not."""
     from conftest import ROOT
     for i, delay in enumerate((0.3, 0.6, 0.9)):
         work = tmp_path / str(i)
@@ -188,7 +189,8 @@ def test_ctrl_c_in_the_first_second_is_quiet(ros_env, tmp_path, package, name, a
         assert "Traceback" not in err and "KeyboardInterrupt" not in err, (delay, err)
         # -SIGINT: the signal came while Python was finalising (handlers reset), which a
         # shell reports as 130 too; no traceback either way
-        assert proc.returncode in (0, 130, -signal.SIGINT), (delay, proc.returncode, err)
+        expected = (0,) if (package, name) in NODES else (0, 130)
+        assert proc.returncode in (*expected, -signal.SIGINT), (delay, proc.returncode, err)
 
 
 # ---------------------------------------------------------------------- namespaced logs

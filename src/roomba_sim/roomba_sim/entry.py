@@ -2,5 +2,7 @@
 
 from roomba_sim.launcher import guarded
 
-sim = guarded("roomba_sim.sim_node:main")
-strategy = guarded("roomba_sim.strategy_node:main")
+NODE = 0  # a node exits 0 on SIGINT, also during start-up; tools exit 130
+
+sim = guarded("roomba_sim.sim_node:main", NODE)
+strategy = guarded("roomba_sim.strategy_node:main", NODE)

@@ -119,7 +119,7 @@ def load_map(name_or_path: str | Path) -> Grid:
         if "/" in key or "\\" in key or path.suffix:
             raise MapError(f"map file {key!r} does not exist; check the path (or use one of "
                            f"{', '.join(TRAINING_MAPS)})")
-        raise MapError(f"no map named {key!r}: give one of {', '.join(TRAINING_MAPS)}, "
+        raise MapError(f"no map {key!r}: give one of {', '.join(TRAINING_MAPS)}, "
                        f"'random' or the path of a map file")
     try:
         text = path.read_text(encoding="utf-8")
