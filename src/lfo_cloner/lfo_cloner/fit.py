@@ -13,7 +13,7 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
-from lfo_cloner.learners import LEARNER_NAMES, make_learner
+from lfo_cloner.learners import ALL_LEARNER_NAMES, make_learner
 from lfo_recognizer import cli
 from lfo_recognizer.bags import read_traces
 from lfo_recognizer.cli import any_case, output_file, positive_float, run_tool
@@ -28,8 +28,8 @@ def build_parser() -> argparse.ArgumentParser:
         formatter_class=argparse.ArgumentDefaultsHelpFormatter)
     parser.add_argument("bags", nargs="+", type=Path, help="bag directories, .mcap files or "
                                                            "directories of bags")
-    parser.add_argument("--learner", default="DT", type=any_case(LEARNER_NAMES),
-                        choices=LEARNER_NAMES, help="cloning learner (any letter case)")
+    parser.add_argument("--learner", default="DT", type=any_case(ALL_LEARNER_NAMES),
+                        choices=ALL_LEARNER_NAMES, help="cloning learner (any letter case)")
     parser.add_argument("--model", type=int, default=1, choices=[1, 2, 3],
                         help="memory model")
     parser.add_argument("--out", type=output_file([".json"]), required=True,

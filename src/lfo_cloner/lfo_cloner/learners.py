@@ -54,10 +54,6 @@ from roomba_sim.world import N_ACTIONS, N_PERCEPTS
 
 LEARNER_FORMAT = "lfo-cloner"
 LEARNER_VERSION = 1
-#: The paper's six learners, in the column order of its Tables 4-6.
-LEARNER_NAMES = ("PFA", "DT", "PNN", "KNN", "RProp", "NB")
-#: Our extra learners (see :class:`SuccessorPFAPolicy`); not in the default experiment.
-EXTRA_LEARNER_NAMES = ("PFA-X",)
 
 
 class LearnerFileError(LfoError):
@@ -132,6 +128,8 @@ class Learner:
 
     name = "LEARNER"
     stochastic = False
+    #: one of the paper's six (in the default experiment and Tables 4-6) or one of ours
+    in_paper = True
 
     def __init__(self, model: int = 1):
         self.model = model
@@ -256,6 +254,7 @@ class SuccessorPFAPolicy(PFAPolicy):
     """
 
     name = "PFA-X"
+    in_paper = False
 
     def _fit(self, q, y, traces):
         super()._fit(q, y, traces)
@@ -517,8 +516,18 @@ class RPropMLP(Learner):
             raise ValueError("network weights disagree with the action table")
 
 
-LEARNER_CLASSES = {cls.name: cls for cls in (PFAPolicy, DecisionTree, PNN, KNN, RPropMLP,
-                                             NaiveBayes, SuccessorPFAPolicy)}
+#: The one registry of learners: adding a learner means adding its class here (nothing else;
+#: ``fit``, ``clone``, learner files and the cloning experiment take it from here). The
+#: paper's six first, in the column order of its Tables 4-6; then ours (``in_paper = False``).
+LEARNER_CLASSES: dict[str, type[Learner]] = {
+    cls.name: cls for cls in (PFAPolicy, DecisionTree, PNN, KNN, RPropMLP, NaiveBayes,
+                              SuccessorPFAPolicy)}
+#: The paper's six learners, in the column order of its Tables 4-6 (the default experiment).
+LEARNER_NAMES = tuple(name for name, cls in LEARNER_CLASSES.items() if cls.in_paper)
+#: Our extra learners (see :class:`SuccessorPFAPolicy`); not in the default experiment.
+EXTRA_LEARNER_NAMES = tuple(name for name, cls in LEARNER_CLASSES.items() if not cls.in_paper)
+#: Every learner name.
+ALL_LEARNER_NAMES = LEARNER_NAMES + EXTRA_LEARNER_NAMES
 
 
 def make_learner(name: str, model: int = 1, **params) -> Learner:
@@ -527,7 +536,7 @@ def make_learner(name: str, model: int = 1, **params) -> Learner:
     cls = lookup.get(str(name).upper())
     if cls is None:
         raise LfoError(f"unknown learner {name!r}; choose one of "
-                       f"{', '.join(LEARNER_NAMES + EXTRA_LEARNER_NAMES)}")
+                       f"{', '.join(ALL_LEARNER_NAMES)}")
     try:
         return cls(model=check_model(model), **params)
     except TypeError as exc:

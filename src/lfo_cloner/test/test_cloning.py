@@ -10,8 +10,11 @@ import pytest
 from scipy.optimize import check_grad, minimize
 
 from lfo_cloner.learners import (
+    ALL_LEARNER_NAMES,
+    LEARNER_CLASSES,
     LEARNER_NAMES,
     IRpropMinus,
+    Learner,
     LearnerFileError,
     NotFittedError,
     RPropMLP,
@@ -133,8 +136,24 @@ def test_winner_distribution_shares_ties():
 
 
 # ------------------------------------------------------------------------------ learners
+def test_one_registry_holds_every_learner():
+    """Adding a learner touches LEARNER_CLASSES only: every Learner subclass of the module
+    is registered under its name, and the name lists are derived from the registry."""
+    import inspect
+
+    import lfo_cloner.learners as module
+    classes = {cls for _, cls in inspect.getmembers(module, inspect.isclass)
+               if issubclass(cls, Learner) and cls is not Learner
+               and cls.__module__ == module.__name__}
+    assert classes == set(LEARNER_CLASSES.values())
+    assert all(LEARNER_CLASSES[cls.name] is cls for cls in classes)
+    assert LEARNER_NAMES == ("PFA", "DT", "PNN", "KNN", "RProp", "NB")   # the paper's order
+    assert set(ALL_LEARNER_NAMES) == set(LEARNER_CLASSES)
+    assert all(make_learner(name.lower()).name == name for name in ALL_LEARNER_NAMES)
+
+
 @pytest.mark.parametrize("model", [1, 2, 3])
-@pytest.mark.parametrize("name", LEARNER_NAMES + ("PFA-X",))
+@pytest.mark.parametrize("name", ALL_LEARNER_NAMES)
 def test_every_learner_gives_a_full_table(train, name, model):
     learner = make_learner(name, model).fit(train["RND_CRASH"])
     table = learner.action_table()
@@ -289,7 +308,7 @@ def test_rprop_weighted_rows_equal_repeated_rows():
 
 
 # ------------------------------------------------------------------------------ files
-@pytest.mark.parametrize("name", LEARNER_NAMES + ("PFA-X",))
+@pytest.mark.parametrize("name", ALL_LEARNER_NAMES)
 @pytest.mark.parametrize("model", [1, 3])
 def test_learner_json_round_trip(train, tmp_path, name, model):
     learner = make_learner(name, model).fit(train["ZIGZAG"])
