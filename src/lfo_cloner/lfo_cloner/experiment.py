@@ -4,7 +4,9 @@ Every learner (PFA, DT, PNN, KNN, RProp, NB) is trained per strategy on the six 
 traces (9000 steps; the PFA counts inside each trace, the baselines use every (q, y) pair), then
 tested on the recognition experiment's 100 random maps with the same seeds
 (``test_maps`` / ``test_traces`` of :mod:`lfo_recognizer.recognition`): Table 4 is the
-predictive accuracy (Eq. 6) on the strategies' own test traces, Table 5 the Monte Carlo
+predictive accuracy (Eq. 6) on the strategies' own test traces (the stochastic PFA three ways:
+one sampled draw per step, its exact expectation, and its most probable action, ``PFA
+(argmax)``, the one the paper's PFA column matches), Table 5 the Monte Carlo
 distance H(T, T') (Eq. 8) between each clone's rollout T and the strategy's trace T' on the
 same map, Table 6 the per-map winner distribution.
 
@@ -26,7 +28,7 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
-from lfo_cloner.learners import EXTRA_LEARNER_NAMES, LEARNER_NAMES, make_learner
+from lfo_cloner.learners import EXTRA_LEARNER_NAMES, LEARNER_NAMES, make_learner, one_hot_argmax
 from lfo_cloner.metrics import mc_distance, predictive_accuracy, winner_distribution
 from lfo_cloner.paper_tables import TABLE4_ACCURACY, TABLE5_MC_DISTANCE, TABLE6_WINNERS
 from lfo_cloner.rollout import TablePolicy, stuck_agents
@@ -57,6 +59,8 @@ class CloningTables:
     learners: list[str]
     accuracy: np.ndarray            # Table 4, the paper's sampled Eq. 6
     expected_accuracy: np.ndarray   # Eq. 6 in expectation (same as accuracy when deterministic)
+    argmax_accuracy: np.ndarray     # Eq. 6 of the most probable action (ties: lowest code)
+    tied_accuracy: np.ndarray       # the same in expectation when ties are drawn uniformly
     distance: np.ndarray            # Table 5, mean H over maps
     winners: np.ndarray             # Table 6
     distances: np.ndarray           # H per map
@@ -94,22 +98,34 @@ def run_experiment(models: Sequence[int] = (1, 2, 3), seed: int = DEFAULT_SEED,
         test_groups = np.arange(n_s).repeat(n_maps)
         accuracy = np.empty((n_s, n_l))
         expected = np.empty((n_s, n_l))
+        argmax = np.empty((n_s, n_l))
+        tied = np.empty((n_s, n_l))
         for li in range(n_l):
             own = tables[li * n_s:(li + 1) * n_s]
             sampled = predictive_accuracy(own, test.percepts, test.actions, model, rng,
                                           groups=test_groups)
             exact = predictive_accuracy(own, test.percepts, test.actions, model,
                                         groups=test_groups)
+            # the most probable action: for the PFA the argmax of #(q, a), since the
+            # smoothing adds the same pseudo-count to every action of a state
+            best = predictive_accuracy(one_hot_argmax(own.reshape(-1, own.shape[-1]))
+                                       .reshape(own.shape), test.percepts, test.actions, model,
+                                       groups=test_groups)
+            ties = np.isclose(own, own.max(axis=-1, keepdims=True), rtol=0, atol=1e-12)
+            shared = predictive_accuracy(ties / ties.sum(axis=-1, keepdims=True),
+                                         test.percepts, test.actions, model, groups=test_groups)
             accuracy[:, li] = sampled.reshape(n_s, n_maps).mean(axis=1)
             expected[:, li] = exact.reshape(n_s, n_maps).mean(axis=1)
+            argmax[:, li] = best.reshape(n_s, n_maps).mean(axis=1)
+            tied[:, li] = shared.reshape(n_s, n_maps).mean(axis=1)
         bar.update()
         bar.set_postfix_str(f"Model {model}: rollouts")
         clones = simulate(grids, TablePolicy(tables, model, groups), steps, rollout_seeds)
         h = mc_distance(clones.percepts, clones.actions, ref_x, ref_y, model)
         h = h.reshape(n_l, n_s, n_maps).transpose(1, 0, 2)                    # (s, l, map)
         stuck = stuck_agents(clones).reshape(n_l, n_s, n_maps).sum(axis=2).T
-        results[model] = CloningTables(model, learners, accuracy, expected, h.mean(axis=2),
-                                       winner_distribution(h), h, stuck)
+        results[model] = CloningTables(model, learners, accuracy, expected, argmax, tied,
+                                       h.mean(axis=2), winner_distribution(h), h, stuck)
         bar.update()
     bar.close()
     return results
@@ -141,12 +157,24 @@ def _cells(ours: np.ndarray, paper: np.ndarray, fmt: str, best: str | None) -> l
     return rows
 
 
+def accuracy_columns(t: CloningTables) -> tuple[list[str], np.ndarray, np.ndarray]:
+    """Table 4's columns: every learner (sampled for stochastic ones), then ``NAME (argmax)``
+    of each stochastic learner; with the paper's values (its PFA column beside both PFA ones).
+    """
+    paper = _paper(TABLE4_ACCURACY, t.model, t.learners)
+    stochastic = [li for li, name in enumerate(t.learners) if make_learner(name).stochastic]
+    names = list(t.learners) + [f"{t.learners[li]} (argmax)" for li in stochastic]
+    ours = np.concatenate([t.accuracy, t.argmax_accuracy[:, stochastic]], axis=1)
+    return names, ours, np.concatenate([paper, paper[:, stochastic]], axis=1)
+
+
 def format_tables(results: dict[int, CloningTables]) -> str:
     """Tables 4–6 per model as Markdown, each cell 'ours (paper)', each row's best in bold."""
     out = []
     for model, t in results.items():
-        header = ["strategy \\ learner"] + t.learners
-        rows = _cells(t.accuracy, _paper(TABLE4_ACCURACY, model, t.learners), "%.3f", "max")
+        names, ours, paper = accuracy_columns(t)
+        header = ["strategy \\ learner"] + names
+        rows = _cells(ours, paper, "%.3f", "max")
         for li, name in enumerate(t.learners):
             if make_learner(name).stochastic:
                 header = header + [f"{name}, E[Eq. 6]"]
@@ -186,6 +214,8 @@ def tables_to_json(results: dict[int, CloningTables], config: dict) -> dict:
             "learners": t.learners,
             "accuracy": t.accuracy.round(6).tolist(),
             "expected_accuracy": t.expected_accuracy.round(6).tolist(),
+            "argmax_accuracy": t.argmax_accuracy.round(6).tolist(),
+            "argmax_tied_accuracy": t.tied_accuracy.round(6).tolist(),
             "mc_distance": t.distance.round(6).tolist(),
             "winners": t.winners.round(4).tolist(),
             "mc_distance_per_map": t.distances.round(5).tolist(),
@@ -207,15 +237,18 @@ def plot_tables(results: dict[int, CloningTables], directory: Path) -> list[Path
     paths = []
     for model, t in results.items():
         fig, axes = plt.subplots(2, 3, figsize=(16, 9), constrained_layout=True)
-        panels = (("Table 4 accuracy", t.accuracy, TABLE4_ACCURACY, "viridis", (0, 1)),
-                  ("Table 5 H", t.distance, TABLE5_MC_DISTANCE, "viridis_r", (0, 9)),
-                  ("Table 6 wins", t.winners, TABLE6_WINNERS, "viridis", (0, 100)))
-        for col, (title, ours, paper_table, cmap, (lo, hi)) in enumerate(panels):
-            paper = _paper(paper_table, model, t.learners)
+        names, ours4, paper4 = accuracy_columns(t)
+        panels = (("Table 4 accuracy", names, ours4, paper4, "viridis", (0, 1)),
+                  ("Table 5 H", t.learners, t.distance,
+                   _paper(TABLE5_MC_DISTANCE, model, t.learners), "viridis_r", (0, 9)),
+                  ("Table 6 wins", t.learners, t.winners,
+                   _paper(TABLE6_WINNERS, model, t.learners), "viridis", (0, 100)))
+        for col, (title, columns, ours, paper, cmap, (lo, hi)) in enumerate(panels):
             for row, (matrix, who) in enumerate(((ours, "ours"), (paper, "paper"))):
                 ax = axes[row, col]
                 ax.imshow(matrix, vmin=lo, vmax=hi, cmap=cmap)
-                ax.set_xticks(range(len(t.learners)), t.learners)
+                ax.set_xticks(range(len(columns)), [c.replace(" (argmax)", "\nargmax")
+                                                    for c in columns])
                 ax.set_yticks(range(len(STRATEGY_NAMES)), STRATEGY_NAMES)
                 ax.set_title(f"Model {model} {title} ({who})")
                 for (m, n), value in np.ndenumerate(matrix):

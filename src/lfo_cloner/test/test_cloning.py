@@ -328,3 +328,37 @@ def test_corrupt_learner_files(train, tmp_path):
         load_learner(tmp_path / "forged.json")
     for error in (LearnerFileError,):
         assert issubclass(error, LfoError)
+
+
+# ------------------------------------------------------------------------------ experiment
+def test_argmax_column_is_the_accuracy_of_the_argmax_of_the_counts():
+    """Table 4's ``PFA (argmax)``: Eq. 6 of the most probable action, i.e. of argmax #(q, a)."""
+    from lfo_cloner.experiment import accuracy_columns, format_tables, run_experiment
+    from lfo_recognizer.pfa import PFA
+    from lfo_recognizer.recognition import test_maps, test_traces
+
+    seed, n_maps, steps = 11, 3, 200
+    results = run_experiment((1, 2, 3), seed, n_maps, steps, learners=["PFA", "DT"])
+    test = test_traces(test_maps(seed, n_maps), steps, seed)
+    train = training_traces(steps, seed)
+    for model, tables in results.items():
+        for s, strategy in enumerate(STRATEGY_NAMES):
+            counts = PFA(model).fit(train[strategy]).state_action_counts_
+            table = np.zeros(counts.shape)
+            for q, row in enumerate(counts):        # first maximum: lowest action code
+                table[q, next(a for a in range(4) if row[a] == row.max())] = 1.0
+            rows = slice(s * n_maps, (s + 1) * n_maps)
+            expected = predictive_accuracy(table, test.percepts[rows], test.actions[rows],
+                                           model).mean()
+            assert tables.argmax_accuracy[s, 0] == pytest.approx(expected, abs=1e-12)
+            ties = (counts == counts.max(axis=1, keepdims=True)) / (
+                counts == counts.max(axis=1, keepdims=True)).sum(axis=1, keepdims=True)
+            shared = predictive_accuracy(ties, test.percepts[rows], test.actions[rows],
+                                         model).mean()
+            assert tables.tied_accuracy[s, 0] == pytest.approx(shared, abs=1e-12)
+        # a deterministic learner's argmax is itself
+        assert np.array_equal(tables.argmax_accuracy[:, 1], tables.accuracy[:, 1])
+        names, ours, _ = accuracy_columns(tables)
+        assert names == ["PFA", "DT", "PFA (argmax)"]
+        assert np.array_equal(ours[:, 2], tables.argmax_accuracy[:, 0])
+    assert "PFA (argmax)" in format_tables(results)
