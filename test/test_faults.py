@@ -127,7 +127,7 @@ class Witness:
         with self.lock:
             scans = [(s, p) for t, s, p in self.scans if t > after and p is not None]
             cmds = [(s, a) for t, s, a in self.cmds if t > after and a is not None]
-        pairer = ObservationPairer(stamped=True, reorder_window=10**9)
+        pairer = ObservationPairer(stamped=True, pair_timeout=None, max_pending=None)
         out = []
         for stamp, percept in scans:
             out += pairer.add_scan(percept, stamp)

@@ -168,14 +168,130 @@ def test_duplicates_and_late_commands_are_counted(episode):
     assert (stats.paired, stats.duplicate_scans, stats.late) == (2, 2, 1)
 
 
-def test_a_scan_never_answered_is_given_up_after_the_window(episode):
-    pairer = ObservationPairer(stamped=True, reorder_window=4)
-    out = feed(pairer, episode[0][3])                     # scan 0 never gets a command
-    for stamp, _, action, scan in episode[1:10]:
+class FakeClock:
+    """Seconds, advanced by hand: the pairer's timeouts without sleeping."""
+
+    def __init__(self):
+        self.now = 1000.0
+
+    def __call__(self) -> float:
+        return self.now
+
+
+def test_a_scan_never_answered_is_given_up_after_the_timeout(episode):
+    """Scan 0 never gets its command: the later pairs wait behind it for pair_timeout, not
+    for a count of newer stamps; then it is counted unpaired and they come out in order."""
+    clock = FakeClock()
+    pairer = ObservationPairer(stamped=True, pair_timeout=1.0, clock=clock)
+    out = feed(pairer, episode[0][3])
+    for stamp, _, action, scan in episode[1:50]:         # 49 newer steps, 0.01 s apart
+        clock.now += 0.01
         out += feed(pairer, scan)
         out += feed(pairer, make_command(stamp, action))
-    assert [o.stamp_ns for o in out] == [s for s, *_ in episode[1:10]]
-    assert pairer.stats.unpaired_scans == 1
+    assert out == [] and pairer.pending == 50
+    clock.now += 0.6                                      # 1.09 s after scan 0 arrived
+    out += pairer.expire()
+    assert [o.stamp_ns for o in out] == [s for s, *_ in episode[1:50]]
+    assert pairer.stats.unpaired_scans == 1 and pairer.pending == 0
+
+
+def test_one_topic_delayed_2_s_loses_nothing(episode):
+    """Every command arrives 2 s after its scan (100 scans in between at 50 Hz): with
+    pair_timeout 3 s every step is paired, in stamp order, and nothing is counted lost."""
+    clock = FakeClock()
+    pairer = ObservationPairer(stamped=True, pair_timeout=3.0, clock=clock)
+    steps = [(stamp, percept, action, scan) for stamp, percept, action, scan in episode]
+    steps = [steps[i % len(steps)] for i in range(300)]
+    events = []                                   # (arrival s, message); 300 steps at 50 Hz
+    for k, (_, percept, action, scan) in enumerate(steps):
+        stamp = BASE_NS + k * 20_000_000
+        events.append((k * 0.02, make_scan(stamp, scan.ranges)))
+        events.append((k * 0.02 + 2.0, make_command(stamp, action)))
+    out = []
+    for arrival, msg in sorted(events, key=lambda e: e[0]):
+        clock.now = 1000.0 + arrival
+        out += feed(pairer, msg)
+    assert [(o.stamp_ns, o.percept, o.action) for o in out] == [
+        (BASE_NS + k * 20_000_000, x, y) for k, (_, x, y, _) in enumerate(steps)]
+    stats = pairer.stats
+    assert (stats.paired, stats.unpaired_scans, stats.unpaired_commands, stats.late,
+            stats.duplicate_scans, stats.duplicate_commands) == (300, 0, 0, 0, 0, 0)
+
+
+@pytest.mark.parametrize("lost", ["scan", "command"])
+def test_a_lost_message_delays_output_by_at_most_the_timeout(episode, lost):
+    """Step 10's scan (or command) is lost at 100 Hz: every later step is still released, in
+    order, at most pair_timeout (plus one period of the timer that calls ``expire`` once the
+    stream has stopped) after it arrived; step 10's partner is counted unpaired."""
+    clock = FakeClock()
+    timeout = 0.5
+    pairer = ObservationPairer(stamped=True, pair_timeout=timeout, clock=clock)
+    arrived, released = {}, {}
+    for k, (stamp, _, action, scan) in enumerate(episode):
+        for msg in (scan, make_command(stamp, action)):
+            clock.now = 1000.0 + k * 0.01
+            if k == 10 and isinstance(msg, LaserScan) == (lost == "scan"):
+                continue
+            arrived[stamp] = clock.now
+            for obs in feed(pairer, msg):
+                released[obs.stamp_ns] = clock.now
+    period = 0.05
+    while pairer.pending:                          # then the stream stops: the timer's job
+        clock.now += period
+        for obs in pairer.expire():
+            released[obs.stamp_ns] = clock.now
+    stamps = [s for s, *_ in episode]
+    assert list(released) == stamps[:10] + stamps[11:]
+    delays = [released[s] - arrived[s] for s in released]
+    assert max(delays) <= timeout + period and max(delays) > timeout / 2
+    assert sum(d > 1e-9 for d in delays) == 49            # only the steps behind the loss
+    unpaired = (pairer.stats.unpaired_commands if lost == "scan"
+                else pairer.stats.unpaired_scans)
+    assert unpaired == 1 and pairer.stats.paired == 59
+
+
+def test_the_pending_bound_holds_under_a_flood():
+    """100,000 commands whose scans never come, then a scan whose command never comes and
+    100,000 complete pairs behind it, all within the timeout: at most max_pending entries are
+    held, the excess is counted unpaired, and the complete pairs all come out in order."""
+    clock = FakeClock()
+    pairer = ObservationPairer(stamped=True, pair_timeout=60.0, max_pending=1000, clock=clock)
+    peak = 0
+    for k in range(100_000):
+        assert pairer.add_command(k % 4, BASE_NS + 2 * k + 1) == []
+        peak = max(peak, pairer.pending)
+    assert peak == 1000 and pairer.stats.unpaired_commands == 99_000
+    start = BASE_NS + 10**9
+    out = pairer.add_scan(3, start)
+    for k in range(1, 100_001):
+        out += pairer.add_scan(k % 16, start + k)
+        out += pairer.add_command(k % 4, start + k)
+        peak = max(peak, pairer.pending)
+    out += pairer.flush()
+    assert peak == 1000
+    assert [o.stamp_ns for o in out] == [start + k for k in range(1, 100_001)]
+    stats = pairer.stats
+    assert (stats.paired, stats.unpaired_scans, stats.unpaired_commands) == (
+        100_000, 1, 100_000)
+    assert len(pairer._waiting) <= 2000 and len(pairer._arrivals) <= 2000
+
+
+def test_a_partner_after_the_timeout_is_late_not_paired(episode):
+    clock = FakeClock()
+    pairer = ObservationPairer(stamped=True, pair_timeout=1.0, clock=clock)
+    (s0, _, a0, scan0), (s1, x1, a1, scan1) = episode[:2]
+    feed(pairer, scan0)
+    feed(pairer, scan0)                                   # a re-sent scan: duplicate
+    clock.now += 1.5
+    assert pairer.expire() == []
+    assert feed(pairer, scan0) == []                      # re-sent after giving up: dup
+    assert feed(pairer, make_command(s0, a0)) == []       # its command, too late
+    feed(pairer, scan1)
+    (obs,) = feed(pairer, make_command(s1, a1))
+    assert (obs.stamp_ns, obs.percept, obs.action) == (s1, x1, a1)
+    stats = pairer.stats
+    assert (stats.paired, stats.unpaired_scans, stats.unpaired_commands, stats.late,
+            stats.duplicate_scans) == (1, 1, 0, 1, 2)
 
 
 def test_a_command_whose_scan_never_comes_is_unpaired_at_flush(episode):

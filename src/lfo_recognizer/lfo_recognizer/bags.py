@@ -783,7 +783,9 @@ def extract_observations(bag: str | os.PathLike | BagReader, scan_topic: str = "
         raise BagError(f"{reader.path}: scan and command topics are both {scan.name}")
     stamped = cmd.type == TWIST_STAMPED_TYPE
     stats = BagTraceStats(str(reader.path), scan.name, cmd.name, cmd.type)
-    pairer = ObservationPairer(stamped=stamped, stats=stats.pairing)
+    # whole-bag pairing: no timeout, no bound (both streams are at hand, in stamp order)
+    pairer = ObservationPairer(stamped=stamped, pair_timeout=None, max_pending=None,
+                               stats=stats.pairing)
     scan_cls, cmd_cls = get_message(SCAN_TYPE), get_message(cmd.type)
     # memos shared by every bag read in this process: (setting, CDR endianness) -> bytes -> value
     percept_memos = [_MEMOS.setdefault(("scan", float(obstacle_range), e), {}) for e in (0, 1)]

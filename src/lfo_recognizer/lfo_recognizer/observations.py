@@ -13,7 +13,8 @@ is set when the minimum valid range in its sector is at most ``obstacle_range``.
 (free), NaN and other readings outside [range_min, range_max] are invalid and ignored.
 
 Pairing (``ObservationPairer``): a stamped command (TwistStamped) is paired with the scan of the
-same stamp, whatever order the two arrive in; pairs are released in stamp order. A plain
+same stamp, whatever order the two arrive in and however many newer messages overtake it,
+within ``pair_timeout`` seconds of its arrival; pairs are released in stamp order. A plain
 command (Twist) is paired with the latest scan received before it. Unpaired, duplicated and
 late messages are counted in ``stats``, never silently mixed in.
 """
@@ -21,7 +22,9 @@ late messages are counted in ``stats``, never silently mixed in.
 from __future__ import annotations
 
 import heapq
-from collections.abc import Iterable, Sequence
+import time
+from collections import deque
+from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -78,23 +81,35 @@ class PairingStats:
 class ObservationPairer:
     """Pairs scans (already discretised) with commands; see the module docstring.
 
-    ``reorder_window``: in stamped mode, how many newer stamps (scans or commands) may arrive
-    before a scan still waiting for its command, or a command still waiting for its scan, is
-    given up on (counted as unpaired). Complete pairs are released in stamp order, never past
-    a message that is still waiting (so a late partner can still be paired).
+    Stamped mode: a scan waits for the command of its stamp, and a command for its scan, for
+    up to ``pair_timeout`` seconds of ``clock`` (or of the ``now`` passed to each call),
+    measured from its arrival; then it is given up (counted unpaired). The wait is not bounded
+    by how many newer stamps arrive meanwhile, so one topic may run any distance ahead of the
+    other. Complete pairs are released in stamp order, never past a message that is still
+    waiting (so its partner can still be paired): only a partner that is truly missing
+    delays output, and by at most ``pair_timeout``. Memory is bounded: when more than
+    ``max_pending`` entries (waiting messages and complete pairs held behind them) are held,
+    the oldest waiting message is given up (counted unpaired). ``None`` for either means no
+    bound (the offline, whole-bag pairing of :func:`pair_by_stamp`).
     """
 
     stamped: bool = True
-    reorder_window: int = 32
+    pair_timeout: float | None = 5.0
+    max_pending: int | None = 10_000
+    clock: Callable[[], float] = time.monotonic
     stats: PairingStats = field(default_factory=PairingStats)
 
     def __post_init__(self):
-        self._scans: dict[int, int] = {}        # stamped: stamp -> percept awaiting a command
-        self._commands: dict[int, int] = {}     # stamped: stamp -> action awaiting its scan
-        self._ready: dict[int, Observation] = {}
+        # stamped: stamp -> (percept, arrival) of a scan awaiting its command, and
+        # stamp -> (action, arrival) of a command awaiting its scan
+        self._scans: dict[int, tuple[int, float]] = {}
+        self._commands: dict[int, tuple[int, float]] = {}
+        self._waiting: list[int] = []               # min-heap of their stamps (lazy deletion)
+        self._arrivals: deque[tuple[float, int]] = deque()   # (arrival, stamp), arrival order
+        self._ready: dict[int, Observation] = {}     # complete pairs held behind a waiting one
+        self._ready_stamps: list[int] = []           # min-heap of the keys of _ready
+        self._given_up: dict[int, bool] = {}         # recent stamps given up -> was a scan
         self._released_up_to: int | None = None
-        self._newest: list[int] = []            # stamped: min-heap of the newest stamps seen
-        self._newest_set: set[int] = set()
         self._latest: tuple[int, int] | None = None   # unstamped: (stamp, percept) of last scan
         self._latest_paired = True
 
@@ -104,25 +119,39 @@ class ObservationPairer:
         self.__post_init__()
         self.stats = stats
 
+    @property
+    def pending(self) -> int:
+        """Entries held: messages waiting for their partner and complete pairs behind them."""
+        return len(self._scans) + len(self._commands) + len(self._ready)
+
     # -------------------------------------------------------------- input
-    def add_scan(self, percept: int, stamp_ns: int) -> list[Observation]:
-        """Feed one discretised scan; returns the observations that became complete."""
+    def add_scan(self, percept: int, stamp_ns: int, now: float | None = None
+                 ) -> list[Observation]:
+        """Feed one discretised scan received at ``now`` (default: ``clock()``); returns the
+        observations that became complete."""
         if not self.stamped:
             if self._latest is not None and not self._latest_paired:
                 self.stats.unpaired_scans += 1
             self._latest, self._latest_paired = (stamp_ns, percept), False
             return []
-        if stamp_ns in self._scans or stamp_ns in self._ready or self._is_released(stamp_ns):
-            self.stats.duplicate_scans += 1
-            return []
-        if stamp_ns in self._commands:
-            self._ready[stamp_ns] = Observation(stamp_ns, percept, self._commands.pop(stamp_ns))
+        now = self.clock() if now is None else now
+        if (stamp_ns in self._scans or stamp_ns in self._ready or self._is_released(stamp_ns)
+                or self._given_up.get(stamp_ns)):
+            self.stats.duplicate_scans += 1          # e.g. a lockstep sim's re-sent scan
+            return self.expire(now)
+        if stamp_ns in self._given_up:                # its command was given up already
+            self.stats.late += 1
+            return self.expire(now)
+        command = self._commands.pop(stamp_ns, None)
+        if command is not None:
+            self._add_ready(Observation(stamp_ns, percept, command[0]))
         else:
-            self._scans[stamp_ns] = percept
-        return self._release(newest=stamp_ns)
+            self._wait(self._scans, stamp_ns, percept, now)
+        return self.expire(now)
 
-    def add_command(self, action: int, stamp_ns: int | None = None) -> list[Observation]:
-        """Feed one command (with its header stamp when stamped)."""
+    def add_command(self, action: int, stamp_ns: int | None = None, now: float | None = None
+                    ) -> list[Observation]:
+        """Feed one command (with its header stamp when stamped) received at ``now``."""
         if not self.stamped or stamp_ns is None:
             if self._latest is None:
                 self.stats.unpaired_commands += 1
@@ -133,17 +162,41 @@ class ObservationPairer:
             self._latest_paired = True
             self.stats.paired += 1
             return [Observation(self._latest[0], self._latest[1], action)]
-        if stamp_ns in self._commands or stamp_ns in self._ready:
+        now = self.clock() if now is None else now
+        given_up = self._given_up.get(stamp_ns)
+        if stamp_ns in self._commands or stamp_ns in self._ready or given_up is False:
             self.stats.duplicate_commands += 1
-            return []
-        if self._is_released(stamp_ns):
+            return self.expire(now)
+        if self._is_released(stamp_ns) or given_up:
             self.stats.late += 1
-            return []
-        if stamp_ns in self._scans:
-            self._ready[stamp_ns] = Observation(stamp_ns, self._scans.pop(stamp_ns), action)
+            return self.expire(now)
+        scan = self._scans.pop(stamp_ns, None)
+        if scan is not None:
+            self._add_ready(Observation(stamp_ns, scan[0], action))
         else:
-            self._commands[stamp_ns] = action
-        return self._release(newest=stamp_ns)
+            self._wait(self._commands, stamp_ns, action, now)
+        return self.expire(now)
+
+    def expire(self, now: float | None = None) -> list[Observation]:
+        """Give up what waited ``pair_timeout`` s by ``now`` (or beyond ``max_pending``);
+        return the complete pairs that are no longer held back. Call it on a timer too, so
+        a lost last message does not hold the pairs before it for longer."""
+        if self.pair_timeout is not None:
+            now = self.clock() if now is None else now
+            oldest = now - self.pair_timeout
+            arrivals = self._arrivals
+            while arrivals:
+                arrival, stamp = arrivals[0]
+                holds = self._holds(arrival, stamp)
+                if holds and arrival > oldest:
+                    break
+                arrivals.popleft()                    # paired meanwhile, or timed out
+                if holds:
+                    self._give_up(stamp)
+        if self.max_pending is not None:
+            while self.pending > self.max_pending and self._oldest_waiting() is not None:
+                self._give_up(self._oldest_waiting())
+        return self._release()
 
     def flush(self) -> list[Observation]:
         """End of stream: release every complete pair, count the rest as unpaired."""
@@ -151,10 +204,9 @@ class ObservationPairer:
         self.stats.unpaired_commands += len(self._commands)
         self._scans.clear()
         self._commands.clear()
-        out = [self._ready.pop(s) for s in sorted(self._ready)]
-        self.stats.paired += len(out)
-        if out:
-            self._released_up_to = out[-1].stamp_ns
+        self._waiting.clear()
+        self._arrivals.clear()
+        out = self._release()
         if not self.stamped and self._latest is not None and not self._latest_paired:
             self.stats.unpaired_scans += 1
             self._latest_paired = True
@@ -164,31 +216,53 @@ class ObservationPairer:
     def _is_released(self, stamp_ns: int) -> bool:
         return self._released_up_to is not None and stamp_ns <= self._released_up_to
 
-    def _release(self, newest: int) -> list[Observation]:
-        # remember the reorder_window newest distinct stamps; their oldest is the horizon
-        if newest not in self._newest_set:
-            if len(self._newest) < self.reorder_window:
-                heapq.heappush(self._newest, newest)
-                self._newest_set.add(newest)
-            elif newest > self._newest[0]:
-                self._newest_set.discard(heapq.heapreplace(self._newest, newest))
-                self._newest_set.add(newest)
-        if len(self._newest) >= self.reorder_window:
-            # give up on messages that reorder_window newer stamps have overtaken
-            horizon = self._newest[0]
-            for stamp in [s for s in self._scans if s < horizon]:
-                del self._scans[stamp]
-                self.stats.unpaired_scans += 1
-            for stamp in [s for s in self._commands if s < horizon]:
-                del self._commands[stamp]
-                self.stats.unpaired_commands += 1
-        oldest_waiting = min(min(self._scans, default=newest + 1),
-                             min(self._commands, default=newest + 1))
+    def _wait(self, waiting: dict, stamp_ns: int, value: int, now: float) -> None:
+        waiting[stamp_ns] = (value, now)
+        heapq.heappush(self._waiting, stamp_ns)
+        if self.pair_timeout is not None:
+            self._arrivals.append((now, stamp_ns))
+        held = len(self._scans) + len(self._commands)
+        if len(self._waiting) > 2 * held + 64:        # drop the lazily deleted entries
+            self._waiting = sorted(set(self._scans) | set(self._commands))
+        if len(self._arrivals) > 2 * held + 64:
+            self._arrivals = deque(a for a in self._arrivals if self._holds(*a))
+
+    def _holds(self, arrival: float, stamp_ns: int) -> bool:
+        """Whether (arrival, stamp) is still a waiting message."""
+        entry = self._scans.get(stamp_ns) or self._commands.get(stamp_ns)
+        return entry is not None and entry[1] == arrival
+
+    def _add_ready(self, observation: Observation) -> None:
+        self._ready[observation.stamp_ns] = observation
+        heapq.heappush(self._ready_stamps, observation.stamp_ns)
+
+    def _oldest_waiting(self) -> int | None:
+        waiting = self._waiting
+        while waiting and waiting[0] not in self._scans and waiting[0] not in self._commands:
+            heapq.heappop(waiting)
+        return waiting[0] if waiting else None
+
+    def _give_up(self, stamp_ns: int) -> None:
+        if self._scans.pop(stamp_ns, None) is not None:
+            self.stats.unpaired_scans += 1
+            was_scan = True
+        elif self._commands.pop(stamp_ns, None) is not None:
+            self.stats.unpaired_commands += 1
+            was_scan = False
+        else:
+            return                                    # paired meanwhile (lazy deletion)
+        self._given_up[stamp_ns] = was_scan           # so its partner counts as late
+        if len(self._given_up) > (self.max_pending or 10_000):
+            del self._given_up[next(iter(self._given_up))]
+
+    def _release(self) -> list[Observation]:
+        ready = self._ready_stamps
+        if not ready:
+            return []
+        oldest_waiting = self._oldest_waiting()
         out = []
-        for stamp in sorted(self._ready):
-            if stamp > oldest_waiting:
-                break
-            out.append(self._ready.pop(stamp))
+        while ready and (oldest_waiting is None or ready[0] < oldest_waiting):
+            out.append(self._ready.pop(heapq.heappop(ready)))
         if out:
             self._released_up_to = out[-1].stamp_ns
             self.stats.paired += len(out)
