@@ -200,10 +200,9 @@ def test_one_topic_delayed_2_s_loses_nothing(episode):
     pair_timeout 3 s every step is paired, in stamp order, and nothing is counted lost."""
     clock = FakeClock()
     pairer = ObservationPairer(stamped=True, pair_timeout=3.0, clock=clock)
-    steps = [(stamp, percept, action, scan) for stamp, percept, action, scan in episode]
-    steps = [steps[i % len(steps)] for i in range(300)]
+    steps = [episode[i % len(episode)] for i in range(300)]
     events = []                                   # (arrival s, message); 300 steps at 50 Hz
-    for k, (_, percept, action, scan) in enumerate(steps):
+    for k, (_, _, action, scan) in enumerate(steps):
         stamp = BASE_NS + k * 20_000_000
         events.append((k * 0.02, make_scan(stamp, scan.ranges)))
         events.append((k * 0.02 + 2.0, make_command(stamp, action)))
