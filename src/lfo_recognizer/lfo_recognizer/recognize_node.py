@@ -23,7 +23,15 @@ RiskStream` (O(number of PFAs)) and publishes:
   count grew, also a warning line, at most every 5 s).
 
 After ``stale_after`` seconds without messages it warns and starts a new trace (the risks
-restart), so steps on both sides of a gap are never joined.
+restart), so steps on both sides of a gap are never joined. A stamped scan waits for its
+command (and a command for its scan) up to ``pair_timeout`` seconds after its arrival, however
+far one topic runs ahead; at most ``max_pending`` entries are held per robot.
+
+Many robots in one process: ``robots:="[/robot1, /robot2]"`` runs one :class:`RobotStream`
+per namespace NS (subscribing ``NS/scan`` and ``NS/cmd_vel``, publishing the outputs above as
+``NS/recognize/risk`` etc., exactly what a single-robot node started with ``__ns:=NS``
+publishes); ``robots:=auto`` adds a stream for every NS whose ``NS/scan`` and ``NS/cmd_vel``
+appear in the ROS graph (looked at every ``DISCOVERY_PERIOD`` s).
 
 Throughput: the subscriptions are ``raw`` (serialized CDR); the few fields needed (stamp,
 angles, range limits, ranges; linear x/y) are read with ``struct`` (anything unexpected falls
@@ -48,6 +56,7 @@ import numpy as np
 import rclpy
 from geometry_msgs.msg import Twist, TwistStamped
 from rclpy.event_handler import SubscriptionEventCallbacks
+from rclpy.exceptions import InvalidNamespaceException, InvalidTopicNameException
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.serialization import deserialize_message
@@ -64,7 +73,7 @@ from lfo_recognizer.observations import (
 )
 from lfo_recognizer.pfa import SCORES, ModelFileError, load_models
 from lfo_recognizer.recognition import RiskStream
-from roomba_sim.node_params import at_least, choice, declare_all, run_node
+from roomba_sim.node_params import ParameterError, at_least, choice, declare_all, run_node
 
 LATCHED = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
                      durability=DurabilityPolicy.TRANSIENT_LOCAL)
@@ -81,6 +90,13 @@ PARAMETERS = {
     "stale_after": (2.0, "seconds of silence before a warning and a new trace (0 = never)"),
     "qos_depth": (1000, "depth of the reliable scan and cmd_vel subscriptions"),
     "best_effort": (False, "subscribe best effort (for sensor-data publishers)"),
+    "pair_timeout": (5.0, "seconds a stamped scan waits for its command, and a command for "
+                          "its scan, from its arrival; then it is counted unpaired"),
+    "max_pending": (10000, "most messages and pairs held waiting for a partner, per robot; "
+                           "beyond, the oldest waiting message is counted unpaired"),
+    "robots": ("", "recognise these robots in one process: [/robot1, /robot2] (NS/scan + "
+                   "NS/cmd_vel each, outputs NS/recognize/...), or auto (every */scan + "
+                   "*/cmd_vel pair, found as they appear); empty: this node's scan/cmd_vel"),
 }
 #: messages a callback takes from the queues before it lets the executor run timers again
 DRAIN_LIMIT = 2000
@@ -89,6 +105,19 @@ RUN_AHEAD = 4
 #: distinct scans whose percept is memoised (the cache is emptied when it is full)
 PERCEPT_CACHE = 4096
 DROP_KEYS = ("unpaired_scans", "unpaired_commands", "duplicates", "late", "invalid", "lost")
+#: seconds between looks at the ROS graph for new robots (``robots:=auto``)
+DISCOVERY_PERIOD = 1.0
+#: per robot, what it publishes: name -> (message type, QoS; None = reliable, ``qos_depth``)
+OUTPUTS = {
+    "risk": (Float64MultiArray, None),
+    "window_risk": (Float64MultiArray, None),
+    "labels": (String, LATCHED),
+    "recognized": (String, LATCHED),
+    "stats": (String, LATCHED),
+}
+SCAN_TYPE_NAME = "sensor_msgs/msg/LaserScan"
+COMMAND_TYPE_NAMES = {TwistStamped: "geometry_msgs/msg/TwistStamped",
+                      Twist: "geometry_msgs/msg/Twist"}
 
 # ---------------------------------------------------------------- CDR (XCDR1) reading
 # A serialized message is a 4-byte encapsulation header (0x0000 big-endian CDR, 0x0001
@@ -186,23 +215,21 @@ def model_paths(spec: str) -> list[Path]:
     return [Path(part.strip()) for part in spec.split(",") if part.strip()]
 
 
-class RecognizeNode(Node):
-    """Streams each PFA's risk for the observed robot."""
+class RobotStream:
+    """One robot's recognition in a :class:`RecognizeNode`: its two subscriptions, pairer,
+    risk stream, outputs (``OUTPUTS``, one publisher each) and drop counts.
 
-    def __init__(self):
-        super().__init__("recognize")
-        p = declare_all(self, PARAMETERS)
-        score = choice("score", p["score"], SCORES)
-        window = at_least("window", p["window"], 1)
-        self.log_every = at_least("log_every", p["log_every"], 0)
-        self.obstacle_range = at_least("obstacle_range", p["obstacle_range"], 0.0, strict=True)
-        self.stale_after = at_least("stale_after", p["stale_after"], 0.0)
-        depth = at_least("qos_depth", p["qos_depth"], 1)
-        self.stamped = p["stamped_cmd_vel"]
-        pfas = load_models(model_paths(p["models"]))
-        self.stream = RiskStream(pfas, window=window, score=score)
-        self.labels = self.stream.labels
-        self.pairer = ObservationPairer(stamped=self.stamped)
+    ``ns`` None: the node's own robot (relative ``scan``/``cmd_vel``, outputs ``~/NAME``);
+    otherwise a robot namespace ("" for the root): ``NS/scan``, ``NS/cmd_vel`` and outputs
+    ``NS/<node name>/NAME``, as a single-robot node started under ``__ns:=NS`` publishes.
+    """
+
+    def __init__(self, node: RecognizeNode, ns: str | None):
+        self.node = node
+        self.ns = ns
+        self.stream = node.create_stream()
+        self.pairer = ObservationPairer(stamped=node.stamped, pair_timeout=node.pair_timeout,
+                                        max_pending=node.max_pending)
         self.last_observation = self.last_activity = time.monotonic()
         self.newest_scan = self.newest_command = -1  # stamps: activity is a new one
         self.observed_before_gaps = 0              # observations of traces ended by a gap
@@ -210,34 +237,27 @@ class RecognizeNode(Node):
         self.current: str | None = None
         self.invalid = 0
         self.lost = 0
-        self.percepts: dict[bytes, int] = {}
-        self.cmd_type = TwistStamped if self.stamped else Twist
-        self.read_command = read_twist_stamped if self.stamped else read_twist
-        self.array_header = float64_array_header(len(self.labels))
-
-        self.risk_pub = self.create_publisher(Float64MultiArray, "~/risk", depth)
-        self.window_pub = self.create_publisher(Float64MultiArray, "~/window_risk", depth)
-        self.labels_pub = self.create_publisher(String, "~/labels", LATCHED)
-        self.recognized_pub = self.create_publisher(String, "~/recognized", LATCHED)
-        self.stats_pub = self.create_publisher(String, "~/stats", LATCHED)
-        qos = QoSProfile(depth=depth, reliability=ReliabilityPolicy.BEST_EFFORT
-                         if p["best_effort"] else ReliabilityPolicy.RELIABLE)
-        self.scan_sub = self.create_subscription(
-            LaserScan, "scan", self.on_scan, qos, raw=True,
-            event_callbacks=SubscriptionEventCallbacks(message_lost=self.on_lost))
-        self.cmd_sub = self.create_subscription(
-            self.cmd_type, "cmd_vel", self.on_command, qos, raw=True,
-            event_callbacks=SubscriptionEventCallbacks(message_lost=self.on_lost))
-        if self.stale_after > 0:
-            self.timer = self.create_timer(min(self.stale_after / 4, 0.5), self.on_timer)
-        self.stats_timer = self.create_timer(1.0, self.on_stats_timer)
-        self.published: tuple | None = None        # the stats last published on ~/stats
+        self.published: tuple | None = None        # the stats last published on stats
         self.published_drops: tuple = (0,) * len(DROP_KEYS)
-        self.labels_pub.publish(String(data=",".join(self.labels)))
-        self.get_logger().info(
-            f"{len(pfas)} PFAs of memory model {self.stream.model} ({', '.join(self.labels)}), "
-            f"score {score}, window {window}, "
-            f"{'TwistStamped by stamp' if self.stamped else 'Twist with latest scan'}")
+        self.tag = "" if ns is None else f"{ns or '/'}: "    # log prefix
+        inputs = "" if ns is None else f"{ns}/"
+        outputs = "~/" if ns is None else f"{ns}/{node.get_name()}/"
+        self.outputs = {name: node.create_publisher(kind, outputs + name, qos or node.depth)
+                        for name, (kind, qos) in OUTPUTS.items()}
+        self.risk_pub = self.outputs["risk"]
+        self.window_pub = self.outputs["window_risk"]
+        self.recognized_pub = self.outputs["recognized"]
+        self.scan_sub = node.create_subscription(
+            LaserScan, inputs + "scan", self.on_scan, node.input_qos, raw=True,
+            event_callbacks=SubscriptionEventCallbacks(message_lost=self.on_lost))
+        self.cmd_sub = node.create_subscription(
+            node.cmd_type, inputs + "cmd_vel", self.on_command, node.input_qos, raw=True,
+            event_callbacks=SubscriptionEventCallbacks(message_lost=self.on_lost))
+        self.outputs["labels"].publish(String(data=",".join(node.labels)))
+
+    @property
+    def observations(self) -> int:
+        return self.observed_before_gaps + self.stream.steps
 
     # ----------------------------------------------------------------- callbacks
     def on_scan(self, buf: bytes, info: dict):
@@ -249,21 +269,25 @@ class RecognizeNode(Node):
     def on_lost(self, info):
         self.lost += info.total_count_change
 
-    def on_timer(self):
-        """Staleness: no new observation and no message with a new stamp for ``stale_after``
+    def on_timer(self, now: float):
+        """Pairs no longer held by a message that waited ``pair_timeout`` are scored.
+        Staleness: no new observation and no message with a new stamp for ``stale_after``
         s (re-sent scans of a lockstep sim whose driver died do not count). Complete pairs
         still held behind a missing message are scored first; then the trace ends, so
         nothing joins the two sides."""
-        quiet = time.monotonic() - max(self.last_observation, self.last_activity)
-        if self.gap_handled or quiet <= self.stale_after:
+        for obs in self.pairer.expire(now):
+            self.observe(obs.percept, obs.action)
+        stale_after = self.node.stale_after
+        quiet = now - max(self.last_observation, self.last_activity)
+        if stale_after <= 0 or self.gap_handled or quiet <= stale_after:
             return
         for obs in self.pairer.flush():
             self.observe(obs.percept, obs.action)
         if not self.stream.steps:
             return                        # no trace to end yet: keep watching
         self.gap_handled = True           # once per gap: later messages pair afresh
-        self.get_logger().warning(
-            f"no new observation for {self.stale_after:g} s after {self.stream.steps} "
+        self.node.get_logger().warning(
+            f"{self.tag}no new observation for {stale_after:g} s after {self.stream.steps} "
             f"observations (recognized {self.current}); the next observation starts a "
             f"new trace. Pairing: {self.pairing()}")
         self.observed_before_gaps += self.stream.steps
@@ -276,8 +300,9 @@ class RecognizeNode(Node):
             return
         drops = tuple(stats[k] for k in DROP_KEYS)
         if drops != self.published_drops and any(drops):
-            self.get_logger().warning(
-                "dropped: " + ", ".join(f"{k} {stats[k]}" for k in DROP_KEYS if stats[k])
+            self.node.get_logger().warning(
+                f"{self.tag}dropped: "
+                + ", ".join(f"{k} {stats[k]}" for k in DROP_KEYS if stats[k])
                 + f" (paired {stats['paired']})", throttle_duration_sec=5.0)
         self.publish_stats(stats)
 
@@ -286,10 +311,10 @@ class RecognizeNode(Node):
         """Feed the pairer with ``scan``/``cmd`` and whatever else is queued on both
         subscriptions, merged in stamp order (in receive order: source timestamp, for plain
         Twist); never more than ``RUN_AHEAD`` of one kind while the other queue is empty, so
-        the pairer's reorder window is not overrun by one topic's burst."""
+        one topic's burst does not keep the other (and the timers) waiting."""
         take_scan = self.scan_sub.handle.take_message
         take_cmd = self.cmd_sub.handle.take_message
-        cmd_type = self.cmd_type
+        cmd_type = self.node.cmd_type
         one_sided = 0
         for _ in range(DRAIN_LIMIT):
             while scan is None:
@@ -323,14 +348,15 @@ class RecognizeNode(Node):
 
     def parse_scan(self, buf: bytes, info: dict) -> tuple[int, int, int] | None:
         """(merge key, stamp ns, percept) of a serialized scan; None if it is rejected."""
+        node = self.node
         try:
             stamp, key, args = read_scan(buf)
-            percept = self.percepts.get(key)
+            percept = node.percepts.get(key)
             if percept is None:
-                percept = discretize_ranges(*args, obstacle_range=self.obstacle_range)
-                if len(self.percepts) >= PERCEPT_CACHE:
-                    self.percepts.clear()
-                self.percepts[key] = percept
+                percept = discretize_ranges(*args, obstacle_range=node.obstacle_range)
+                if len(node.percepts) >= PERCEPT_CACHE:
+                    node.percepts.clear()
+                node.percepts[key] = percept
         except ObservationError as exc:
             self.reject(exc)
             return None
@@ -340,69 +366,77 @@ class RecognizeNode(Node):
             try:
                 percept = discretize_ranges(scan.ranges, scan.angle_min, scan.angle_increment,
                                             scan.range_min, scan.range_max,
-                                            self.obstacle_range)
+                                            node.obstacle_range)
             except ObservationError as exc:
                 self.reject(exc)
                 return None
-        return (stamp if self.stamped else info["source_timestamp"]), stamp, percept
+        return (stamp if node.stamped else info["source_timestamp"]), stamp, percept
 
     def parse_command(self, buf: bytes, info: dict) -> tuple[int, int | None, int] | None:
         """(merge key, stamp ns or None, action) of a serialized command; None if rejected."""
+        node = self.node
         try:
-            stamp, x, y = self.read_command(buf)
+            stamp, x, y = node.read_command(buf)
         except (RawFormatError, struct.error):
-            msg = deserialize_message(buf, self.cmd_type)
-            stamp = stamp_to_ns(msg.header.stamp) if self.stamped else None
-            twist = msg.twist if self.stamped else msg
+            msg = deserialize_message(buf, node.cmd_type)
+            stamp = stamp_to_ns(msg.header.stamp) if node.stamped else None
+            twist = msg.twist if node.stamped else msg
             x, y = twist.linear.x, twist.linear.y
         try:
             action = velocity_to_action(x, y)
         except ObservationError as exc:
             self.reject(exc)
             return None
-        return (stamp if self.stamped else info["source_timestamp"]), stamp, action
+        return (stamp if node.stamped else info["source_timestamp"]), stamp, action
 
     def feed_scan(self, item: tuple[int, int, int]):
+        now = time.monotonic()
         if item[1] > self.newest_scan:          # a re-sent scan (same stamp) is no activity
-            self.newest_scan, self.last_activity = item[1], time.monotonic()
-        for obs in self.pairer.add_scan(item[2], item[1]):
+            self.newest_scan, self.last_activity = item[1], now
+        for obs in self.pairer.add_scan(item[2], item[1], now):
             self.observe(obs.percept, obs.action)
 
     def feed_command(self, item: tuple[int, int | None, int]):
+        now = time.monotonic()
         if item[0] > self.newest_command:
-            self.newest_command, self.last_activity = item[0], time.monotonic()
-        for obs in self.pairer.add_command(item[2], item[1]):
+            self.newest_command, self.last_activity = item[0], now
+        for obs in self.pairer.add_command(item[2], item[1], now):
             self.observe(obs.percept, obs.action)
 
-    # ------------------------------------------------------------------- helpers
+    # ------------------------------------------------------------------- output
     def observe(self, percept: int, action: int):
         self.last_observation = time.monotonic()
         self.gap_handled = False
         stream = self.stream
         stream.update(percept, action)
         risk = stream.risk
-        self.risk_pub.publish(self.array_header + risk.tobytes())
+        header = self.node.array_header
+        self.risk_pub.publish(header + risk.tobytes())
         if self.window_pub.get_subscription_count():    # a publish costs more than the PFAs
-            self.window_pub.publish(self.array_header + stream.window_risk.tobytes())
-        label = self.labels[int(risk.argmin())]
-        logged = self.log_every and stream.steps % self.log_every == 0
+            self.window_pub.publish(header + stream.window_risk.tobytes())
+        labels = self.node.labels
+        label = labels[int(risk.argmin())]
+        log_every = self.node.log_every
+        logged = log_every and stream.steps % log_every == 0
         if label != self.current or logged:
             self.current = label
             self.recognized_pub.publish(String(data=label))
         if logged:
-            ranked = sorted(zip(risk.tolist(), self.labels))
-            self.get_logger().info(
-                f"step {stream.steps}: " + " ".join(f"{n}={r:.3f}" for r, n in ranked)
+            ranked = sorted(zip(risk.tolist(), labels))
+            self.node.get_logger().info(
+                f"{self.tag}step {stream.steps}: "
+                + " ".join(f"{n}={r:.3f}" for r, n in ranked)
                 + f" -> {label} (window: {stream.recognized(windowed=True)})")
             self.publish_stats(self.stats())
 
     def reject(self, exc: Exception):
         self.invalid += 1
-        self.get_logger().warning(f"{exc} ({self.invalid} messages rejected so far)",
-                                  throttle_duration_sec=1.0)
+        self.node.get_logger().warning(
+            f"{self.tag}{exc} ({self.invalid} messages rejected so far)",
+            throttle_duration_sec=1.0)
 
     def stats(self) -> dict[str, int]:
-        """The pairing and drop counts published on ``~/stats``."""
+        """The pairing and drop counts published on ``stats``."""
         s = self.pairer.stats
         return {"paired": s.paired, "unpaired_scans": s.unpaired_scans,
                 "unpaired_commands": s.unpaired_commands,
@@ -412,7 +446,7 @@ class RecognizeNode(Node):
     def publish_stats(self, stats: dict[str, int]):
         self.published = tuple(stats.values())
         self.published_drops = tuple(stats[k] for k in DROP_KEYS)
-        self.stats_pub.publish(String(data=json.dumps(stats, separators=(",", ":"))))
+        self.outputs["stats"].publish(String(data=json.dumps(stats, separators=(",", ":"))))
 
     def pairing(self) -> str:
         stats = {k: v for k, v in self.pairer.stats.as_dict().items() if v}
@@ -422,12 +456,120 @@ class RecognizeNode(Node):
             stats["lost"] = self.lost
         return ", ".join(f"{k} {v}" for k, v in stats.items()) or "nothing yet"
 
+    def summary(self) -> str:
+        return (f"{self.tag}{self.observations} observations, recognized {self.current}; "
+                f"pairing: {self.pairing()}")
+
+
+class RecognizeNode(Node):
+    """Streams each PFA's risk for the observed robot, or for each of ``robots``."""
+
+    def __init__(self):
+        super().__init__("recognize")
+        p = declare_all(self, PARAMETERS)
+        score = choice("score", p["score"], SCORES)
+        window = at_least("window", p["window"], 1)
+        self.log_every = at_least("log_every", p["log_every"], 0)
+        self.obstacle_range = at_least("obstacle_range", p["obstacle_range"], 0.0, strict=True)
+        self.stale_after = at_least("stale_after", p["stale_after"], 0.0)
+        self.pair_timeout = at_least("pair_timeout", p["pair_timeout"], 0.0, strict=True)
+        self.max_pending = at_least("max_pending", p["max_pending"], 1)
+        self.depth = at_least("qos_depth", p["qos_depth"], 1)
+        self.stamped = p["stamped_cmd_vel"]
+        robots = robot_namespaces(p["robots"], self.get_namespace())
+        pfas = load_models(model_paths(p["models"]))
+        self.pfas, self.window, self.score = pfas, window, score
+        model_stream = self.create_stream()
+        self.labels = model_stream.labels
+        self.percepts: dict[bytes, int] = {}       # shared by every robot (one discretiser)
+        self.cmd_type = TwistStamped if self.stamped else Twist
+        self.read_command = read_twist_stamped if self.stamped else read_twist
+        self.array_header = float64_array_header(len(self.labels))
+        self.input_qos = QoSProfile(depth=self.depth, reliability=ReliabilityPolicy.BEST_EFFORT
+                                    if p["best_effort"] else ReliabilityPolicy.RELIABLE)
+        self.robots: dict[str | None, RobotStream] = {}
+        self.discover = robots == "auto"
+        for ns in ([None] if robots is None else [] if self.discover else robots):
+            self.add_robot(ns)
+        periods = [self.pair_timeout / 4, 0.5] + ([self.stale_after / 4]
+                                                  if self.stale_after > 0 else [])
+        self.timer = self.create_timer(min(periods), self.on_timer)
+        self.stats_timer = self.create_timer(1.0, self.on_stats_timer)
+        if self.discover:
+            self.discovery_timer = self.create_timer(DISCOVERY_PERIOD, self.on_discovery)
+        self.get_logger().info(
+            f"{len(pfas)} PFAs of memory model {model_stream.model} ({', '.join(self.labels)}), "
+            f"score {score}, window {window}, "
+            f"{'TwistStamped by stamp' if self.stamped else 'Twist with latest scan'}"
+            + ("" if robots is None else
+               ", robots: every */scan + */cmd_vel pair found" if self.discover else
+               f", robots: {', '.join(ns or '/' for ns in robots)}"))
+
+    def create_stream(self) -> RiskStream:
+        """A new risk stream over the loaded models (one per robot)."""
+        return RiskStream(self.pfas, window=self.window, score=self.score)
+
+    def add_robot(self, ns: str | None) -> RobotStream:
+        try:
+            robot = self.robots[ns] = RobotStream(self, ns)
+        except (InvalidTopicNameException, InvalidNamespaceException) as exc:
+            raise ParameterError(f"parameter 'robots': {ns!r} is not a valid namespace "
+                                 f"({exc})") from None
+        return robot
+
+    # ----------------------------------------------------------------- callbacks
+    def on_timer(self):
+        now = time.monotonic()
+        for robot in list(self.robots.values()):
+            robot.on_timer(now)
+
+    def on_stats_timer(self):
+        for robot in list(self.robots.values()):
+            robot.on_stats_timer()
+
+    def on_discovery(self):
+        """``robots:=auto``: a robot for every NS with NS/scan and NS/cmd_vel of our types."""
+        cmd_type = COMMAND_TYPE_NAMES[self.cmd_type]
+        scans, commands = set(), set()
+        for name, types in self.get_topic_names_and_types():
+            if name.endswith("/scan") and SCAN_TYPE_NAME in types:
+                scans.add(name[:-len("/scan")])
+            elif name.endswith("/cmd_vel") and cmd_type in types:
+                commands.add(name[:-len("/cmd_vel")])
+        for ns in sorted((scans & commands) - set(self.robots)):
+            self.add_robot(ns)
+            self.get_logger().info(f"found robot {ns or '/'} ({ns}/scan + {ns}/cmd_vel)")
+
+
+def robot_namespaces(spec: str, node_namespace: str) -> list[str] | str | None:
+    """The ``robots`` parameter: None (the node's own robot), "auto", or absolute
+    namespaces (a relative one is taken inside the node's namespace)."""
+    spec = spec.strip().strip("[]").strip()
+    if not spec:
+        return None
+    if spec == "auto":
+        return spec
+    base = node_namespace.rstrip("/")
+    robots = []
+    for part in spec.split(","):
+        name = part.strip().strip("'\"").rstrip("/")
+        if not name and part.strip() not in ("/", "'/'", '"/"'):
+            raise ParameterError(f"parameter 'robots' has an empty entry: {spec!r}; give "
+                                 f"namespaces like [/robot1, /robot2], or auto")
+        ns = name if name.startswith("/") or not name else f"{base}/{name}"
+        if ns in robots:
+            raise ParameterError(f"parameter 'robots' names {ns or '/'} twice")
+        robots.append(ns)
+    return robots
+
 
 def summarize(node: RecognizeNode) -> None:
     # not the node's logger: its rosout publisher is gone once a signal shut us down
-    rclpy.logging.get_logger("recognize.summary").info(
-        f"{node.observed_before_gaps + node.stream.steps} observations, recognized "
-        f"{node.current}; pairing: {node.pairing()}")
+    logger = rclpy.logging.get_logger("recognize.summary")
+    if not node.robots:
+        logger.info("no robot found")
+    for robot in node.robots.values():
+        logger.info(robot.summary())
 
 
 def main(args=None) -> int:
