@@ -1,30 +1,39 @@
-"""Ten robots at once, each in its own namespace, each recognised live (issue 5, fleets).
+"""Ten robots at once, each in its own namespace, each recognised live (issues 5 and 11).
 
-Robot i runs under ``/robot<i>`` (``--ros-args -r __ns:=/robot<i>``) as three processes:
-``sim`` (random map, seed ``--seed + i``, lockstep, ``max_steps`` = ``--steps``), ``strategy``
-(the same seed; strategies cycle through ``--strategies``) and ``recognize`` (the six Model-1
-PFAs trained here from the six training maps with ``recognition.training_traces``,
-``score:=policy``, ``stale_after:=0``). All thirty processes share one private
-``ROS_DOMAIN_ID`` with ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST``; only the namespaces keep
-the robots apart.
+Robot i runs under ``/robot<i>`` (``--ros-args -r __ns:=/robot<i>``): ``sim`` (random map,
+seed ``--seed + i``, lockstep, ``max_steps`` = ``--steps``) and ``strategy`` (the same seed;
+strategies cycle through ``--strategies``). Recognition (the six Model-1 PFAs trained here
+from the six training maps with ``recognition.training_traces``, ``score:=policy``,
+``stale_after:=0``) has two layouts, ``--layout``:
+
+* ``ten``: one ``recognize`` per robot, in the robot's namespace (3 processes per robot);
+* ``one``: ONE ``recognize`` for the whole fleet, ``robots:=[/robot0, ..., /robot9]``,
+  publishing ``/robot<i>/recognize/...`` just the same.
+
+All processes share one private ``ROS_DOMAIN_ID`` with ``ROS_AUTOMATIC_DISCOVERY_RANGE=
+LOCALHOST``; only the namespaces keep the robots apart. ``--stress K`` also runs K CPU-bound
+busy loops (one core each) for the whole run: the fleet under extra load.
 
 Order: every recognizer first (until each has logged its models), then every strategy and
 sim; each sim waits for two ``scan`` subscribers (its strategy and its recognizer), each
 strategy for two ``cmd_vel`` subscribers (its sim and its recognizer), so no step is missed.
 When a sim reaches ``max_steps`` it exits; once its recognizer has logged step ``--steps``
-the strategy and recognizer get SIGINT.
+the strategies and recognizers get SIGINT.
 
-Per robot: the true strategy, the label ``recognize`` logged at the last step, the label the
-batch agent with the same map and seeds gives offline (``roomba_sim.batch``: the live run
-must reproduce it), correct?, the sim's steps/s (its own log), and per process the CPU
-seconds (user + system) and peak RSS (MB), exact from ``wait4``'s rusage of each node process,
-summed per robot; totals at the end. Every process is started in its own session and ended
-(SIGINT, then SIGKILL) whatever happens.
+Per robot: the true strategy, the label ``recognize`` gave at shutdown, the label the batch
+agent with the same map and seeds gives offline (``roomba_sim.batch``: the live run must
+reproduce it), correct?, observations, the sim's steps/s (its own log), and per process the
+CPU seconds (user + system) and peak RSS (MB), exact from ``wait4``'s rusage of each node
+process, summed per robot (the shared recognizer's divided by the number of robots); totals
+at the end, then one line per (stress, layout) run. Every process is started in its own
+session and ended (SIGINT, then SIGKILL) whatever happens.
 
-Usage (after ``make``): ``python bench/bench_fleet.py [--robots 10] [--steps 1500]
-[--strategies RND_WALK RND_CRASH RND_ZIGZAG] [--json PATH] [--logs DIR]``; about a minute
-on 2 cores. Prints a Markdown table; exits 1 if a robot was not recognised correctly or a
-process failed.
+Usage (after ``make``): ``python bench/bench_fleet.py`` (10 robots x 300 steps, both layouts,
+about a minute on 2 cores); ``--full`` is the issue's figure: 10 robots x 1500 steps, both
+layouts, without and with ``--stress 2`` (about 4 minutes). Options: ``[--robots N]
+[--steps N] [--layout one|ten|both] [--stress K ...] [--strategies ...] [--json PATH]
+[--logs DIR]``. Prints Markdown tables; exits 1 unless, in every run, every robot observed
+every step, was recognised correctly and every process exited 0.
 """
 
 from __future__ import annotations
@@ -43,8 +52,10 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 DEFAULT_STRATEGIES = ["RND_WALK", "RND_CRASH", "RND_ZIGZAG"]
-STEP_LINE = re.compile(r"step (\d+): .* -> (\w+)")
-SUMMARY_LINE = re.compile(r"(\d+) observations, recognized (\w+); pairing: (.*)")
+# a shared recognizer prefixes its lines with the robot's namespace: "/robot3: step 1500: ..."
+STEP_LINE = re.compile(r"(?:(/\S*): )?step (\d+): .* -> (\w+)")
+SUMMARY_LINE = re.compile(r"(?:(/\S*): )?(\d+) observations, recognized (\w+); pairing: (.*)")
+LAYOUTS = ("ten", "one")
 CLK_TCK = os.sysconf("SC_CLK_TCK")
 RATE_LINE = re.compile(r"max_steps (\d+) reached .* in ([\d.]+) s \(([\d.]+) steps/s\)")
 
@@ -158,17 +169,33 @@ def offline_label(models: Path, strategy: str, seed: int, steps: int) -> str:
     return min(risks, key=risks.get)
 
 
+def launch(command: list[str], env: dict[str, str], log_path: Path, robot: int, role: str
+           ) -> Proc:
+    with open(log_path, "w") as log:
+        popen = subprocess.Popen(command, env=env, stdout=log, stderr=subprocess.STDOUT,
+                                 start_new_session=True)
+    return Proc(robot, role, popen, log_path)
+
+
 def start(robot: Robot, role: str, package: str, name: str, ros_args: list[str],
           env: dict[str, str], logs: Path, script: str | None = None) -> Proc:
-    log_path = logs / f"robot{robot.index}-{role}.log"
     command = [sys.executable, script] if script else [str(executable(package, name))]
-    with open(log_path, "w") as log:
-        popen = subprocess.Popen(
-            [*command, "--ros-args", "-r", f"__ns:={robot.ns}",
-             *ros_args], env=env, stdout=log, stderr=subprocess.STDOUT,
-            start_new_session=True)
-    proc = Proc(robot.index, role, popen, log_path)
+    proc = launch([*command, "--ros-args", "-r", f"__ns:={robot.ns}", *ros_args], env,
+                  logs / f"robot{robot.index}-{role}.log", robot.index, role)
     robot.procs[role] = proc
+    return proc
+
+
+def start_shared(robots: list[Robot], ros_args: list[str], env: dict[str, str], logs: Path,
+                 script: str | None = None) -> Proc:
+    """ONE recognize for every robot (``robots:=[...]``); each robot's procs point to it."""
+    command = ([sys.executable, script] if script
+               else [str(executable("lfo_recognizer", "recognize"))])
+    proc = launch([*command, "--ros-args", *ros_args, "-p",
+                   f"robots:=[{', '.join(r.ns for r in robots)}]"], env,
+                  logs / "recognize.log", -1, "recognize")
+    for r in robots:
+        r.procs["recognize"] = proc
     return proc
 
 
@@ -180,15 +207,19 @@ def wait_all(predicate, timeout: float, what: str) -> None:
         time.sleep(0.1)
 
 
-def last_step(log: str) -> tuple[int, str | None]:
-    matches = STEP_LINE.findall(log)
+def own_lines(pattern: re.Pattern, log: str, ns: str, shared: bool) -> list[tuple]:
+    """The matches of ``pattern`` in a recognizer's log that are about robot ``ns``."""
+    return [m[1:] for m in pattern.findall(log) if (m[0] == ns if shared else not m[0])]
+
+
+def last_step(log: str, ns: str, shared: bool) -> tuple[int, str | None]:
+    matches = own_lines(STEP_LINE, log, ns, shared)
     return (int(matches[-1][0]), matches[-1][1]) if matches else (0, None)
 
 
-def run(args) -> tuple[list[Robot], float, str | None]:
-    logs = Path(args.logs) if args.logs else Path(tempfile.mkdtemp(prefix="bench_fleet_"))
+def run(args, layout: str, stress: int, models: Path, logs: Path
+        ) -> tuple[list[Robot], float, str | None]:
     logs.mkdir(parents=True, exist_ok=True)
-    models = train_models(logs / "models")
     env = dict(os.environ)
     env.update(ROS_DOMAIN_ID=str(args.domain), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST",
                PYTHONUNBUFFERED="1")
@@ -196,13 +227,20 @@ def run(args) -> tuple[list[Robot], float, str | None]:
     env.setdefault("RMW_IMPLEMENTATION", "rmw_fastrtps_cpp")
     robots = [Robot(i, args.strategies[i % len(args.strategies)], args.seed + i)
               for i in range(args.robots)]
+    shared = layout == "one"
+    burners = [launch([sys.executable, "-c", "while True: pass"], env,    # one core each
+                      logs / f"stress{k}.log", -1, "stress") for k in range(stress)]
     t0 = time.monotonic()
     error = None
+    recognize_args = ["-p", f"models:={models}", "-p", "score:=policy", "-p", "stale_after:=0",
+                      "-p", f"log_every:={args.steps}"]
     try:
-        for r in robots:
-            start(r, "recognize", "lfo_recognizer", "recognize", [
-                "-p", f"models:={models}", "-p", "score:=policy", "-p", "stale_after:=0",
-                "-p", f"log_every:={args.steps}"], env, logs, args.recognize_script)
+        if shared:
+            start_shared(robots, recognize_args, env, logs, args.recognize_script)
+        else:
+            for r in robots:
+                start(r, "recognize", "lfo_recognizer", "recognize", recognize_args, env, logs,
+                      args.recognize_script)
         wait_all(lambda: all("PFAs of memory model" in r.procs["recognize"].log()
                              for r in robots), 120, "every recognizer to load its models")
         for r in robots:
@@ -212,19 +250,20 @@ def run(args) -> tuple[list[Robot], float, str | None]:
             start(r, "sim", "roomba_sim", "sim", [
                 "-p", "map:=random", "-p", f"seed:={r.seed}", "-p", f"max_steps:={args.steps}",
                 "-p", "wait_subscribers:=2"], env, logs)
-        every = [p for r in robots for p in r.procs.values()]
+        every = unique_procs(robots)
         remaining = max(10.0, args.timeout - (time.monotonic() - t0))
         wait_all(lambda: all(r.procs["sim"].poll() is not None for r in robots) or any(
             p.poll() not in (None, 0) for p in every), remaining, "every sim to finish")
         # until each recognizer logged the last step, or (steps lost) has gone idle
-        cpu = {r.index: (-1.0, time.monotonic()) for r in robots}
+        cpu = {id(p): (-1.0, time.monotonic()) for p in every if p.role == "recognize"}
 
         def settled(r: Robot) -> bool:
-            if last_step(r.procs["recognize"].log())[0] >= args.steps:
+            proc = r.procs["recognize"]
+            if last_step(proc.log(), r.ns, shared)[0] >= args.steps:
                 return True
-            now, (before, since) = r.procs["recognize"].cpu_now(), cpu[r.index]
+            now, (before, since) = proc.cpu_now(), cpu[id(proc)]
             if now != before:
-                cpu[r.index] = (now, time.monotonic())
+                cpu[id(proc)] = (now, time.monotonic())
                 return False
             return time.monotonic() - since > 2.0
         wait_all(lambda: all(settled(r) for r in robots), 30,
@@ -232,31 +271,49 @@ def run(args) -> tuple[list[Robot], float, str | None]:
     except TimeoutError as exc:
         error = str(exc)
     finally:
-        every = [p for r in robots for p in r.procs.values()]
+        every = unique_procs(robots)
         for p in every:                       # strategies first: then nothing is published
             if p.role == "strategy":
                 p.end()
-        for p in every:
+        for p in every + burners:
             p.end()
     wall = time.monotonic() - t0
     for r in robots:
         if len(r.procs) < 3:
             continue
-        summary = SUMMARY_LINE.search(r.procs["recognize"].log())   # printed on SIGINT
+        log = r.procs["recognize"].log()
+        summary = own_lines(SUMMARY_LINE, log, r.ns, shared)      # printed on SIGINT
         if summary:
-            r.observations, r.recognized, r.pairing = (int(summary.group(1)), summary.group(2),
-                                                       summary.group(3))
+            observations, r.recognized, r.pairing = summary[-1]
+            r.observations = int(observations)
         else:
-            r.recognized = last_step(r.procs["recognize"].log())[1]
+            r.recognized = last_step(log, r.ns, shared)[1]
         r.offline = offline_label(models, r.strategy, r.seed, args.steps)
         match = RATE_LINE.search(r.procs["sim"].log())
         r.steps_per_s = float(match.group(3)) if match else None
-    print(f"logs and models: {logs}", file=sys.stderr)
+    print(f"logs: {logs}", file=sys.stderr)
     return robots, wall, error
 
 
-def table(robots: list[Robot], wall: float, steps: int) -> str:
+def unique_procs(robots: list[Robot]) -> list[Proc]:
+    """Every process once (a shared recognizer is in every robot's procs)."""
+    seen: dict[int, Proc] = {}
+    for r in robots:
+        for p in r.procs.values():
+            seen.setdefault(id(p), p)
+    return list(seen.values())
+
+
+def cost(robots: list[Robot], role: str) -> tuple[float, float]:
+    """(CPU s, peak RSS MB) per robot of ``role``'s processes (a shared one divided up)."""
+    procs = [p for p in unique_procs(robots) if p.role == role]
+    return (sum(p.cpu_s for p in procs) / len(robots),
+            sum(p.peak_rss_mb for p in procs) / len(robots))
+
+
+def table(robots: list[Robot], wall: float, steps: int, layout: str) -> str:
     roles = ("sim", "strategy", "recognize")
+    share = len(robots) if layout == "one" else 1     # robots per recognizer process
     head = ("| robot | strategy | seed | recognised | offline | correct | observations | "
             "steps/s | "
             + " | ".join(f"CPU s {r}" for r in roles) + " | CPU s robot | "
@@ -267,19 +324,20 @@ def table(robots: list[Robot], wall: float, steps: int) -> str:
             lines.append(f"| {r.ns} | {r.strategy} | {r.seed} | not started |" + " |" * 15)
             continue
         p = [r.procs[role] for role in roles]
+        cpu = [x.cpu_s / (share if x.role == "recognize" else 1) for x in p]
+        rss = [x.peak_rss_mb / (share if x.role == "recognize" else 1) for x in p]
         lines.append(
             f"| {r.ns} | {r.strategy} | {r.seed} | {r.recognized} | {r.offline} | "
             f"{'yes' if r.recognized == r.strategy else '**no**'} | "
             f"{r.observations if r.observations is not None else '-'}"
             f"{'' if r.observations == steps else ' (' + r.pairing + ')'} | "
             f"{r.steps_per_s if r.steps_per_s is not None else '-'} | "
-            + " | ".join(f"{x.cpu_s:.2f}" for x in p) + f" | {sum(x.cpu_s for x in p):.2f} | "
-            + " | ".join(f"{x.peak_rss_mb:.0f}" for x in p)
-            + f" | {sum(x.peak_rss_mb for x in p):.0f} | "
+            + " | ".join(f"{c:.2f}" for c in cpu) + f" | {sum(cpu):.2f} | "
+            + " | ".join(f"{m:.0f}" for m in rss) + f" | {sum(rss):.0f} | "
             + "/".join(str(x.returncode) for x in p) + " |")
-    procs = [[r.procs[role] for r in robots if role in r.procs] for role in roles]
-    cpu = [sum(x.cpu_s for x in col) for col in procs]
-    rss = [sum(x.peak_rss_mb for x in col) for col in procs]
+    totals = [cost(robots, role) for role in roles]
+    cpu = [c * len(robots) for c, _ in totals]
+    rss = [m * len(robots) for _, m in totals]
     correct = sum(r.recognized == r.strategy for r in robots)
     rates = [r.steps_per_s for r in robots if r.steps_per_s]
     lines.append(
@@ -289,50 +347,104 @@ def table(robots: list[Robot], wall: float, steps: int) -> str:
         + f" | {sum(cpu):.1f} | " + " | ".join(f"{m:.0f}" for m in rss)
         + f" | {sum(rss):.0f} | |")
     lines.append("")
-    lines.append(f"{len(robots)} robots x {steps} lockstep steps, {3 * len(robots)} processes "
-                 f"on {os.cpu_count()} CPUs: {wall:.1f} s wall from the first process to the "
+    n_procs = len(unique_procs(robots))
+    lines.append(f"{len(robots)} robots x {steps} lockstep steps, {n_procs} node processes "
+                 f"({'one shared recognize' if layout == 'one' else 'one recognize per robot'})"
+                 f" on {os.cpu_count()} CPUs: {wall:.1f} s wall from the first process to the "
                  f"last exit, {sum(cpu):.1f} CPU s ({sum(cpu) / wall:.2f} cores busy on "
-                 f"average); peak RSS is each process's own maximum (they need not coincide).")
+                 f"average); peak RSS is each process's own maximum (they need not coincide)"
+                 + ("; the shared recognize's CPU and RSS are divided among the robots."
+                    if layout == "one" else "."))
     return "\n".join(lines)
 
 
+def verdict(robots: list[Robot], steps: int, error: str | None) -> list[str]:
+    """What missed the bar (empty: every step observed, every label right, exits 0)."""
+    misses = [error] if error else []
+    for r in robots:
+        if r.recognized != r.strategy:
+            misses.append(f"{r.ns} recognised as {r.recognized}, not {r.strategy}")
+        if r.observations != steps:
+            misses.append(f"{r.ns} observed {r.observations} of {steps} steps ({r.pairing})")
+        bad = [f"{p.role} {p.returncode}" for p in r.procs.values() if p.returncode != 0]
+        if bad:
+            misses.append(f"{r.ns} exit codes: {', '.join(bad)}")
+    return list(dict.fromkeys(misses))       # a shared recognizer's exit code once
+
+
 def main(argv=None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser = argparse.ArgumentParser(
+        description=__doc__.split("\n\n")[0],
+        epilog="example: python bench/bench_fleet.py --full --json out/fleet.json",
+        formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--robots", type=int, default=10)
-    parser.add_argument("--steps", type=int, default=1500)
+    parser.add_argument("--steps", type=int, default=300)
+    parser.add_argument("--layout", choices=(*LAYOUTS, "both"), default="both",
+                        help="ten: a recognize per robot; one: one for the fleet (both)")
+    parser.add_argument("--stress", type=int, nargs="+", default=[0], metavar="K",
+                        help="run with K CPU-bound busy loops beside the fleet; several "
+                             "values: one run each (0)")
+    parser.add_argument("--full", action="store_true",
+                        help="the issue's figure: --robots 10 --steps 1500 --stress 0 2")
     parser.add_argument("--seed", type=int, default=500, help="robot i uses seed + i")
     parser.add_argument("--strategies", nargs="+", default=DEFAULT_STRATEGIES)
     parser.add_argument("--domain", type=int, default=210 + os.getpid() % 20,
                         help="private ROS_DOMAIN_ID (default 210-229 from the pid)")
     parser.add_argument("--timeout", type=float, default=170.0,
-                        help="give up (and end every process) after this many seconds")
+                        help="give up a run (and end every process) after this many seconds")
     parser.add_argument("--logs", help="directory for node logs and models (default: temp)")
     parser.add_argument("--recognize-script", help="run this Python file instead of the "
                         "installed recognize (A/B comparisons of node versions)")
     parser.add_argument("--json", help="also write the figures as JSON here")
     args = parser.parse_args(argv)
-    robots, wall, error = run(args)
-    print(table(robots, wall, args.steps))
-    if error:
-        print(f"bench_fleet: {error}", file=sys.stderr)
+    if args.full:
+        args.robots, args.steps, args.stress = 10, 1500, [0, 2]
+    logs = Path(args.logs) if args.logs else Path(tempfile.mkdtemp(prefix="bench_fleet_"))
+    models = train_models(logs / "models")
+    layouts = LAYOUTS if args.layout == "both" else (args.layout,)
+    results, failed = [], False
+    for stress in args.stress:
+        for layout in layouts:
+            robots, wall, error = run(args, layout, stress, models,
+                                      logs / f"{layout}-stress{stress}")
+            print(f"\n### {args.robots} robots, {layout} recognize process"
+                  f"{'es' if layout == 'ten' else ''}, {stress} busy loops beside\n")
+            print(table(robots, wall, args.steps, layout), flush=True)
+            misses = verdict(robots, args.steps, error)
+            for miss in misses:
+                print(f"bench_fleet: {layout}, stress {stress}: {miss}", file=sys.stderr)
+            failed |= bool(misses)
+            results.append({
+                "layout": layout, "stress": stress, "wall_s": wall, "error": error,
+                "observed": sum(r.observations or 0 for r in robots),
+                "correct": sum(r.recognized == r.strategy for r in robots),
+                "recognize_per_robot": cost(robots, "recognize"),
+                "robot": [sum(c) for c in zip(*(cost(robots, role) for role in
+                                                 ("sim", "strategy", "recognize")))],
+                "robots": [{"ns": r.ns, "strategy": r.strategy, "seed": r.seed,
+                            "recognized": r.recognized, "offline": r.offline,
+                            "observations": r.observations, "pairing": r.pairing,
+                            "steps_per_s": r.steps_per_s,
+                            "procs": {role: {"cpu_s": p.cpu_s, "peak_rss_mb": p.peak_rss_mb,
+                                             "exit": p.returncode}
+                                      for role, p in r.procs.items()}} for r in robots]})
+    total = args.robots * args.steps
+    print("\n| busy loops | recognize processes | observed | correct | wall s | "
+          "recognize CPU s / robot | recognize RSS MB / robot | robot CPU s | "
+          "robot RSS MB |\n|---|---|---|---|---|---|---|---|---|")
+    for res in results:
+        (cpu, rss), (robot_cpu, robot_rss) = res["recognize_per_robot"], res["robot"]
+        print(f"| {res['stress']} | {1 if res['layout'] == 'one' else args.robots} | "
+              f"{res['observed']}/{total} | {res['correct']}/{args.robots} | "
+              f"{res['wall_s']:.1f} | {cpu:.2f} | {rss:.1f} | {robot_cpu:.2f} | "
+              f"{robot_rss:.0f} |")
     if args.json:
-        Path(args.json).write_text(json.dumps({
-            "wall_s": wall, "steps": args.steps, "cpus": os.cpu_count(),
-            "robots": [{"ns": r.ns, "strategy": r.strategy, "seed": r.seed,
-                        "recognized": r.recognized, "offline": r.offline,
-                        "observations": r.observations, "pairing": r.pairing,
-                        "steps_per_s": r.steps_per_s,
-                        "procs": {role: {"cpu_s": p.cpu_s, "peak_rss_mb": p.peak_rss_mb,
-                                         "exit": p.returncode}
-                                  for role, p in r.procs.items()}} for r in robots]},
-            indent=1))
-    ok = not error and all(r.recognized == r.strategy
-                           and all(p.returncode == 0 for p in r.procs.values()) for r in robots)
-    short = [r.ns for r in robots if r.observations != args.steps]
-    if short:
-        print(f"bench_fleet: {', '.join(short)} did not observe all {args.steps} steps "
-              f"(see the observations column)", file=sys.stderr)
-    return 0 if ok else 1
+        Path(args.json).write_text(json.dumps({"steps": args.steps, "cpus": os.cpu_count(),
+                                               "runs": results}, indent=1))
+    if failed:
+        print("bench_fleet: FAILED: see the lines above (every step observed, every robot "
+              "recognised, every process exit 0)", file=sys.stderr)
+    return 1 if failed else 0
 
 
 if __name__ == "__main__":

@@ -271,16 +271,23 @@ def parse_recognize(text: str) -> tuple[int, dict[str, int]]:
 
 
 class Trials:
-    def __init__(self, pub: Publisher, env, models: Path, duration: float):
+    def __init__(self, pub: Publisher, env, models: Path, duration: float,
+                 baseline: str | None = None):
         self.pub, self.env, self.models, self.duration = pub, env, models, duration
-        self.cmds = {"raw": [sys.executable, "-c", RAW_RECEIVER],
-                     "recognize": recognize_cmd(models, "log_every:=0", "stale_after:=0.0")}
+        params = ("log_every:=0", "stale_after:=0.0")
+        self.cmds = {"raw": ([sys.executable, "-c", RAW_RECEIVER], env),
+                     "recognize": (recognize_cmd(models, *params), env)}
+        if baseline:        # the recognize of another source tree, e.g. main's (A/B)
+            self.cmds["baseline"] = (
+                [sys.executable, "-c", "import sys; from lfo_recognizer.recognize_node import "
+                 "main; sys.exit(main())", *recognize_cmd(models, *params)[1:]],
+                dict(env, PYTHONPATH=os.pathsep.join([baseline, env.get("PYTHONPATH", "")])))
 
     def trial(self, kind: str, rate: float) -> tuple[bool, float, int, int, str]:
         """One receiver process, one burst: (passed, achieved rate, received, offered, note)."""
         pairs = max(500, int(rate * self.duration))
         self.pub.wait_unmatched()
-        proc, log = start(self.cmds[kind], self.env)
+        proc, log = start(*self.cmds[kind])
         try:
             self.pub.wait_matched(proc=proc)
             time.sleep(0.5)
@@ -303,7 +310,7 @@ class Trials:
 
 def bisect(trials: Trials, low: float, high: float, steps: int) -> dict[str, float]:
     """Interleaved bisection of both receivers' zero-loss ceilings (achieved pairs/s)."""
-    kinds = ("raw", "recognize")
+    kinds = tuple(trials.cmds)
     lo = dict.fromkeys(kinds, low)
     hi = dict.fromkeys(kinds, high)
     best = dict.fromkeys(kinds, 0.0)
@@ -403,19 +410,27 @@ def main() -> int:
     parser.add_argument("--samples", type=int, default=2000, help="latency samples (2000)")
     parser.add_argument("--warmup", type=int, default=300,
                         help="latency samples discarded first (300)")
+    parser.add_argument("--baseline", metavar="DIR",
+                        help="also bisect the recognize of the lfo_recognizer package in DIR "
+                             "(e.g. main's src/lfo_recognizer, from `git worktree add`), "
+                             "interleaved: ratio against today's code in the same run")
     args = parser.parse_args()
     env = private_domain()
     models = train_models()
     pub = Publisher()
     try:
-        ratios = []
+        ratios, baselines = [], []
         for sweep in range(args.sweeps):
             print(f"sweep {sweep + 1}: bisection {args.low:.0f}..{args.high:.0f} pairs/s, "
                   f"{args.duration:g} s per trial, raw and recognize interleaved", flush=True)
-            best = bisect(Trials(pub, env, models, args.duration), args.low, args.high,
-                          args.steps)
+            best = bisect(Trials(pub, env, models, args.duration, args.baseline), args.low,
+                          args.high, args.steps)
             ratio = best["recognize"] / best["raw"] if best["raw"] else float("nan")
             ratios.append((best["raw"], best["recognize"], ratio))
+            if args.baseline:
+                base = best["baseline"]
+                baselines.append((base, base / best["raw"] if best["raw"] else float("nan"),
+                                  ratio / (base / best["raw"]) if base else float("nan")))
         lat = latency(pub, env, models, [float(r) for r in args.latency_rates.split(",")],
                       args.samples, args.warmup)
     finally:
@@ -426,16 +441,23 @@ def main() -> int:
     print("|---|---|---|---|")
     for k, (raw, rec, ratio) in enumerate(ratios, 1):
         print(f"| {k} | {raw:.0f} | {rec:.0f} | {ratio:.2f} |")
-    if ratios:
-        med = statistics.median(r for _, _, r in ratios)
+    med = statistics.median(r for _, _, r in ratios) if ratios else None
+    if med is not None:
         print(f"median ratio {med:.2f} (target >= 0.80): "
               f"{'OK' if med >= 0.8 else 'BELOW TARGET'}")
+    if baselines:
+        print()
+        print("| sweep | baseline sustained (obs/s) | baseline ratio | recognize ratio / "
+              "baseline ratio |")
+        print("|---|---|---|---|")
+        for k, (base, base_ratio, rel) in enumerate(baselines, 1):
+            print(f"| {k} | {base:.0f} | {base_ratio:.2f} | {rel:.2f} |")
     print()
     print("| offered (pairs/s) | samples | p50 (ms) | p99 (ms) | max (ms) |")
     print("|---|---|---|---|---|")
     for rate, n, p50, p99, mx in lat:
         print(f"| {rate:.0f} | {n} | {p50:.2f} | {p99:.2f} | {mx:.2f} |")
-    return 0
+    return 1 if med is not None and med < 0.8 else 0
 
 
 if __name__ == "__main__":
