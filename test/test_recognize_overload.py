@@ -102,11 +102,12 @@ def test_read_commands_match_deserialize(frame):
     cmd.twist.linear.x, cmd.twist.linear.y, cmd.twist.angular.z = 0.25, -0.75, 3.0
     ref = deserialize_message(serialize_message(cmd), TwistStamped)
     assert read_twist_stamped(serialize_message(cmd)) == (
-        stamp_to_ns(ref.header.stamp), ref.twist.linear.x, ref.twist.linear.y)
+        stamp_to_ns(ref.header.stamp), ref.twist.linear.x, ref.twist.linear.y,
+        ref.twist.angular.z)
     twist = Twist()
-    twist.linear.x, twist.linear.y = math.nan, 1e-9
-    x, y = read_twist(serialize_message(twist))[1:]
-    assert math.isnan(x) and y == 1e-9
+    twist.linear.x, twist.linear.y, twist.angular.z = math.nan, 1e-9, -0.5
+    x, y, wz = read_twist(serialize_message(twist))[1:]
+    assert math.isnan(x) and y == 1e-9 and wz == -0.5
 
 
 @pytest.mark.parametrize("values", [[], [1.0], [1.5, math.inf, -2.0, 0.0, 1e300, 3.25]])

@@ -14,6 +14,7 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from lfo_cloner.learners import LEARNER_NAMES, make_learner
+from lfo_recognizer.alphabets import load_alphabet
 from lfo_recognizer.bags import read_traces
 from lfo_recognizer.cli import run_tool
 from roomba_sim.errors import LfoError
@@ -34,16 +35,19 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--scan-topic", default="scan")
     parser.add_argument("--cmd-topic", default="cmd_vel")
     parser.add_argument("--obstacle-range", type=float, default=DEFAULT_OBSTACLE_RANGE)
+    parser.add_argument("--alphabet", default="grid", metavar="NAME_OR_FILE",
+                        help="observation alphabet: grid, diff_drive or a YAML/JSON file")
     return parser
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
-    traces, _ = read_traces(args.bags, args.scan_topic, args.cmd_topic, args.obstacle_range)
+    alphabet = load_alphabet(args.alphabet, args.obstacle_range)
+    traces, _ = read_traces(args.bags, args.scan_topic, args.cmd_topic, alphabet=alphabet)
     steps = sum(len(t) for t in traces)
     if steps < 2:
         raise LfoError(f"the bags hold {steps} paired steps; record a longer session")
-    learner = make_learner(args.learner, args.model).fit(traces)
+    learner = make_learner(args.learner, args.model, alphabet=alphabet).fit(traces)
     try:
         learner.save(args.out)
     except OSError as exc:

@@ -5,15 +5,20 @@ attributes end in ``_``) over the memory-model states of :mod:`lfo_recognizer.tr
 
 * ``fit(traces)`` learns from a list of :class:`~lfo_recognizer.traces.Trace` (the memory model
   is chosen in ``__init__``) and returns ``self``;
-* ``action_table()`` is the (|Q|, 4) array of action probabilities for *every* possible state q
-  (|Q| = 16, 256, 1024), computed once at the end of ``fit`` by evaluating the learner on every
-  possible input (:func:`lfo_recognizer.traces.state_features`); deterministic learners give
-  one-hot rows (the argmax action; ties go to the lowest action code, UP < DOWN < LEFT < RIGHT);
+* ``action_table()`` is the (|Q|, |Y|) array of action probabilities for *every* possible state
+  q (|Q| = 16, 256, 1024 on the grid; |X|, |X|², |X|²|Y| in general), computed once at the end
+  of ``fit`` by evaluating the learner on every possible input
+  (:func:`lfo_recognizer.traces.state_features`); deterministic learners give one-hot rows
+  (the argmax action; ties go to the lowest action code, UP < DOWN < LEFT < RIGHT);
 * ``act(q, rng)`` samples an action for state q from that table.
 
 Features (Table 1 of the paper), as 0/1 columns in the order of the table:
 Model 1: the 4 obstacle bits of x_t; Model 2: the bits of x_{t-1}, then of x_t (8 columns);
 Model 3: the bits of x_{t-1}, one-hot y_{t-1} (4 columns), the bits of x_t (12 columns).
+Other alphabets (``alphabet`` hyper-parameter, :mod:`lfo_recognizer.alphabets`): a percept's
+columns are :meth:`~lfo_recognizer.alphabets.Alphabet.percept_features` (one bit per
+one-threshold sector, a thermometer code for more levels) and y_{t-1} is one-hot over |Y|;
+|X| and |Y| come from the traces, which must fit the alphabet.
 
 Training pairs (q_t, y_t) are taken inside each trace (t = 1..m for Model 1, t = 2..m for
 Models 2 and 3), never across trace boundaries. The PFA counts the same way
@@ -39,9 +44,11 @@ from pathlib import Path
 
 import numpy as np
 
+from lfo_recognizer.alphabets import GRID, Alphabet, load_alphabet, model_alphabet
 from lfo_recognizer.model_files import FileKind, digest, write_json
 from lfo_recognizer.pfa import PFA
 from lfo_recognizer.traces import (
+    alphabet_sizes,
     as_traces,
     check_model,
     first_state_index,
@@ -50,7 +57,6 @@ from lfo_recognizer.traces import (
     state_features,
 )
 from roomba_sim.errors import LfoError
-from roomba_sim.world import N_ACTIONS, N_PERCEPTS
 
 LEARNER_FORMAT = "lfo-cloner"
 LEARNER_VERSION = 1
@@ -74,27 +80,25 @@ class NotFittedError(LfoError):
 
 
 # ------------------------------------------------------------------------------ features
-def encode_features(parts: np.ndarray, model: int) -> np.ndarray:
+def encode_features(parts: np.ndarray, model: int, alphabet: Alphabet = GRID) -> np.ndarray:
     """0/1 feature rows (Table 1) from rows of (x_t), (x_{t-1}, x_t) or (x_{t-1}, y_{t-1}, x_t)."""
     parts = np.asarray(parts, dtype=np.int64).reshape(len(parts), -1)
-    bits = np.arange(4)
-
-    def percept_bits(x):
-        return (x[:, None] >> bits) & 1
-
+    percept_bits = alphabet.percept_features
     if check_model(model) == 1:
         columns = [percept_bits(parts[:, 0])]
     elif model == 2:
         columns = [percept_bits(parts[:, 0]), percept_bits(parts[:, 1])]
     else:
-        columns = [percept_bits(parts[:, 0]), np.eye(N_ACTIONS, dtype=np.int64)[parts[:, 1]],
+        columns = [percept_bits(parts[:, 0]),
+                   np.eye(alphabet.n_actions, dtype=np.int64)[parts[:, 1]],
                    percept_bits(parts[:, 2])]
     return np.concatenate(columns, axis=1).astype(np.float64)
 
 
-def state_feature_matrix(model: int) -> np.ndarray:
+def state_feature_matrix(model: int, alphabet: Alphabet = GRID) -> np.ndarray:
     """Feature rows of every state q = 0..|Q|-1 (row q is state q)."""
-    return encode_features(state_features(model), model)
+    return encode_features(state_features(model, alphabet.n_percepts, alphabet.n_actions),
+                           model, alphabet)
 
 
 def training_pairs(traces, model: int) -> tuple[np.ndarray, np.ndarray]:
@@ -104,7 +108,8 @@ def training_pairs(traces, model: int) -> tuple[np.ndarray, np.ndarray]:
     for trace in as_traces(traces):
         if len(trace) <= off:
             continue
-        qs.append(memory_states(trace.percepts, trace.actions, model))
+        qs.append(memory_states(trace.percepts, trace.actions, model, trace.n_percepts,
+                                trace.n_actions))
         ys.append(trace.actions[off:])
     if not qs:
         raise LfoError(f"no training step has a Model {model} state; give traces of at least "
@@ -119,22 +124,27 @@ def one_hot_argmax(scores: np.ndarray) -> np.ndarray:
     return table
 
 
-def _full_scores(classes: np.ndarray, scores: np.ndarray) -> np.ndarray:
-    """Scores over the 4 actions from scores over the classes seen in training."""
-    full = np.full((len(scores), N_ACTIONS), -np.inf)
+def _full_scores(classes: np.ndarray, scores: np.ndarray, n_actions: int) -> np.ndarray:
+    """Scores over the |Y| actions from scores over the classes seen in training."""
+    full = np.full((len(scores), n_actions), -np.inf)
     full[:, classes] = scores
     return full
 
 
 # ------------------------------------------------------------------------------ base class
 class Learner:
-    """Common interface; subclasses implement ``_fit(q, y)`` returning the (|Q|, 4) table."""
+    """Common interface; subclasses implement ``_fit(q, y)`` returning the (|Q|, |Y|) table.
+
+    ``alphabet`` (every learner's last hyper-parameter): the traces' alphabet (an Alphabet, a
+    preset name or file); None: the grid. Stored in the learner file.
+    """
 
     name = "LEARNER"
     stochastic = False
 
-    def __init__(self, model: int = 1):
+    def __init__(self, model: int = 1, alphabet: Alphabet | str | None = None):
         self.model = model
+        self.alphabet = alphabet
 
     # scikit-learn style introspection of hyper-parameters
     def get_params(self) -> dict:
@@ -146,6 +156,12 @@ class Learner:
         """Learn from traces; then tabulate the action probabilities of every state."""
         check_model(self.model)
         traces = as_traces(traces)
+        self._set_alphabet(load_alphabet(self.alphabet))
+        sizes = alphabet_sizes(traces)
+        if sizes != (self.n_percepts_, self.n_actions_):
+            raise LfoError(f"traces have {sizes[0]} percepts and {sizes[1]} actions but "
+                           f"alphabet {self.alphabet_['name']!r} has {self.n_percepts_} and "
+                           f"{self.n_actions_}; pass the traces' alphabet")
         q, actions = training_pairs(traces, self.model)
         self.n_samples_ = int(q.size)
         self.action_table_ = np.asarray(self._fit(q, actions, traces), dtype=np.float64)
@@ -154,13 +170,28 @@ class Learner:
     def _fit(self, q: np.ndarray, y: np.ndarray, traces) -> np.ndarray:
         raise NotImplementedError
 
+    def _set_alphabet(self, alphabet: Alphabet) -> None:
+        self.alphabet_object_ = alphabet
+        self.alphabet_ = alphabet.to_dict()
+        self.n_percepts_, self.n_actions_ = alphabet.n_percepts, alphabet.n_actions
+
+    def _states(self) -> np.ndarray:
+        """Table 1 parts of every state (rows of x_t / x_{t-1}, x_t / x_{t-1}, y_{t-1}, x_t)."""
+        return state_features(self.model, self.n_percepts_, self.n_actions_)
+
+    def _encode(self, parts: np.ndarray) -> np.ndarray:
+        return encode_features(parts, self.model, self.alphabet_object_)
+
+    def _feature_matrix(self) -> np.ndarray:
+        return state_feature_matrix(self.model, self.alphabet_object_)
+
     def _check_fitted(self) -> None:
         if not hasattr(self, "action_table_"):
             raise NotFittedError(f"this {self.name} learner is not fitted yet; call "
                                  f"fit(traces) or {type(self).__name__}.from_dict(data)")
 
     def action_table(self) -> np.ndarray:
-        """P(a | q) for every state q: shape (|Q|, 4), rows sum to 1."""
+        """P(a | q) for every state q: shape (|Q|, |Y|), rows sum to 1."""
         self._check_fitted()
         return self.action_table_
 
@@ -174,7 +205,8 @@ class Learner:
     def act(self, q: int, rng: np.random.Generator) -> int:
         """Sample an action for state q from the table (cumulative-probability look-up)."""
         cumulative = np.cumsum(self.action_table()[int(q)])
-        return int(min(np.searchsorted(cumulative, rng.random(), side="right"), N_ACTIONS - 1))
+        return int(min(np.searchsorted(cumulative, rng.random(), side="right"),
+                       cumulative.size - 1))
 
     def predict_features(self, features: np.ndarray) -> np.ndarray:
         """Actions straight from the fitted estimator on feature rows (no table; for benches)."""
@@ -197,8 +229,9 @@ class Learner:
         content = {
             "format": LEARNER_FORMAT, "version": LEARNER_VERSION, "learner": self.name,
             "memory_model": int(self.model),
-            "params": {k: v for k, v in self.get_params().items() if k != "model"},
-            "n_samples": self.n_samples_,
+            "params": {k: v for k, v in self.get_params().items()
+                       if k not in ("model", "alphabet")},
+            "alphabet": self.alphabet_, "n_samples": self.n_samples_,
             "action_table": self.action_table_.tolist(),
             "payload": self._payload(),
         }
@@ -230,7 +263,8 @@ class PFAPolicy(Learner):
     stochastic = True
 
     def _fit(self, q, y, traces):
-        self.pfa_ = PFA(model=self.model, concatenate=False).fit(traces)
+        self.pfa_ = PFA(model=self.model, concatenate=False,
+                        alphabet=self.alphabet_object_).fit(traces)
         return self.pfa_.action_proba_
 
     def _payload(self):
@@ -260,14 +294,14 @@ class SuccessorPFAPolicy(PFAPolicy):
     def _fit(self, q, y, traces):
         super()._fit(q, y, traces)
         counts = self.pfa_.state_action_counts_
-        return (counts + N_PERCEPTS) / (counts.sum(axis=1, keepdims=True)
-                                        + N_PERCEPTS * N_ACTIONS)
+        n_x, n_y = self.n_percepts_, self.n_actions_
+        return (counts + n_x) / (counts.sum(axis=1, keepdims=True) + n_x * n_y)
 
     def _restore(self, payload):
         self.pfa_ = PFA.from_dict(payload["pfa"], source="learner file's PFA")
         counts = self.pfa_.state_action_counts_
-        expected = (counts + N_PERCEPTS) / (counts.sum(axis=1, keepdims=True)
-                                            + N_PERCEPTS * N_ACTIONS)
+        n_x, n_y = self.n_percepts_, self.n_actions_
+        expected = (counts + n_x) / (counts.sum(axis=1, keepdims=True) + n_x * n_y)
         if self.pfa_.model != self.model or not np.allclose(expected, self.action_table_):
             raise ValueError("PFA counts disagree with the action table")
 
@@ -282,8 +316,8 @@ class DecisionTree(Learner):
     name = "DT"
 
     def __init__(self, model: int = 1, criterion: str = "gini", max_depth: int | None = None,
-                 random_state: int = 0):
-        super().__init__(model)
+                 random_state: int = 0, alphabet: Alphabet | str | None = None):
+        super().__init__(model, alphabet)
         self.criterion = criterion
         self.max_depth = max_depth
         self.random_state = random_state
@@ -293,9 +327,9 @@ class DecisionTree(Learner):
         self.estimator_ = DecisionTreeClassifier(criterion=self.criterion,
                                                  max_depth=self.max_depth,
                                                  random_state=self.random_state)
-        self.estimator_.fit(encode_features(state_features(self.model)[q], self.model), y)
-        proba = self.estimator_.predict_proba(state_feature_matrix(self.model))
-        return one_hot_argmax(_full_scores(self.estimator_.classes_, proba))
+        self.estimator_.fit(self._encode(self._states()[q]), y)
+        proba = self.estimator_.predict_proba(self._feature_matrix())
+        return one_hot_argmax(_full_scores(self.estimator_.classes_, proba, self.n_actions_))
 
 
 class KNN(Learner):
@@ -309,17 +343,18 @@ class KNN(Learner):
 
     name = "KNN"
 
-    def __init__(self, model: int = 1, n_neighbors: int = 5):
-        super().__init__(model)
+    def __init__(self, model: int = 1, n_neighbors: int = 5,
+                 alphabet: Alphabet | str | None = None):
+        super().__init__(model, alphabet)
         self.n_neighbors = n_neighbors
 
     def _fit(self, q, y, traces):
         from sklearn.neighbors import KNeighborsClassifier
         self.estimator_ = KNeighborsClassifier(n_neighbors=min(self.n_neighbors, q.size),
                                                algorithm="brute")
-        self.estimator_.fit(encode_features(state_features(self.model)[q], self.model), y)
-        proba = self.estimator_.predict_proba(state_feature_matrix(self.model))
-        return one_hot_argmax(_full_scores(self.estimator_.classes_, proba))
+        self.estimator_.fit(self._encode(self._states()[q]), y)
+        proba = self.estimator_.predict_proba(self._feature_matrix())
+        return one_hot_argmax(_full_scores(self.estimator_.classes_, proba, self.n_actions_))
 
 
 class NaiveBayes(Learner):
@@ -333,16 +368,17 @@ class NaiveBayes(Learner):
 
     name = "NB"
 
-    def __init__(self, model: int = 1, alpha: float = 1.0):
-        super().__init__(model)
+    def __init__(self, model: int = 1, alpha: float = 1.0,
+                 alphabet: Alphabet | str | None = None):
+        super().__init__(model, alphabet)
         self.alpha = alpha
 
     def _fit(self, q, y, traces):
         from sklearn.naive_bayes import BernoulliNB
         self.estimator_ = BernoulliNB(alpha=self.alpha)
-        self.estimator_.fit(encode_features(state_features(self.model)[q], self.model), y)
-        scores = self.estimator_.predict_joint_log_proba(state_feature_matrix(self.model))
-        return one_hot_argmax(_full_scores(self.estimator_.classes_, scores))
+        self.estimator_.fit(self._encode(self._states()[q]), y)
+        scores = self.estimator_.predict_joint_log_proba(self._feature_matrix())
+        return one_hot_argmax(_full_scores(self.estimator_.classes_, scores, self.n_actions_))
 
 
 class PNN(Learner):
@@ -364,14 +400,15 @@ class PNN(Learner):
 
     name = "PNN"
 
-    def __init__(self, model: int = 1, sigma: float = 0.25):
-        super().__init__(model)
+    def __init__(self, model: int = 1, sigma: float = 0.25,
+                 alphabet: Alphabet | str | None = None):
+        super().__init__(model, alphabet)
         self.sigma = sigma
 
     def _fit(self, q, y, traces):
-        features = state_feature_matrix(self.model)
+        features = self._feature_matrix()
         keys, inverse = np.unique(q, return_inverse=True)
-        counts = np.zeros((keys.size, N_ACTIONS))
+        counts = np.zeros((keys.size, self.n_actions_))
         np.add.at(counts, (inverse.reshape(-1), y), 1.0)
         self.patterns_ = features[keys]
         self.pattern_counts_ = counts
@@ -379,7 +416,7 @@ class PNN(Learner):
         return one_hot_argmax(self.class_scores(features))
 
     def class_scores(self, features: np.ndarray) -> np.ndarray:
-        """s_c(x) for feature rows x: shape (len(features), 4)."""
+        """s_c(x) for feature rows x: shape (len(features), |Y|)."""
         d2 = ((np.asarray(features, float)[:, None, :] - self.patterns_[None]) ** 2).sum(-1)
         return np.exp(-d2 / (2 * self.sigma ** 2)) @ self.pattern_counts_
 
@@ -392,13 +429,13 @@ class PNN(Learner):
 
     def _restore(self, payload):
         keys = np.asarray(payload["pattern_states"], dtype=np.int64)
-        counts = np.asarray(payload["pattern_counts"], dtype=np.float64).reshape(keys.size,
-                                                                                 N_ACTIONS)
-        if keys.size and (keys.min() < 0 or keys.max() >= n_states(self.model)):
+        counts = np.asarray(payload["pattern_counts"], dtype=np.float64).reshape(
+            keys.size, self.n_actions_)
+        if keys.size and (keys.min() < 0 or keys.max() >= len(self.action_table_)):
             raise ValueError("pattern state out of range")
         self.pattern_states_ = keys
         self.pattern_counts_ = counts
-        self.patterns_ = state_feature_matrix(self.model)[keys]
+        self.patterns_ = self._feature_matrix()[keys]
 
 
 # ------------------------------------------------------------------------------ RProp MLP
@@ -466,8 +503,8 @@ class RPropMLP(Learner):
     name = "RProp"
 
     def __init__(self, model: int = 1, hidden: int = 16, epochs: int = 300,
-                 random_state: int = 0):
-        super().__init__(model)
+                 random_state: int = 0, alphabet: Alphabet | str | None = None):
+        super().__init__(model, alphabet)
         self.hidden = hidden
         self.epochs = epochs
         self.random_state = random_state
@@ -492,9 +529,10 @@ class RPropMLP(Learner):
         return self
 
     def _fit(self, q, y, traces):
-        features = state_feature_matrix(self.model)
-        keys, counts = np.unique(q * N_ACTIONS + y, return_counts=True)
-        self.fit_arrays(features[keys // N_ACTIONS], np.eye(N_ACTIONS)[keys % N_ACTIONS], counts)
+        features = self._feature_matrix()
+        n_y = self.n_actions_
+        keys, counts = np.unique(q * n_y + y, return_counts=True)
+        self.fit_arrays(features[keys // n_y], np.eye(n_y)[keys % n_y], counts)
         return one_hot_argmax(self.proba(features))
 
     def proba(self, features: np.ndarray) -> np.ndarray:
@@ -508,11 +546,12 @@ class RPropMLP(Learner):
         return {"weights": [p.tolist() for p in self.params_]}
 
     def _restore(self, payload):
-        n_in = state_feature_matrix(self.model).shape[1]
-        shapes = [(n_in, self.hidden), (self.hidden,), (self.hidden, N_ACTIONS), (N_ACTIONS,)]
+        n_in = self._feature_matrix().shape[1]
+        n_y = self.n_actions_
+        shapes = [(n_in, self.hidden), (self.hidden,), (self.hidden, n_y), (n_y,)]
         self.params_ = [np.asarray(w, dtype=float).reshape(s)
                         for w, s in zip(payload["weights"], shapes, strict=True)]
-        if not np.array_equal(one_hot_argmax(self.proba(state_feature_matrix(self.model))),
+        if not np.array_equal(one_hot_argmax(self.proba(self._feature_matrix())),
                               self.action_table_):
             raise ValueError("network weights disagree with the action table")
 
@@ -541,8 +580,14 @@ def learner_from_dict(data: dict, source: str = "learner") -> Learner:
     LEARNER_FILE.check(data, source)
     try:
         learner = make_learner(data["learner"], data["memory_model"], **data["params"])
+        stored = data.get("alphabet")         # absent: a file from before alphabets, the grid
+        alphabet = GRID if stored is None else model_alphabet(stored, source)
+        learner.alphabet = None if alphabet == GRID else alphabet
+        learner._set_alphabet(alphabet)
         table = np.asarray(data["action_table"], dtype=np.float64)
-        if table.shape != (n_states(learner.model), N_ACTIONS) or (table < 0).any() or \
+        expected = (n_states(learner.model, alphabet.n_percepts, alphabet.n_actions),
+                    alphabet.n_actions)
+        if table.shape != expected or (table < 0).any() or \
                 not np.allclose(table.sum(axis=1), 1.0):
             raise ValueError("action table has the wrong shape or is not a distribution")
         learner.action_table_ = table

@@ -27,9 +27,15 @@ from __future__ import annotations
 
 import numpy as np
 
-from lfo_recognizer.traces import first_state_index, memory_states, n_states
+from lfo_recognizer.traces import (
+    GRID_ACTIONS,
+    GRID_PERCEPTS,
+    first_state_index,
+    memory_states,
+    n_states,
+    percepts_of_table,
+)
 from roomba_sim.errors import LfoError
-from roomba_sim.world import N_ACTIONS
 
 
 def _as_2d(percepts, actions) -> tuple[np.ndarray, np.ndarray, bool]:
@@ -42,19 +48,20 @@ def _as_2d(percepts, actions) -> tuple[np.ndarray, np.ndarray, bool]:
     return np.atleast_2d(x), np.atleast_2d(y), single
 
 
-def observations(percepts, actions, model: int) -> np.ndarray:
+def observations(percepts, actions, model: int, n_percepts: int = GRID_PERCEPTS,
+                 n_actions: int = GRID_ACTIONS) -> np.ndarray:
     """Observation codes q_t·|Y| + y_t of the steps that have a state, along the last axis."""
     x = np.asarray(percepts, dtype=np.int64)
     y = np.asarray(actions, dtype=np.int64)
-    q = memory_states(x, y, model)
-    return q * N_ACTIONS + y[..., first_state_index(model):]
+    q = memory_states(x, y, model, n_percepts, n_actions)
+    return q * n_actions + y[..., first_state_index(model):]
 
 
 def sample_actions(tables: np.ndarray, uniforms: np.ndarray) -> np.ndarray:
-    """Actions drawn from probability rows ``tables`` (..., 4) with uniforms (...) in [0, 1)."""
+    """Actions drawn from probability rows ``tables`` (..., |Y|) with uniforms (...) in [0, 1)."""
     cumulative = np.cumsum(tables, axis=-1)
     drawn = (uniforms[..., None] >= cumulative).sum(axis=-1)
-    return np.minimum(drawn, N_ACTIONS - 1)
+    return np.minimum(drawn, tables.shape[-1] - 1)
 
 
 def predictive_accuracy(tables: np.ndarray, percepts, actions, model: int,
@@ -62,7 +69,7 @@ def predictive_accuracy(tables: np.ndarray, percepts, actions, model: int,
                         groups: np.ndarray | None = None) -> np.ndarray | float:
     """Eq. 6 of one trace (1-D arrays) or of each row of (n, m) arrays.
 
-    ``tables`` is one action table (|Q|, 4) for all traces, or (k, |Q|, 4) with trace i scored
+    ``tables`` is one action table (|Q|, |Y|) for all traces, or (k, |Q|, |Y|) with trace i scored
     by ``tables[groups[i]]`` (``groups`` defaults to 0..n-1). With ``rng`` the stochastic
     prediction is sampled once per step (the paper's value); without it the exact expectation
     Σ_t P(y_t | q_t) / m is returned.
@@ -74,14 +81,17 @@ def predictive_accuracy(tables: np.ndarray, percepts, actions, model: int,
         groups = np.zeros(len(x), dtype=np.int64)
     elif groups is None:
         groups = np.arange(len(x))
-    if tables.shape[1:] != (n_states(model), N_ACTIONS):
-        raise LfoError(f"action tables have shape {tables.shape[1:]}; Model {model} needs "
-                       f"({n_states(model)}, {N_ACTIONS})")
+    try:
+        n_y = tables.shape[2]
+        n_x = percepts_of_table(tables.shape[1], n_y, model)
+    except (IndexError, LfoError):
+        raise LfoError(f"action tables have shape {tables.shape[1:]}, not (|Q|, |Y|) of a "
+                       f"Model {model} alphabet") from None
     off = first_state_index(model)
     if x.shape[1] <= off:
         raise LfoError(f"traces of {x.shape[1]} steps have no Model {model} state; give at "
                        f"least {off + 1} steps")
-    q = memory_states(x, y, model)
+    q = memory_states(x, y, model, n_x, n_y)
     target = y[:, off:]
     rows = tables[np.asarray(groups)[:, None], q]                       # (n, steps, 4)
     if rng is None:
@@ -93,12 +103,14 @@ def predictive_accuracy(tables: np.ndarray, percepts, actions, model: int,
 
 
 def mc_distance(percepts, actions, ref_percepts, ref_actions, model: int,
-                chunk: int = 256) -> np.ndarray | float:
+                chunk: int = 256, n_percepts: int = GRID_PERCEPTS,
+                n_actions: int = GRID_ACTIONS) -> np.ndarray | float:
     """H(T, T') of Eq. 8 for one pair (1-D arrays) or for each row pair of 2-D arrays.
 
     T = (percepts, actions) is the clone's trace, T' = (ref_percepts, ref_actions) the
-    reference behaviour's trace on the same map. Rows are processed ``chunk`` pairs at a time
-    with one ``bincount`` each.
+    reference behaviour's trace on the same map, over an alphabet of ``n_percepts`` and
+    ``n_actions`` (default: the grid's). Rows are processed ``chunk`` pairs at a time with one
+    ``bincount`` each.
     """
     x, y, single = _as_2d(percepts, actions)
     rx, ry, ref_single = _as_2d(ref_percepts, ref_actions)
@@ -107,8 +119,9 @@ def mc_distance(percepts, actions, ref_percepts, ref_actions, model: int,
     off = first_state_index(model)
     if x.shape[1] <= off or rx.shape[1] <= off:
         raise LfoError(f"traces need at least {off + 1} steps for Model {model}")
-    size = n_states(model) * N_ACTIONS
-    obs, ref = observations(x, y, model), observations(rx, ry, model)
+    size = n_states(model, n_percepts, n_actions) * n_actions
+    obs = observations(x, y, model, n_percepts, n_actions)
+    ref = observations(rx, ry, model, n_percepts, n_actions)
     m = ref.shape[1]
     out = np.empty(len(x))
     for start in range(0, len(x), chunk):

@@ -20,11 +20,14 @@ from lfo_recognizer.pfa import MODEL_FORMAT, PFA, ModelFileError
 
 @dataclass
 class LoadedPolicy:
-    """What a policy file holds: its action table, memory model and a display name."""
+    """What a policy file holds: its action table, memory model, a display name and the
+    alphabet it was trained with (spec dict; None: a file from before alphabets, the grid)."""
 
     table: np.ndarray
     model: int
     name: str
+    alphabet: dict | None = None
+    sizes: tuple[int, int] = (16, 4)
 
     def policy(self, greedy: bool = False) -> TablePolicy:
         return TablePolicy(self.table, self.model, greedy=greedy)
@@ -45,9 +48,12 @@ def load_policy(path: str | Path) -> LoadedPolicy:
     kind = data.get("format") if isinstance(data, dict) else None
     if kind == MODEL_FORMAT:
         pfa = PFA.from_dict(data, source=f"model file {str(path)!r}")
-        return LoadedPolicy(pfa.action_proba_, pfa.model, f"PFA {pfa.label}".strip())
+        return LoadedPolicy(pfa.action_proba_, pfa.model, f"PFA {pfa.label}".strip(),
+                            pfa.alphabet_, (pfa.n_percepts_, pfa.n_actions_))
     if kind == LEARNER_FORMAT:
         learner = learner_from_dict(data, source=f"learner file {str(path)!r}")
-        return LoadedPolicy(learner.action_table(), learner.model, learner.name)
+        stored = data.get("alphabet")
+        return LoadedPolicy(learner.action_table(), learner.model, learner.name, stored,
+                            (learner.n_percepts_, learner.n_actions_))
     raise LearnerFileError(f"{str(path)!r} is neither an lfo-pfa model file nor an lfo-cloner "
                            f"learner file")

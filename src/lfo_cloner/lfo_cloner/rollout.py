@@ -33,10 +33,10 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from lfo_recognizer.traces import check_model, n_states
+from lfo_recognizer.traces import check_model, percepts_of_table
 from roomba_sim.batch import BatchResult, Policy, simulate
 from roomba_sim.errors import LfoError
-from roomba_sim.world import N_ACTIONS, N_PERCEPTS, Grid
+from roomba_sim.world import Grid
 
 
 class TablePolicy(Policy):
@@ -44,7 +44,8 @@ class TablePolicy(Policy):
 
     Parameters
     ----------
-    tables : (k, |Q|, 4) action probabilities (or one (|Q|, 4) table for every agent).
+    tables : (k, |Q|, |Y|) action probabilities (or one (|Q|, |Y|) table for every agent);
+        the alphabet's sizes |X| and |Y| follow from the shape (|Q| = |X|, |X|², |X|²|Y|).
     groups : (n,) index into ``tables`` of each agent (default: agent i uses table i).
     model : the memory model the tables are indexed by.
     greedy : act by each row's most probable action (ties: lowest code) instead of sampling;
@@ -57,11 +58,14 @@ class TablePolicy(Policy):
         tables = np.asarray(tables, dtype=np.float64)
         if tables.ndim == 2:
             tables = tables[None]
-        if tables.shape[1:] != (n_states(model), N_ACTIONS):
-            raise LfoError(f"action tables have shape {tables.shape[1:]}; Model {model} needs "
-                           f"({n_states(model)}, {N_ACTIONS})")
+        try:
+            self.n_actions_ = tables.shape[2]
+            self.n_percepts_ = percepts_of_table(tables.shape[1], self.n_actions_, model)
+        except (IndexError, LfoError):
+            raise LfoError(f"action tables have shape {tables.shape[1:]}, not (|Q|, |Y|) of "
+                           f"a Model {model} alphabet") from None
         if greedy:
-            tables = np.eye(N_ACTIONS)[np.argmax(tables, axis=-1)]
+            tables = np.eye(self.n_actions_)[np.argmax(tables, axis=-1)]
         self.greedy = greedy
         self.cumulative_ = np.cumsum(tables, axis=-1)
         self.first_cumulative_ = np.cumsum(first_step_tables(tables, model), axis=-1)
@@ -84,10 +88,10 @@ class TablePolicy(Policy):
             return percepts
         if self.previous_percept_ is None:
             return None
+        n_x = self.n_percepts_
         if self.model == 2:
-            return self.previous_percept_ * N_PERCEPTS + percepts
-        return ((self.previous_percept_ * N_ACTIONS + self.previous_action_) * N_PERCEPTS
-                + percepts)
+            return self.previous_percept_ * n_x + percepts
+        return (self.previous_percept_ * self.n_actions_ + self.previous_action_) * n_x + percepts
 
     def act(self, percepts: np.ndarray, uniforms: np.ndarray) -> np.ndarray:
         percepts = np.asarray(percepts, dtype=np.int64)
@@ -95,15 +99,15 @@ class TablePolicy(Policy):
         if q is None:
             cumulative = self.first_cumulative_[self.groups_, percepts]
         else:
-            cumulative = self.cumulative_[self.groups_, q]                   # (n, 4)
-        actions = np.minimum((uniforms[:, None] >= cumulative).sum(axis=1), N_ACTIONS - 1)
+            cumulative = self.cumulative_[self.groups_, q]                   # (n, |Y|)
+        actions = np.minimum((uniforms[:, None] >= cumulative).sum(axis=1), self.n_actions_ - 1)
         self.previous_percept_ = percepts
         self.previous_action_ = actions
         return actions
 
 
 def first_step_tables(tables: np.ndarray, model: int) -> np.ndarray:
-    """(k, 16, 4) first-step action rows: the mean of the rows of all states ending in x_1.
+    """(k, |X|, |Y|) first-step action rows: the mean of the rows of all states ending in x_1.
 
     Model 1 has a real first state, so its rows are returned as they are. One-hot tables
     (deterministic learners) get the one-hot argmax of that mean.
@@ -111,9 +115,11 @@ def first_step_tables(tables: np.ndarray, model: int) -> np.ndarray:
     tables = np.asarray(tables, dtype=np.float64)
     if model == 1:
         return tables
-    mean = tables.reshape(len(tables), -1, N_PERCEPTS, N_ACTIONS).mean(axis=1)
+    n_y = tables.shape[2]
+    n_x = percepts_of_table(tables.shape[1], n_y, model)
+    mean = tables.reshape(len(tables), -1, n_x, n_y).mean(axis=1)
     deterministic = np.isin(tables, (0.0, 1.0)).all(axis=(1, 2))
-    argmax = np.eye(N_ACTIONS)[np.argmax(mean, axis=-1)]
+    argmax = np.eye(n_y)[np.argmax(mean, axis=-1)]
     return np.where(deterministic[:, None, None], argmax, mean)
 
 

@@ -76,7 +76,7 @@ def test_accuracy_groups_and_shape_errors():
     assert predictive_accuracy(tables, x, y, 1).tolist() == [0.0, 1.0]
     assert predictive_accuracy(tables, x, y, 1, groups=np.array([1, 1])).tolist() == [1.0, 1.0]
     with pytest.raises(LfoError):
-        predictive_accuracy(np.ones((256, 4)) / 4, x, y, 1)
+        predictive_accuracy(np.ones((250, 4)) / 4, x, y, 2)   # 250 is no |X|² (any |X|)
 
 
 # ------------------------------------------------------------------------------ Eq. 8
@@ -207,7 +207,7 @@ def test_table_policy_first_step_and_stuck():
     result = rollout([random_map(1)], table, 3, 50, [0])
     assert (result.actions == 0).all() and stuck_agents(result).all()
     with pytest.raises(LfoError):
-        TablePolicy(table, 2)
+        TablePolicy(table[:1000], 2)       # 1000 states: no |X|² for any |X|
     # first step of Model 2: vote of the 16 rows (x_prev, x_1); here 10 say DOWN, 6 say RIGHT
     table = np.eye(4)[np.zeros(256, int)]
     x1 = 5

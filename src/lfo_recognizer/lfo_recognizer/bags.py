@@ -19,7 +19,8 @@ file cut short by a crash (no summary, partial last chunk) yields every message 
 chunks and is flagged ``truncated``, not rejected.
 
 Traces (:func:`read_traces`): one trace per bag, built with the shared observation pipeline
-(:func:`~lfo_recognizer.observations.discretize_scan`, ``twist_to_action``,
+(an :class:`~lfo_recognizer.alphabets.Alphabet`, ``grid`` by default: ``discretize_scan``,
+``twist_to_action``;
 :class:`~lfo_recognizer.observations.ObservationPairer`): for ``geometry_msgs/msg/TwistStamped``
 command topics the whole bag's scans and commands are paired by stamp
 (:func:`~lfo_recognizer.observations.pair_by_stamp`, however late a command was logged); for
@@ -44,15 +45,14 @@ from pathlib import Path
 
 import yaml
 
+from lfo_recognizer.alphabets import Alphabet, load_alphabet
 from lfo_recognizer.observations import (
     DEFAULT_OBSTACLE_RANGE,
     ObservationError,
     ObservationPairer,
     PairingStats,
-    discretize_scan,
     observations_to_trace,
     pair_by_stamp,
-    twist_to_action,
 )
 from lfo_recognizer.traces import Trace
 from roomba_sim.errors import LfoError
@@ -766,10 +766,16 @@ def expand_bag_paths(paths: Iterable[str | os.PathLike]) -> list[Path]:
 
 def extract_observations(bag: str | os.PathLike | BagReader, scan_topic: str = "scan",
                          cmd_topic: str = "cmd_vel",
-                         obstacle_range: float = DEFAULT_OBSTACLE_RANGE):
-    """(observations, BagTraceStats) of one bag, in receive order; see the module docstring."""
+                         obstacle_range: float = DEFAULT_OBSTACLE_RANGE,
+                         alphabet: Alphabet | str | None = None):
+    """(observations, BagTraceStats) of one bag, in receive order; see the module docstring.
+
+    ``alphabet`` (default ``grid``, whose threshold ``obstacle_range`` sets) discretises.
+    """
     from rclpy.serialization import deserialize_message
 
+    alphabet = load_alphabet(alphabet, obstacle_range)
+    alphabet_key = json.dumps(alphabet.to_dict(), sort_keys=True)
     reader = bag if isinstance(bag, BagReader) else BagReader(bag)
     scan = reader.resolve(scan_topic)
     cmd = reader.resolve(cmd_topic)
@@ -786,8 +792,8 @@ def extract_observations(bag: str | os.PathLike | BagReader, scan_topic: str = "
     pairer = ObservationPairer(stamped=stamped, stats=stats.pairing)
     scan_cls, cmd_cls = get_message(SCAN_TYPE), get_message(cmd.type)
     # memos shared by every bag read in this process: (setting, CDR endianness) -> bytes -> value
-    percept_memos = [_MEMOS.setdefault(("scan", float(obstacle_range), e), {}) for e in (0, 1)]
-    action_memos = [_MEMOS.setdefault((cmd.type, e), {}) for e in (0, 1)]
+    percept_memos = [_MEMOS.setdefault(("scan", alphabet_key, e), {}) for e in (0, 1)]
+    action_memos = [_MEMOS.setdefault((cmd.type, alphabet_key, e), {}) for e in (0, 1)]
     observations = []
     stamped_scans: list[tuple[int, int]] = []      # stamped: paired by stamp after reading
     stamped_commands: list[tuple[int, int]] = []
@@ -796,7 +802,7 @@ def extract_observations(bag: str | os.PathLike | BagReader, scan_topic: str = "
 
     def percept_of(data: bytes):
         try:
-            return discretize_scan(deserialize_message(data, scan_cls), obstacle_range)
+            return alphabet.percept_of_scan(deserialize_message(data, scan_cls))
         except ObservationError:
             return None
         except RuntimeError:                # rclpy's RMWError: not valid CDR of the type
@@ -804,7 +810,7 @@ def extract_observations(bag: str | os.PathLike | BagReader, scan_topic: str = "
 
     def action_of(data: bytes):
         try:
-            return twist_to_action(deserialize_message(data, cmd_cls))
+            return alphabet.action_of_twist(deserialize_message(data, cmd_cls))
         except ObservationError:
             return None
         except RuntimeError:
@@ -868,14 +874,17 @@ def extract_observations(bag: str | os.PathLike | BagReader, scan_topic: str = "
 
 def read_traces(paths: str | os.PathLike | Iterable[str | os.PathLike],
                 scan_topic: str = "scan", cmd_topic: str = "cmd_vel",
-                obstacle_range: float = DEFAULT_OBSTACLE_RANGE
+                obstacle_range: float = DEFAULT_OBSTACLE_RANGE,
+                alphabet: Alphabet | str | None = None
                 ) -> tuple[list[Trace], list[BagTraceStats]]:
-    """One (x, y) trace per bag of ``paths`` (bags, .mcap files or directories of bags)."""
+    """One (x, y) trace per bag of ``paths`` (bags, .mcap files or directories of bags), over
+    ``alphabet`` (default ``grid``; ``obstacle_range`` is its threshold)."""
     if isinstance(paths, (str, os.PathLike)):
         paths = [paths]
+    alphabet = load_alphabet(alphabet, obstacle_range)
     traces, stats = [], []
     for path in expand_bag_paths(paths):
-        observations, st = extract_observations(path, scan_topic, cmd_topic, obstacle_range)
-        traces.append(observations_to_trace(observations))
+        observations, st = extract_observations(path, scan_topic, cmd_topic, alphabet=alphabet)
+        traces.append(observations_to_trace(observations, alphabet))
         stats.append(st)
     return traces, stats

@@ -5,7 +5,9 @@ model trained from a bag sees exactly what the live nodes see. Plain Python + nu
 objects are read by attribute only (no rclpy import), so anything shaped like a
 ``sensor_msgs/LaserScan`` or ``geometry_msgs/Twist`` works.
 
-Discretising (``discretize_scan``): the percept's 4 obstacle bits (bit 0 up, 1 down, 2 left,
+Discretising: an alphabet (:mod:`lfo_recognizer.alphabets`, ``grid`` by default) turns a scan
+into a percept and a command into an action. The grid alphabet is ``discretize_scan`` and
+``twist_to_action``: the percept's 4 obstacle bits (bit 0 up, 1 down, 2 left,
 3 right, as in :mod:`roomba_sim.world`) come from the 90° sectors centred on π/2 (up), 3π/2
 (down), π (left) and 0 (right) of the scan frame (REP 103: x forward/east, y left/north). A bit
 is set when the minimum valid range in its sector is at most ``obstacle_range``. Per REP 117,
@@ -26,6 +28,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from lfo_recognizer.alphabets import Alphabet
 from lfo_recognizer.traces import Trace
 
 # The discretiser and the velocity rule live in roomba_sim (the strategy and sim nodes need
@@ -211,7 +214,9 @@ def pair_by_stamp(scans: Iterable[tuple[int, int]], commands: Iterable[tuple[int
     return observations + pairer.flush()
 
 
-def observations_to_trace(observations: Sequence[Observation]) -> Trace:
-    """The (x, y) arrays of a list of observations."""
+def observations_to_trace(observations: Sequence[Observation],
+                          alphabet: Alphabet | None = None) -> Trace:
+    """The (x, y) arrays of a list of observations, over ``alphabet`` (default: grid)."""
+    sizes = () if alphabet is None else (alphabet.n_percepts, alphabet.n_actions)
     return Trace(np.array([o.percept for o in observations], dtype=np.int64),
-                 np.array([o.action for o in observations], dtype=np.int64))
+                 np.array([o.action for o in observations], dtype=np.int64), *sizes)

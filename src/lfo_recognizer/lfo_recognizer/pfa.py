@@ -3,7 +3,8 @@
 Counts (for every trace, never across trace boundaries unless ``concatenate=True``):
 ``#q`` = occurrences of state q, ``#(q, a)`` = occurrences of q followed by action a,
 ``#(q, a, q')`` = transitions q --a--> q' between consecutive steps. With N = Σ #q (the
-paper's m for Model 1), |Q| states and |Σ| = 4 actions, the Laplace-smoothed estimates are
+paper's m for Model 1), |Q| states and |Σ| actions (4 on the grid; the sizes come from the
+traces' alphabet, :mod:`lfo_recognizer.alphabets`), the Laplace-smoothed estimates are
 
     ι(q) = (#q + 1) / (N + |Q|)
     φ(q, a, q') = (#(q, a, q') + 1) / (#q + |Q||Σ|)
@@ -13,20 +14,27 @@ and the risk of a trace T of m steps is R(T) = −(1/m) log P(α, π) with
 P(α, π) = ι(q_1) Π φ(q_i, a_i, q_{i+1}) (Eqs. 2 and 5).
 
 Model file (JSON, ``format: lfo-pfa``, ``version: 1``): the non-zero counts only, as
-``[index, count]`` pairs (state q; flat q·|Σ|+a; flat (q·|Σ|+a)·16+x'), plus a SHA-256 of the
-content, so a truncated or tampered file is rejected with one clear :class:`ModelFileError`.
+``[index, count]`` pairs (state q; flat q·|Σ|+a; flat (q·|Σ|+a)·|X|+x'), the alphabet's sizes
+``n_percepts``/``n_actions`` and its spec ``alphabet`` (files written before alphabets have no
+``alphabet`` key and are read as the grid alphabet), plus a SHA-256 of the content, so a
+truncated or tampered file is rejected with one clear :class:`ModelFileError`.
 """
 
 from __future__ import annotations
 
+import json
 import math
 from pathlib import Path
 
 import numpy as np
 
+from lfo_recognizer.alphabets import Alphabet, load_alphabet, model_alphabet
 from lfo_recognizer.model_files import FileKind, digest, write_json
 from lfo_recognizer.traces import (
+    GRID_ACTIONS,
+    GRID_PERCEPTS,
     Trace,
+    alphabet_sizes,
     as_traces,
     check_model,
     concatenate,
@@ -36,10 +44,11 @@ from lfo_recognizer.traces import (
     next_state,
 )
 from roomba_sim.errors import LfoError
-from roomba_sim.world import N_ACTIONS, N_PERCEPTS
 
 MODEL_FORMAT = "lfo-pfa"
 MODEL_VERSION = 1
+#: refuse model files whose count arrays would exceed this many transition entries
+MAX_TRANSITIONS = 50_000_000
 #: Recognition scores: Eq. 5 of the paper ("joint") and the action-only variant ("policy").
 SCORES = ("joint", "policy")
 
@@ -66,37 +75,53 @@ class PFA:
     concatenate : merge the training traces into one before counting, as in the paper's §3.3
         (creates transitions across trace boundaries); the default keeps traces apart.
     label : the behaviour's name, stored in the model file.
+    alphabet : the traces' alphabet (an :class:`~lfo_recognizer.alphabets.Alphabet`, a preset
+        name or file), stored in the model file as ``alphabet_``; None: the grid alphabet when
+        the traces have its sizes, else sizes only (no alphabet in the file).
     """
 
-    def __init__(self, model: int = 1, concatenate: bool = False, label: str = ""):
+    def __init__(self, model: int = 1, concatenate: bool = False, label: str = "",
+                 alphabet: Alphabet | str | None = None):
         self.model = model
         self.concatenate = concatenate
         self.label = label
+        self.alphabet = alphabet
 
     # ----------------------------------------------------------------- fitting
     def fit(self, traces, y=None) -> PFA:
         """Count states, state-actions and transitions over ``traces``."""
         model = check_model(self.model)
         traces = as_traces(traces)
+        n_x, n_y = alphabet_sizes(traces)
+        if self.alphabet is not None:
+            alphabet = load_alphabet(self.alphabet)
+            if (alphabet.n_percepts, alphabet.n_actions) != (n_x, n_y):
+                raise LfoError(f"traces have {n_x} percepts and {n_y} actions but alphabet "
+                               f"{alphabet.name!r} has {alphabet.n_percepts} and "
+                               f"{alphabet.n_actions}; extract them with that alphabet")
+            self.alphabet_ = alphabet.to_dict()
+        else:
+            grid = (n_x, n_y) == (GRID_PERCEPTS, GRID_ACTIONS)
+            self.alphabet_ = load_alphabet("grid").to_dict() if grid else None
         if self.concatenate:
             traces = [concatenate(traces)]
-        n_q = n_states(model)
+        n_q = n_states(model, n_x, n_y)
         off = first_state_index(model)
         q_all, qa_all, qax_all = [], [], []
         for trace in traces:
             if len(trace) <= off:
                 continue
-            q = memory_states(trace.percepts, trace.actions, model)
+            q = memory_states(trace.percepts, trace.actions, model, n_x, n_y)
             a = trace.actions[off:]
             q_all.append(q)
-            qa_all.append(q * N_ACTIONS + a)
-            qax_all.append((q[:-1] * N_ACTIONS + a[:-1]) * N_PERCEPTS + trace.percepts[off + 1:])
+            qa_all.append(q * n_y + a)
+            qax_all.append((q[:-1] * n_y + a[:-1]) * n_x + trace.percepts[off + 1:])
+        self.n_percepts_, self.n_actions_ = n_x, n_y
         self.state_counts_ = np.bincount(cat(q_all), minlength=n_q)
         self.state_action_counts_ = np.bincount(
-            cat(qa_all), minlength=n_q * N_ACTIONS).reshape(n_q, N_ACTIONS)
+            cat(qa_all), minlength=n_q * n_y).reshape(n_q, n_y)
         self.transition_counts_ = np.bincount(
-            cat(qax_all), minlength=n_q * N_ACTIONS * N_PERCEPTS).reshape(n_q, N_ACTIONS,
-                                                                          N_PERCEPTS)
+            cat(qax_all), minlength=n_q * n_y * n_x).reshape(n_q, n_y, n_x)
         self.n_traces_ = len(traces)
         self._derive()
         return self
@@ -105,7 +130,7 @@ class PFA:
         n_q = self.state_counts_.size
         self.n_states_ = n_q
         self.n_observations_ = int(self.state_counts_.sum())
-        denom = self.state_counts_ + n_q * N_ACTIONS
+        denom = self.state_counts_ + n_q * self.n_actions_
         self.initial_log_prob_ = np.log((self.state_counts_ + 1) / (self.n_observations_ + n_q))
         self.transition_log_prob_ = np.log((self.transition_counts_ + 1) / denom[:, None, None])
         self.action_proba_ = (self.state_action_counts_ + n_q) / denom[:, None]
@@ -123,7 +148,7 @@ class PFA:
         off = first_state_index(self.model)
         if x.shape[-1] <= off:
             return np.zeros(x.shape[:-1])
-        q = memory_states(x, y, self.model)
+        q = memory_states(x, y, self.model, self.n_percepts_, self.n_actions_)
         a = y[..., off:]
         steps = self.transition_log_prob_[q[..., :-1], a[..., :-1], x[..., off + 1:]]
         return self.initial_log_prob_[q[..., 0]] + steps.sum(axis=-1)
@@ -136,7 +161,7 @@ class PFA:
         off = first_state_index(self.model)
         if x.shape[-1] <= off:
             return np.zeros(x.shape[:-1])
-        q = memory_states(x, y, self.model)
+        q = memory_states(x, y, self.model, self.n_percepts_, self.n_actions_)
         return np.log(self.action_proba_[q, y[..., off:]]).sum(axis=-1)
 
     def risk(self, traces, score: str = "joint", log_base: float = math.e) -> np.ndarray | float:
@@ -167,7 +192,7 @@ class PFA:
         return -float(np.mean(self.risk(as_traces(traces))))
 
     def predict_proba(self, states: np.ndarray) -> np.ndarray:
-        """P(a | q) for each state index q: an array of shape (len(states), 4)."""
+        """P(a | q) for each state index q: an array of shape (len(states), |Y|)."""
         self._check_fitted()
         return self.action_proba_[np.asarray(states, dtype=np.int64)]
 
@@ -178,26 +203,27 @@ class PFA:
         memory model (renormalised; φ also gives smoothing mass to impossible successors).
         """
         self._check_fitted()
-        model = self.model
+        model, n_x, n_y = self.model, self.n_percepts_, self.n_actions_
         q = int(rng.choice(self.n_states_, p=np.exp(self.initial_log_prob_) /
                            np.exp(self.initial_log_prob_).sum()))
         if model == 1:
             xs, ys = [q], []
         elif model == 2:
-            xs, ys = [q // N_PERCEPTS, q % N_PERCEPTS], [int(rng.integers(N_ACTIONS))]
+            xs, ys = [q // n_x, q % n_x], [int(rng.integers(n_y))]
         else:
-            prev = q // N_PERCEPTS
-            xs, ys = [prev // N_ACTIONS, q % N_PERCEPTS], [prev % N_ACTIONS]
+            prev = q // n_x
+            xs, ys = [prev // n_y, q % n_x], [prev % n_y]
         while len(xs) < n_steps + 1:
-            a = int(rng.choice(N_ACTIONS, p=self.action_proba_[q]))
+            a = int(rng.choice(n_y, p=self.action_proba_[q]))
             weights = np.exp(self.transition_log_prob_[q, a])
-            x_next = int(rng.choice(N_PERCEPTS, p=weights / weights.sum()))
+            x_next = int(rng.choice(n_x, p=weights / weights.sum()))
             ys.append(a)
             xs.append(x_next)
-            q = int(next_state(q, a, x_next, model))
-        ys.append(int(rng.choice(N_ACTIONS, p=self.action_proba_[q])))
+            q = int(next_state(q, a, x_next, model, n_x, n_y))
+        ys.append(int(rng.choice(n_y, p=self.action_proba_[q])))
         start = 0 if model == 1 else 1
-        return Trace(np.array(xs[start:start + n_steps]), np.array(ys[start:start + n_steps]))
+        return Trace(np.array(xs[start:start + n_steps]), np.array(ys[start:start + n_steps]),
+                     n_x, n_y)
 
     # ------------------------------------------------------------- model files
     def to_dict(self) -> dict:
@@ -211,7 +237,8 @@ class PFA:
         content = {
             "format": MODEL_FORMAT, "version": MODEL_VERSION, "memory_model": int(self.model),
             "label": str(self.label), "concatenate": bool(self.concatenate),
-            "n_percepts": N_PERCEPTS, "n_actions": N_ACTIONS, "n_traces": int(self.n_traces_),
+            "n_percepts": int(self.n_percepts_), "n_actions": int(self.n_actions_),
+            "alphabet": self.alphabet_, "n_traces": int(self.n_traces_),
             "state_counts": sparse(self.state_counts_),
             "state_action_counts": sparse(self.state_action_counts_),
             "transition_counts": sparse(self.transition_counts_),
@@ -229,14 +256,27 @@ class PFA:
         PFA_FILE.check(data, source)
         try:
             model = check_model(data["memory_model"])
-            if data["n_percepts"] != N_PERCEPTS or data["n_actions"] != N_ACTIONS:
+            n_x, n_y = data["n_percepts"], data["n_actions"]
+            if not all(type(n) is int and n >= 1 for n in (n_x, n_y)):
                 raise ValueError("alphabet size")
-            n_q = n_states(model)
+            if "alphabet" not in data:                  # written before alphabets: the grid
+                if (n_x, n_y) != (GRID_PERCEPTS, GRID_ACTIONS):
+                    raise ValueError("alphabet size")
+                alphabet = None
+            else:
+                alphabet = data["alphabet"]
+                spec = model_alphabet(alphabet, source)
+                if spec is not None and (spec.n_percepts, spec.n_actions) != (n_x, n_y):
+                    raise ValueError("alphabet sizes disagree with the alphabet")
+            n_q = n_states(model, n_x, n_y)
+            if n_q * n_y * n_x > MAX_TRANSITIONS:
+                raise ValueError(f"{n_q * n_y * n_x} transitions is too many")
             pfa = cls(model=model, concatenate=bool(data["concatenate"]), label=str(data["label"]))
+            pfa.n_percepts_, pfa.n_actions_ = n_x, n_y
+            pfa.alphabet_ = alphabet
             pfa.state_counts_ = _dense(data["state_counts"], (n_q,))
-            pfa.state_action_counts_ = _dense(data["state_action_counts"], (n_q, N_ACTIONS))
-            pfa.transition_counts_ = _dense(data["transition_counts"],
-                                            (n_q, N_ACTIONS, N_PERCEPTS))
+            pfa.state_action_counts_ = _dense(data["state_action_counts"], (n_q, n_y))
+            pfa.transition_counts_ = _dense(data["transition_counts"], (n_q, n_y, n_x))
             pfa.n_traces_ = int(data["n_traces"])
         except (KeyError, TypeError, ValueError, LfoError) as exc:
             raise ModelFileError(f"{source} has invalid content ({exc}); retrain it") from None
@@ -283,4 +323,8 @@ def load_models(paths, model: int | None = None) -> list[PFA]:
                              f"memory model at a time")
     if model is not None and orders[0] != model:
         raise ModelFileError(f"model files are memory model {orders[0]}, not {model}")
+    alphabets = {json.dumps(p.alphabet_, sort_keys=True) for p in pfas}
+    if len(alphabets) > 1 or len({(p.n_percepts_, p.n_actions_) for p in pfas}) > 1:
+        raise ModelFileError("model files were trained with different alphabets; pass models "
+                             "of one alphabet at a time")
     return pfas

@@ -4,8 +4,9 @@ Loads one PFA per behaviour (``models``: a directory of ``*.json`` model files o
 comma-separated list of files, all of one memory model), subscribes ``scan``
 (sensor_msgs/LaserScan) and ``cmd_vel`` (geometry_msgs/TwistStamped, or Twist with
 ``stamped_cmd_vel:=false``), pairs them with :class:`lfo_recognizer.observations.
-ObservationPairer` and discretises with ``discretize_ranges`` (the very code ``train`` uses on
-bags), and for every paired observation updates a :class:`~lfo_recognizer.recognition.
+ObservationPairer` and discretises with the ``alphabet`` (``grid``, ``diff_drive`` or a
+YAML/JSON file; the very code ``train`` uses on bags; a model trained with another alphabet is
+refused), and for every paired observation updates a :class:`~lfo_recognizer.recognition.
 RiskStream` (O(number of PFAs)) and publishes:
 
 * ``~/risk`` (std_msgs/Float64MultiArray): the whole-run risk, one value per PFA;
@@ -54,13 +55,12 @@ from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import LaserScan
 from std_msgs.msg import Float64MultiArray, String
 
+from lfo_recognizer.alphabets import check_alphabet, load_alphabet
 from lfo_recognizer.observations import (
     DEFAULT_OBSTACLE_RANGE,
     ObservationError,
     ObservationPairer,
-    discretize_ranges,
     stamp_to_ns,
-    velocity_to_action,
 )
 from lfo_recognizer.pfa import SCORES, ModelFileError, load_models
 from lfo_recognizer.recognition import RiskStream
@@ -74,6 +74,8 @@ PARAMETERS = {
     "log_every": (100, "log a line (and publish ~/stats) every this many observations "
                        "(0 = never)"),
     "score": ("joint", "joint (Eq. 5, P(alpha, pi)) or policy (actions given states)"),
+    "alphabet": ("grid", "observation alphabet: grid, diff_drive or a YAML/JSON file; must be "
+                         "the models'"),
     "obstacle_range": (DEFAULT_OBSTACLE_RANGE, "a sector reading at most this (m) is an "
                                                "obstacle"),
     "stamped_cmd_vel": (True, "true: TwistStamped paired by stamp; false: Twist paired with "
@@ -98,7 +100,7 @@ _ORDER = {b"\x00\x01": "<", b"\x00\x00": ">"}
 _U32 = {o: struct.Struct(o + "I") for o in "<>"}
 _STAMP = {o: struct.Struct(o + "iI") for o in "<>"}
 _SCAN_FIELDS = {o: struct.Struct(o + "7fI") for o in "<>"}   # angle_min .. range_max, len
-_XY = {o: struct.Struct(o + "dd") for o in "<>"}
+_TWIST = {o: struct.Struct(o + "6d") for o in "<>"}     # linear x, y, z, angular x, y, z
 
 
 class RawFormatError(ValueError):
@@ -147,18 +149,18 @@ def read_scan(buf: bytes) -> tuple[int, bytes, tuple]:
     return stamp, key, (ranges, angle_min, angle_increment, range_min, range_max)
 
 
-def read_twist_stamped(buf: bytes) -> tuple[int, float, float]:
-    """(stamp ns, linear.x, linear.y) of a serialized geometry_msgs/TwistStamped."""
+def read_twist_stamped(buf: bytes) -> tuple[int, float, float, float]:
+    """(stamp ns, linear.x, linear.y, angular.z) of a serialized geometry_msgs/TwistStamped."""
     order = _order(buf)
     stamp, offset = _header(buf, order)
-    x, y = _XY[order].unpack_from(buf, _align(offset, 8))
-    return stamp, x, y
+    x, y, _, _, _, wz = _TWIST[order].unpack_from(buf, _align(offset, 8))
+    return stamp, x, y, wz
 
 
-def read_twist(buf: bytes) -> tuple[None, float, float]:
-    """(None, linear.x, linear.y) of a serialized geometry_msgs/Twist."""
-    x, y = _XY[_order(buf)].unpack_from(buf, 4)
-    return None, x, y
+def read_twist(buf: bytes) -> tuple[None, float, float, float]:
+    """(None, linear.x, linear.y, angular.z) of a serialized geometry_msgs/Twist."""
+    x, y, _, _, _, wz = _TWIST[_order(buf)].unpack_from(buf, 4)
+    return None, x, y, wz
 
 
 def float64_array_header(count: int, order: str = "<" if sys.byteorder == "little" else ">"
@@ -199,7 +201,11 @@ class RecognizeNode(Node):
         self.stale_after = at_least("stale_after", p["stale_after"], 0.0)
         depth = at_least("qos_depth", p["qos_depth"], 1)
         self.stamped = p["stamped_cmd_vel"]
+        self.alphabet = load_alphabet(p["alphabet"], self.obstacle_range)
         pfas = load_models(model_paths(p["models"]))
+        for pfa in pfas:
+            check_alphabet(pfa.alphabet_, self.alphabet, f"model {pfa.label or '?'!r}",
+                           (pfa.n_percepts_, pfa.n_actions_))
         self.stream = RiskStream(pfas, window=window, score=score)
         self.labels = self.stream.labels
         self.pairer = ObservationPairer(stamped=self.stamped)
@@ -236,7 +242,7 @@ class RecognizeNode(Node):
         self.labels_pub.publish(String(data=",".join(self.labels)))
         self.get_logger().info(
             f"{len(pfas)} PFAs of memory model {self.stream.model} ({', '.join(self.labels)}), "
-            f"score {score}, window {window}, "
+            f"alphabet {self.alphabet.name}, score {score}, window {window}, "
             f"{'TwistStamped by stamp' if self.stamped else 'Twist with latest scan'}")
 
     # ----------------------------------------------------------------- callbacks
@@ -327,7 +333,7 @@ class RecognizeNode(Node):
             stamp, key, args = read_scan(buf)
             percept = self.percepts.get(key)
             if percept is None:
-                percept = discretize_ranges(*args, obstacle_range=self.obstacle_range)
+                percept = self.alphabet.percept(*args)
                 if len(self.percepts) >= PERCEPT_CACHE:
                     self.percepts.clear()
                 self.percepts[key] = percept
@@ -338,9 +344,7 @@ class RecognizeNode(Node):
             scan = deserialize_message(buf, LaserScan)
             stamp = stamp_to_ns(scan.header.stamp)
             try:
-                percept = discretize_ranges(scan.ranges, scan.angle_min, scan.angle_increment,
-                                            scan.range_min, scan.range_max,
-                                            self.obstacle_range)
+                percept = self.alphabet.percept_of_scan(scan)
             except ObservationError as exc:
                 self.reject(exc)
                 return None
@@ -349,14 +353,14 @@ class RecognizeNode(Node):
     def parse_command(self, buf: bytes, info: dict) -> tuple[int, int | None, int] | None:
         """(merge key, stamp ns or None, action) of a serialized command; None if rejected."""
         try:
-            stamp, x, y = self.read_command(buf)
+            stamp, x, y, wz = self.read_command(buf)
         except (RawFormatError, struct.error):
             msg = deserialize_message(buf, self.cmd_type)
             stamp = stamp_to_ns(msg.header.stamp) if self.stamped else None
             twist = msg.twist if self.stamped else msg
-            x, y = twist.linear.x, twist.linear.y
+            x, y, wz = twist.linear.x, twist.linear.y, twist.angular.z
         try:
-            action = velocity_to_action(x, y)
+            action = self.alphabet.action(x, y, wz)
         except ObservationError as exc:
             self.reject(exc)
             return None

@@ -6,7 +6,9 @@ one (x, y) trace per bag with the same pairing and discretising code the live no
 (:mod:`lfo_recognizer.bags` -> :mod:`lfo_recognizer.observations`), fits one PFA per memory
 model and writes ``DIR/NAME.model{N}.json``. Bags from other robots work as long as they hold a
 sensor_msgs/LaserScan topic and a geometry_msgs/Twist or TwistStamped topic (``--scan-topic``,
-``--cmd-topic``; relative names also match a namespaced topic such as /robot1/scan).
+``--cmd-topic``; relative names also match a namespaced topic such as /robot1/scan). The
+alphabet (``--alphabet``: ``grid``, ``diff_drive`` or a YAML/JSON file, see
+:mod:`lfo_recognizer.alphabets`) decides the symbols and is written into every model file.
 """
 
 from __future__ import annotations
@@ -18,6 +20,7 @@ import time
 from collections.abc import Sequence
 from pathlib import Path
 
+from lfo_recognizer.alphabets import load_alphabet
 from lfo_recognizer.bags import BagError, read_traces
 from lfo_recognizer.cli import run_tool
 from lfo_recognizer.observations import DEFAULT_OBSTACLE_RANGE
@@ -28,7 +31,9 @@ from roomba_sim.errors import LfoError
 EXAMPLE = """examples:
   ros2 run lfo_recognizer train bags/RND_WALK_* --label RND_WALK --out models/
   ros2 run lfo_recognizer train my_robot_bag/ --label patrol --out models/ --model 2 \\
-      --scan-topic /robot1/scan --cmd-topic /robot1/cmd_vel --obstacle-range 0.5"""
+      --scan-topic /robot1/scan --cmd-topic /robot1/cmd_vel --obstacle-range 0.5
+  ros2 run lfo_recognizer train bags/diff_drive/WALK_* --label WALK --out models/ \
+      --alphabet diff_drive"""
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -50,6 +55,9 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--obstacle-range", type=float, default=DEFAULT_OBSTACLE_RANGE,
                         help="a sector reading at most this many metres is an obstacle "
                              "(default: %(default)s)")
+    parser.add_argument("--alphabet", default="grid", metavar="NAME_OR_FILE",
+                        help="observation alphabet: grid, diff_drive or a YAML/JSON alphabet "
+                             "file (default: grid)")
     parser.add_argument("--concatenate", action="store_true",
                         help="merge the bags' traces into one before counting (paper §3.3)")
     parser.add_argument("--quiet", action="store_true", help="no per-bag lines")
@@ -61,9 +69,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     if not re.fullmatch(r"[A-Za-z0-9_.-]+", args.label):
         raise LfoError(f"--label {args.label!r}: use letters, digits, '_', '-' or '.' only "
                        f"(it becomes a file name)")
+    alphabet = load_alphabet(args.alphabet, args.obstacle_range)
     started = time.perf_counter()
     traces, stats = read_traces(args.bags, args.scan_topic, args.cmd_topic,
-                                args.obstacle_range)
+                                alphabet=alphabet)
     elapsed = time.perf_counter() - started
     if not args.quiet:
         for st in stats:
@@ -85,13 +94,15 @@ def main(argv: Sequence[str] | None = None) -> int:
     truncated = sum(s.truncated for s in stats)
     pairing = ", ".join(f"{k} {v}" for k, v in totals.items())
     for model in sorted(set(args.model or MEMORY_MODELS)):
-        pfa = PFA(model=model, concatenate=args.concatenate, label=args.label).fit(traces)
+        pfa = PFA(model=model, concatenate=args.concatenate, label=args.label,
+                  alphabet=alphabet).fit(traces)
         path = args.out / f"{args.label}.model{model}.json"
         try:
             pfa.save(path)
         except OSError as exc:
             raise LfoError(f"cannot write {path} ({exc.strerror})") from None
-        print(f"{path}: model {model}, {args.label}, {steps} steps from {len(traces)} bag(s) "
+        print(f"{path}: model {model}, {args.label}, alphabet {alphabet.name}, {steps} steps "
+              f"from {len(traces)} bag(s) "
               f"({pfa.n_observations_} states counted); pairing: {pairing}"
               + (f"; {truncated} bag(s) cut short" if truncated else "")
               + f"; read in {elapsed:.2f} s")

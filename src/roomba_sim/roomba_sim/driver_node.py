@@ -4,7 +4,9 @@ A driver subscribes ``scan`` (sensor_msgs/LaserScan, any number of beams, discre
 :func:`roomba_sim.sensors.discretize_scan`) and answers every scan with one ``cmd_vel``
 (geometry_msgs/TwistStamped whose ``header.stamp`` is the scan's stamp; plain Twist with
 ``stamped_cmd_vel:=false``): a unit velocity along the chosen action (REP 103). Subclasses
-only choose the action: ``choose(percept, uniform) -> action``.
+choose the action (``choose(percept, uniform) -> action``) and may discretise and command
+another way (``percept_of(scan)``, ``velocity(action) -> (linear.x, linear.y, angular.z)``;
+the clone node does, for its model's alphabet).
 
 Uniforms come from ``numpy.random.default_rng(seed).random()``, one per answered scan, so a run
 reproduces the batch agent (:mod:`roomba_sim.batch`) with the same map, policy and seed. A scan
@@ -74,7 +76,7 @@ class DriverNode(Node):
                 self.cmd_pub.publish(self.last_command)
             return
         try:
-            percept = discretize_scan(scan, self.obstacle_range)
+            percept = self.percept_of(scan)
         except ObservationError as exc:
             self.get_logger().warning(f"{exc}; scan not answered", throttle_duration_sec=1.0)
             return
@@ -83,9 +85,18 @@ class DriverNode(Node):
         self.last_stamp, self.last_command = key, msg
         self.answered += 1
 
+    def percept_of(self, scan: LaserScan) -> int:
+        """The percept of a scan (the grid's 4 obstacle bits)."""
+        return discretize_scan(scan, self.obstacle_range)
+
+    def velocity(self, action: int) -> tuple[float, float, float]:
+        """(linear.x, linear.y, angular.z) of ``action`` (a unit grid move)."""
+        vx, vy = ACTION_VELOCITIES[action]
+        return vx, vy, 0.0
+
     def command(self, action: int, scan: LaserScan):
         """The cmd_vel message of ``action``, stamped with ``scan``'s stamp when stamped."""
-        vx, vy = ACTION_VELOCITIES[action]
+        vx, vy, wz = self.velocity(action)
         if self.stamped:
             msg = TwistStamped()
             msg.header.stamp = scan.header.stamp
@@ -93,5 +104,5 @@ class DriverNode(Node):
             twist = msg.twist
         else:
             msg = twist = Twist()
-        twist.linear.x, twist.linear.y = vx, vy
+        twist.linear.x, twist.linear.y, twist.angular.z = vx, vy, wz
         return msg

@@ -99,3 +99,38 @@ def discretize_scan(scan, obstacle_range: float = DEFAULT_OBSTACLE_RANGE) -> int
     """The 4 obstacle bits of a ``sensor_msgs/LaserScan``-like message (read by attribute)."""
     return discretize_ranges(scan.ranges, scan.angle_min, scan.angle_increment,
                              scan.range_min, scan.range_max, obstacle_range)
+
+
+def sector_membership(n_beams: int, angle_min: float, angle_increment: float,
+                      centres: np.ndarray, half_widths: np.ndarray) -> np.ndarray:
+    """(n_beams, n_sectors) True where a beam lies in a sector (its edges included).
+
+    A beam belongs to a sector when its angular distance to the sector's centre is at most the
+    half width (+1e-9, as :func:`discretize_ranges`), so a beam on a shared edge is in both.
+    """
+    if not (math.isfinite(angle_min) and math.isfinite(angle_increment)):
+        raise ObservationError("scan angles are not finite; check angle_min/angle_increment")
+    if n_beams > 1 and angle_increment == 0.0:
+        raise ObservationError(f"scan has {n_beams} beams but angle_increment 0; set the "
+                               f"angle between beams")
+    angles = np.mod(angle_min + angle_increment * np.arange(n_beams), 2 * math.pi)
+    offset = np.abs(np.mod(angles[:, None] - np.asarray(centres)[None, :] + math.pi,
+                           2 * math.pi) - math.pi)
+    return offset < np.asarray(half_widths)[None, :] + 1e-9
+
+
+def sector_minima(ranges: Sequence[float] | np.ndarray, membership: np.ndarray,
+                  range_min: float = 0.0, range_max: float = math.inf) -> np.ndarray:
+    """The nearest valid reading of every sector (REP 117 as :func:`discretize_ranges`).
+
+    ``-inf`` (closer than range_min) counts as nearest of all, ``+inf`` and invalid readings
+    (NaN, outside [range_min, range_max]) as nothing seen; a sector without any is ``+inf``.
+    """
+    lo = range_min if math.isfinite(range_min) and range_min >= 0 else 0.0
+    hi = range_max if not math.isnan(range_max) else math.inf
+    r = np.asarray(ranges, dtype=np.float64).reshape(-1)
+    if r.size == 0:
+        raise ObservationError("scan has no ranges; publish at least one beam per sector")
+    valid = np.isfinite(r) & (r >= lo) & (r <= hi)
+    seen = np.where(np.isneginf(r), -math.inf, np.where(valid, r, math.inf))
+    return np.where(membership, seen[:, None], math.inf).min(axis=0)
