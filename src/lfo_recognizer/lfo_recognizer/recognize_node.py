@@ -4,8 +4,9 @@ Loads one PFA per behaviour (``models``: a directory of ``*.json`` model files o
 comma-separated list of files, all of one memory model), subscribes ``scan``
 (sensor_msgs/LaserScan) and ``cmd_vel`` (geometry_msgs/TwistStamped, or Twist with
 ``stamped_cmd_vel:=false``), pairs them with :class:`lfo_recognizer.observations.
-ObservationPairer` and discretises with ``discretize_ranges`` (the very code ``train`` uses on
-bags), and for every paired observation updates a :class:`~lfo_recognizer.recognition.
+ObservationPairer` and discretises with the ``alphabet`` (``grid``, ``diff_drive`` or a
+YAML/JSON file; the very code ``train`` uses on bags; a model trained with another alphabet is
+refused), and for every paired observation updates a :class:`~lfo_recognizer.recognition.
 RiskStream` (O(number of PFAs)) and publishes:
 
 * ``~/risk`` (std_msgs/Float64MultiArray): the whole-run risk, one value per PFA;
@@ -63,13 +64,12 @@ from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import LaserScan
 from std_msgs.msg import Float64MultiArray, String
 
+from lfo_recognizer.alphabets import check_alphabet, load_alphabet
 from lfo_recognizer.observations import (
     DEFAULT_OBSTACLE_RANGE,
     ObservationError,
     ObservationPairer,
-    discretize_ranges,
     stamp_to_ns,
-    velocity_to_action,
 )
 from lfo_recognizer.pfa import SCORES, ModelFileError, load_models
 from lfo_recognizer.recognition import RiskStream
@@ -83,6 +83,8 @@ PARAMETERS = {
     "log_every": (100, "log a line (and publish ~/stats) every this many observations "
                        "(0 = never)"),
     "score": ("joint", "joint (Eq. 5, P(alpha, pi)) or policy (actions given states)"),
+    "alphabet": ("grid", "observation alphabet: grid, diff_drive or a YAML/JSON file; must be "
+                         "the models'"),
     "obstacle_range": (DEFAULT_OBSTACLE_RANGE, "a sector reading at most this (m) is an "
                                                "obstacle"),
     "stamped_cmd_vel": (True, "true: TwistStamped paired by stamp; false: Twist paired with "
@@ -127,7 +129,7 @@ _ORDER = {b"\x00\x01": "<", b"\x00\x00": ">"}
 _U32 = {o: struct.Struct(o + "I") for o in "<>"}
 _STAMP = {o: struct.Struct(o + "iI") for o in "<>"}
 _SCAN_FIELDS = {o: struct.Struct(o + "7fI") for o in "<>"}   # angle_min .. range_max, len
-_XY = {o: struct.Struct(o + "dd") for o in "<>"}
+_TWIST = {o: struct.Struct(o + "6d") for o in "<>"}     # linear x, y, z, angular x, y, z
 
 
 class RawFormatError(ValueError):
@@ -176,18 +178,18 @@ def read_scan(buf: bytes) -> tuple[int, bytes, tuple]:
     return stamp, key, (ranges, angle_min, angle_increment, range_min, range_max)
 
 
-def read_twist_stamped(buf: bytes) -> tuple[int, float, float]:
-    """(stamp ns, linear.x, linear.y) of a serialized geometry_msgs/TwistStamped."""
+def read_twist_stamped(buf: bytes) -> tuple[int, float, float, float]:
+    """(stamp ns, linear.x, linear.y, angular.z) of a serialized geometry_msgs/TwistStamped."""
     order = _order(buf)
     stamp, offset = _header(buf, order)
-    x, y = _XY[order].unpack_from(buf, _align(offset, 8))
-    return stamp, x, y
+    x, y, _, _, _, wz = _TWIST[order].unpack_from(buf, _align(offset, 8))
+    return stamp, x, y, wz
 
 
-def read_twist(buf: bytes) -> tuple[None, float, float]:
-    """(None, linear.x, linear.y) of a serialized geometry_msgs/Twist."""
-    x, y = _XY[_order(buf)].unpack_from(buf, 4)
-    return None, x, y
+def read_twist(buf: bytes) -> tuple[None, float, float, float]:
+    """(None, linear.x, linear.y, angular.z) of a serialized geometry_msgs/Twist."""
+    x, y, _, _, _, wz = _TWIST[_order(buf)].unpack_from(buf, 4)
+    return None, x, y, wz
 
 
 def float64_array_header(count: int, order: str = "<" if sys.byteorder == "little" else ">"
@@ -353,7 +355,7 @@ class RobotStream:
             stamp, key, args = read_scan(buf)
             percept = node.percepts.get(key)
             if percept is None:
-                percept = discretize_ranges(*args, obstacle_range=node.obstacle_range)
+                percept = node.alphabet.percept(*args)
                 if len(node.percepts) >= PERCEPT_CACHE:
                     node.percepts.clear()
                 node.percepts[key] = percept
@@ -364,9 +366,7 @@ class RobotStream:
             scan = deserialize_message(buf, LaserScan)
             stamp = stamp_to_ns(scan.header.stamp)
             try:
-                percept = discretize_ranges(scan.ranges, scan.angle_min, scan.angle_increment,
-                                            scan.range_min, scan.range_max,
-                                            node.obstacle_range)
+                percept = node.alphabet.percept_of_scan(scan)
             except ObservationError as exc:
                 self.reject(exc)
                 return None
@@ -376,14 +376,14 @@ class RobotStream:
         """(merge key, stamp ns or None, action) of a serialized command; None if rejected."""
         node = self.node
         try:
-            stamp, x, y = node.read_command(buf)
+            stamp, x, y, wz = node.read_command(buf)
         except (RawFormatError, struct.error):
             msg = deserialize_message(buf, node.cmd_type)
             stamp = stamp_to_ns(msg.header.stamp) if node.stamped else None
             twist = msg.twist if node.stamped else msg
-            x, y = twist.linear.x, twist.linear.y
+            x, y, wz = twist.linear.x, twist.linear.y, twist.angular.z
         try:
-            action = velocity_to_action(x, y)
+            action = node.alphabet.action(x, y, wz)
         except ObservationError as exc:
             self.reject(exc)
             return None
@@ -477,7 +477,11 @@ class RecognizeNode(Node):
         self.depth = at_least("qos_depth", p["qos_depth"], 1)
         self.stamped = p["stamped_cmd_vel"]
         robots = robot_namespaces(p["robots"], self.get_namespace())
+        self.alphabet = load_alphabet(p["alphabet"], self.obstacle_range)
         pfas = load_models(model_paths(p["models"]))
+        for pfa in pfas:
+            check_alphabet(pfa.alphabet_, self.alphabet, f"model {pfa.label or '?'!r}",
+                           (pfa.n_percepts_, pfa.n_actions_))
         self.pfas, self.window, self.score = pfas, window, score
         model_stream = self.create_stream()
         self.labels = model_stream.labels
@@ -499,7 +503,7 @@ class RecognizeNode(Node):
             self.discovery_timer = self.create_timer(DISCOVERY_PERIOD, self.on_discovery)
         self.get_logger().info(
             f"{len(pfas)} PFAs of memory model {model_stream.model} ({', '.join(self.labels)}), "
-            f"score {score}, window {window}, "
+            f"alphabet {self.alphabet.name}, score {score}, window {window}, "
             f"{'TwistStamped by stamp' if self.stamped else 'Twist with latest scan'}"
             + ("" if robots is None else
                ", robots: every */scan + */cmd_vel pair found" if self.discover else
