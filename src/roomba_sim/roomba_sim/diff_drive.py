@@ -1,0 +1,246 @@
+"""The continuous world: a differential-drive Roomba with a 360° lidar in a walled room.
+
+Plain Python + numpy (no rclpy, no IR-SIM): the world's geometry, and :class:`BatchEngine`,
+a vectorised simulator of many robots at once (each in its own world) used by the
+experiments. :mod:`roomba_sim.irsim_world` runs the same world through IR-SIM for the ROS
+node; ``test_diff_drive.py`` checks that the two agree (same poses, same ranges).
+
+World (map frame, REP 103, metres): the room is ``[0, 30] × [0, 20]`` (x east, y north),
+closed by four 0.2 m walls just outside it, with ``obstacles`` axis-aligned rectangles
+(sides 0.5–2.5 m) placed at random by ``seed`` (none within 1.5 m of the start). The robot
+is a disc of radius 0.2 m starting at (1, 19) facing east, like the grid robot's top-left
+start. Every rectangle is ``(x0, y0, x1, y1)``; walls come first.
+
+Robot: a differential drive commanded by (linear.x v, angular.z ω), integrated by
+Euler steps of 0.1 s as IR-SIM does (x += v cos θ dt, y += v sin θ dt, θ += ω dt wrapped to
+[-π, π)), v clipped to [-1, 1] m/s and ω to [-2, 2] rad/s. **Collisions**: when the robot
+after a step overlaps a wall or obstacle the step's translation is undone and its rotation
+kept (a bumper stops the wheels; turning in place barely changes the footprint), and the step
+is counted as a collision. The footprint is IR-SIM's: the 64-gon inscribed in the disc
+(shapely's ``Point.buffer``), vertex k at heading θ + kπ/32; touching counts.
+
+Lidar: 360 beams, 1° apart, beam ``i`` at ``-π + i°`` (beam 180 straight ahead), ranges
+0.1–8 m, in the robot frame (REP 117 in the ROS message: ``+inf`` for no return within 8 m).
+Ranges are rounded to ``RANGE_RESOLUTION`` (1 cm, a typical 2D lidar's resolution), which
+also makes the recorded bags compress well.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from roomba_sim.errors import MapError
+
+ROOM_WIDTH = 30.0      # x, metres
+ROOM_HEIGHT = 20.0     # y, metres
+WALL_THICKNESS = 0.2
+ROBOT_RADIUS = 0.2
+STEP_TIME = 0.1
+START = (1.0, 19.0, 0.0)
+START_CLEARANCE = 1.5
+DEFAULT_OBSTACLES = 25
+OBSTACLE_SIDES = (0.5, 2.5)
+V_LIMIT = 1.0
+W_LIMIT = 2.0
+N_BEAMS = 360
+ANGLE_INCREMENT = math.radians(1.0)
+ANGLE_MIN = -math.pi
+ANGLE_MAX = ANGLE_MIN + (N_BEAMS - 1) * ANGLE_INCREMENT
+RANGE_MIN = 0.1
+RANGE_MAX = 8.0
+RANGE_RESOLUTION = 0.01
+#: Beam angles in the robot frame, beam i at -π + i°.
+BEAM_ANGLES = ANGLE_MIN + ANGLE_INCREMENT * np.arange(N_BEAMS)
+#: The six training worlds' seeds (like the grid's six training maps).
+TRAINING_SEEDS = (101, 102, 103, 104, 105, 106)
+
+
+@dataclass(frozen=True)
+class World:
+    """A room: ``rects`` (K, 4) of (x0, y0, x1, y1), the 4 walls first, then obstacles."""
+
+    rects: np.ndarray
+    name: str = "world"
+    start: tuple[float, float, float] = START
+
+    @property
+    def obstacles(self) -> np.ndarray:
+        return self.rects[4:]
+
+
+def wall_rects() -> np.ndarray:
+    """The four walls just outside the room ``[0, W] × [0, H]``."""
+    t, w, h = WALL_THICKNESS, ROOM_WIDTH, ROOM_HEIGHT
+    return np.array([[-t, -t, w + t, 0.0], [-t, h, w + t, h + t],
+                     [-t, 0.0, 0.0, h], [w, 0.0, w + t, h]])
+
+
+def random_world(seed: int, obstacles: int = DEFAULT_OBSTACLES) -> World:
+    """The room with ``obstacles`` random rectangles (they may overlap each other and touch
+    the walls, never the start's 1.5 m clearance)."""
+    if not 0 <= obstacles <= 200:
+        raise MapError(f"obstacles={obstacles} is out of range; choose 0 to 200")
+    rng = np.random.default_rng([int(seed), 9])
+    out = []
+    sx, sy, _ = START
+    while len(out) < obstacles:
+        w, h = rng.uniform(*OBSTACLE_SIDES, size=2)
+        x0 = rng.uniform(0.0, ROOM_WIDTH - w)
+        y0 = rng.uniform(0.0, ROOM_HEIGHT - h)
+        rect = np.round([x0, y0, x0 + w, y0 + h], 2)
+        if rect_distance(rect[None], sx, sy)[0] > START_CLEARANCE:
+            out.append(rect)
+    rects = np.concatenate([wall_rects(), np.array(out).reshape(-1, 4)])
+    return World(rects=rects, name=f"diff_{seed}")
+
+
+def training_worlds() -> list[World]:
+    """The six seeded training worlds (``TRAINING_SEEDS``)."""
+    return [random_world(s) for s in TRAINING_SEEDS]
+
+
+def rect_distance(rects: np.ndarray, x, y) -> np.ndarray:
+    """Distance from point(s) (x, y) to rectangles (..., 4), broadcasting; 0 inside."""
+    dx = np.maximum(np.maximum(rects[..., 0] - x, x - rects[..., 2]), 0.0)
+    dy = np.maximum(np.maximum(rects[..., 1] - y, y - rects[..., 3]), 0.0)
+    return np.hypot(dx, dy)
+
+
+FOOTPRINT_VERTICES = 64
+
+
+def footprint_overlaps(rects: np.ndarray, x: np.ndarray, y: np.ndarray,
+                       theta: np.ndarray) -> np.ndarray:
+    """Whether IR-SIM's footprint polygon at (x, y, θ) meets each rectangle (m, 4), by the
+    separating axis theorem: the axes x, y and the 32 edge normals of the regular 64-gon."""
+    k = np.arange(FOOTPRINT_VERTICES)
+    vertex_angles = theta[:, None] + k * (2 * math.pi / FOOTPRINT_VERTICES)
+    vx = x[:, None] + ROBOT_RADIUS * np.cos(vertex_angles)                  # (m, 64)
+    vy = y[:, None] + ROBOT_RADIUS * np.sin(vertex_angles)
+    overlap = ((vx.min(axis=1) <= rects[:, 2]) & (vx.max(axis=1) >= rects[:, 0])
+               & (vy.min(axis=1) <= rects[:, 3]) & (vy.max(axis=1) >= rects[:, 1]))
+    normals = theta[:, None] + (k[: FOOTPRINT_VERTICES // 2] + 0.5) * (
+        2 * math.pi / FOOTPRINT_VERTICES)                                    # (m, 32)
+    nx, ny = np.cos(normals), np.sin(normals)
+    centre = x[:, None] * nx + y[:, None] * ny
+    apothem = ROBOT_RADIUS * math.cos(math.pi / FOOTPRINT_VERTICES)
+    corners_x = rects[:, [0, 2, 2, 0]][:, None, :]
+    corners_y = rects[:, [1, 1, 3, 3]][:, None, :]
+    projection = corners_x * nx[:, :, None] + corners_y * ny[:, :, None]   # (m, 32, 4)
+    separated = ((projection.min(axis=2) > centre + apothem)
+                 | (projection.max(axis=2) < centre - apothem)).any(axis=1)
+    return overlap & ~separated
+
+
+def wrap_to_pi(theta: np.ndarray) -> np.ndarray:
+    """Angles wrapped to [-π, π) exactly as IR-SIM's ``WrapToPi`` does."""
+    return (theta + math.pi) % (2 * math.pi) - math.pi
+
+
+def occupancy(world: World, resolution: float = 0.1) -> np.ndarray:
+    """(rows, cols) bool raster of the room (row 0 at y = 0), True where a rectangle covers a
+    cell centre; for the ``map`` topic and plots."""
+    cols, rows = round(ROOM_WIDTH / resolution), round(ROOM_HEIGHT / resolution)
+    xs = (np.arange(cols) + 0.5) * resolution
+    ys = (np.arange(rows) + 0.5) * resolution
+    occ = np.zeros((rows, cols), dtype=bool)
+    for x0, y0, x1, y1 in world.rects:
+        occ[np.ix_((ys >= y0) & (ys <= y1), (xs >= x0) & (xs <= x1))] = True
+    return occ
+
+
+def quantize(ranges: np.ndarray) -> np.ndarray:
+    """Ranges rounded to ``RANGE_RESOLUTION`` and clipped to [RANGE_MIN, RANGE_MAX]."""
+    return np.clip(np.round(ranges / RANGE_RESOLUTION) * RANGE_RESOLUTION, RANGE_MIN, RANGE_MAX)
+
+
+def to_rep117(ranges: np.ndarray) -> np.ndarray:
+    """float32 ranges for a LaserScan: no return within RANGE_MAX is ``+inf`` (REP 117)."""
+    out = np.asarray(ranges, dtype=np.float32).copy()
+    out[np.asarray(ranges) >= RANGE_MAX] = np.inf
+    return out
+
+
+class BatchEngine:
+    """Many robots at once, robot ``i`` in ``worlds[i]``: kinematics, collisions and lidar.
+
+    ``sense_range`` (default the lidar's 8 m) bounds the ray casting: beams are cast only
+    against the rectangles within that distance, and any range beyond it reads RANGE_MAX. The
+    experiments pass the longest distance their strategies and alphabet look at, which makes
+    a step a few gathers over the 2-6 nearby rectangles instead of all of them. Ranges
+    below ``sense_range`` are exact either way.
+    """
+
+    def __init__(self, worlds: list[World], sense_range: float = RANGE_MAX):
+        n = len(worlds)
+        k = max((len(w.rects) for w in worlds), default=4)
+        far = np.array([1e6, 1e6, 1e6 + 1, 1e6 + 1])           # padding: never seen, never hit
+        self.rects = np.tile(far, (n, k, 1))
+        for i, w in enumerate(worlds):
+            self.rects[i, : len(w.rects)] = w.rects
+        self.sense_range = float(min(sense_range, RANGE_MAX))
+        self.pose = np.array([w.start for w in worlds], dtype=np.float64).reshape(n, 3)
+        self.collisions = np.zeros(n, dtype=np.int64)
+        self._cos, self._sin = np.cos(BEAM_ANGLES), np.sin(BEAM_ANGLES)
+
+    @property
+    def n(self) -> int:
+        return self.pose.shape[0]
+
+    def colliding(self, x: np.ndarray, y: np.ndarray, theta: np.ndarray) -> np.ndarray:
+        """True where the robot at (x, y, θ) overlaps any rectangle."""
+        near = rect_distance(self.rects, x[:, None], y[:, None]) <= ROBOT_RADIUS
+        robots, rects = np.nonzero(near)          # the 64-gon lies inside the disc
+        hit = np.zeros(len(x), dtype=bool)
+        if robots.size:
+            overlap = footprint_overlaps(self.rects[robots, rects], x[robots], y[robots],
+                                         theta[robots])
+            hit[robots[overlap]] = True
+        return hit
+
+    def step(self, v: np.ndarray, w: np.ndarray) -> np.ndarray:
+        """Advance every robot by one command; returns the collision flags of this step."""
+        v = np.clip(np.asarray(v, dtype=np.float64), -V_LIMIT, V_LIMIT)
+        w = np.clip(np.asarray(w, dtype=np.float64), -W_LIMIT, W_LIMIT)
+        x, y, theta = self.pose.T
+        nx = x + np.cos(theta) * v * STEP_TIME
+        ny = y + np.sin(theta) * v * STEP_TIME
+        new_theta = wrap_to_pi(theta + w * STEP_TIME)
+        hit = self.colliding(nx, ny, new_theta)
+        self.pose = np.stack([np.where(hit, x, nx), np.where(hit, y, ny), new_theta], axis=1)
+        self.collisions += hit
+        return hit
+
+    def ranges(self) -> np.ndarray:
+        """(n, 360) quantised ranges of every robot's lidar (RANGE_MAX: no return)."""
+        x, y, theta = self.pose.T
+        n = self.n
+        if n == 0:
+            return np.zeros((0, N_BEAMS))
+        dist = rect_distance(self.rects, x[:, None], y[:, None])            # (n, K)
+        near = dist < self.sense_range
+        k = max(int(near.sum(axis=1).max()), 1)
+        order = np.argsort(~near, axis=1, kind="stable")[:, :k]             # near ones first
+        rects = np.take_along_axis(self.rects, order[:, :, None], axis=1)   # (n, k, 4)
+        rects = np.where(np.take_along_axis(near, order, axis=1)[:, :, None], rects,
+                         np.array([1e6, 1e6, 1e6 + 1, 1e6 + 1]))
+        c, s = np.cos(theta), np.sin(theta)
+        dx = (c[:, None] * self._cos - s[:, None] * self._sin)[:, :, None]   # (n, B, 1)
+        dy = (s[:, None] * self._cos + c[:, None] * self._sin)[:, :, None]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            ix, iy = 1.0 / dx, 1.0 / dy
+            rx0 = (rects[:, None, :, 0] - x[:, None, None]) * ix                # (n, B, k)
+            rx1 = (rects[:, None, :, 2] - x[:, None, None]) * ix
+            ry0 = (rects[:, None, :, 1] - y[:, None, None]) * iy
+            ry1 = (rects[:, None, :, 3] - y[:, None, None]) * iy
+            t_near = np.maximum(np.minimum(rx0, rx1), np.minimum(ry0, ry1))
+            t_far = np.minimum(np.maximum(rx0, rx1), np.maximum(ry0, ry1))
+        t_near = np.nan_to_num(t_near, nan=-np.inf)
+        t_far = np.nan_to_num(t_far, nan=-np.inf)
+        hit = (t_far >= t_near) & (t_far >= 0.0)
+        t = np.where(hit, np.maximum(t_near, 0.0), np.inf).min(axis=2)
+        t = np.where(t < self.sense_range, t, RANGE_MAX)
+        return quantize(t)
