@@ -177,8 +177,7 @@ class BatchEngine:
     def __init__(self, worlds: list[World], sense_range: float = RANGE_MAX):
         n = len(worlds)
         k = max((len(w.rects) for w in worlds), default=4)
-        far = np.array([1e6, 1e6, 1e6 + 1, 1e6 + 1])           # padding: never seen, never hit
-        self.rects = np.tile(far, (n, k, 1))
+        self.rects = np.tile(_FAR, (n, k, 1))
         for i, w in enumerate(worlds):
             self.rects[i, : len(w.rects)] = w.rects
         self.sense_range = float(min(sense_range, RANGE_MAX))
@@ -217,30 +216,40 @@ class BatchEngine:
     def ranges(self) -> np.ndarray:
         """(n, 360) quantised ranges of every robot's lidar (RANGE_MAX: no return)."""
         x, y, theta = self.pose.T
-        n = self.n
-        if n == 0:
+        if self.n == 0:
             return np.zeros((0, N_BEAMS))
-        dist = rect_distance(self.rects, x[:, None], y[:, None])            # (n, K)
-        near = dist < self.sense_range
-        k = max(int(near.sum(axis=1).max()), 1)
-        order = np.argsort(~near, axis=1, kind="stable")[:, :k]             # near ones first
-        rects = np.take_along_axis(self.rects, order[:, :, None], axis=1)   # (n, k, 4)
-        rects = np.where(np.take_along_axis(near, order, axis=1)[:, :, None], rects,
-                         np.array([1e6, 1e6, 1e6 + 1, 1e6 + 1]))
-        c, s = np.cos(theta), np.sin(theta)
-        dx = (c[:, None] * self._cos - s[:, None] * self._sin)[:, :, None]   # (n, B, 1)
-        dy = (s[:, None] * self._cos + c[:, None] * self._sin)[:, :, None]
-        with np.errstate(divide="ignore", invalid="ignore"):
-            ix, iy = 1.0 / dx, 1.0 / dy
-            rx0 = (rects[:, None, :, 0] - x[:, None, None]) * ix                # (n, B, k)
-            rx1 = (rects[:, None, :, 2] - x[:, None, None]) * ix
-            ry0 = (rects[:, None, :, 1] - y[:, None, None]) * iy
-            ry1 = (rects[:, None, :, 3] - y[:, None, None]) * iy
-            t_near = np.maximum(np.minimum(rx0, rx1), np.minimum(ry0, ry1))
-            t_far = np.minimum(np.maximum(rx0, rx1), np.maximum(ry0, ry1))
-        t_near = np.nan_to_num(t_near, nan=-np.inf)
-        t_far = np.nan_to_num(t_far, nan=-np.inf)
-        hit = (t_far >= t_near) & (t_far >= 0.0)
-        t = np.where(hit, np.maximum(t_near, 0.0), np.inf).min(axis=2)
+        c, s = np.cos(theta)[:, None], np.sin(theta)[:, None]
+        dx = c * self._cos - s * self._sin                                  # (n, B)
+        dy = s * self._cos + c * self._sin
+        dx[np.abs(dx) < 1e-12] = 1e-12           # no division by zero; such a beam runs
+        dy[np.abs(dy) < 1e-12] = 1e-12           # along an edge and hits it far or never
+        ix, iy = 1.0 / dx, 1.0 / dy
+        x, y = x[:, None], y[:, None]
+        # the room's walls: the robot is always inside, so each beam leaves through one
+        t = np.minimum(np.where(dx > 0, ROOM_WIDTH - x, -x) * ix,
+                       np.where(dy > 0, ROOM_HEIGHT - y, -y) * iy)
+        obstacles = self.rects[:, 4:]
+        # only the (robot, obstacle) pairs within sense_range: a few per robot, not all K
+        robots, rects = np.nonzero(rect_distance(obstacles, x, y) < self.sense_range)
+        if robots.size:
+            box = obstacles[robots, rects]                                  # (P, 4)
+            px, py = x[robots], y[robots]                                   # (P, 1)
+            pix, piy = ix[robots], iy[robots]                               # (P, B)
+            a = (box[:, 0:1] - px) * pix
+            b = (box[:, 2:3] - px) * pix
+            t_near, t_far = np.minimum(a, b), np.maximum(a, b)
+            a = (box[:, 1:2] - py) * piy
+            b = (box[:, 3:4] - py) * piy
+            np.maximum(t_near, np.minimum(a, b), out=t_near)
+            np.minimum(t_far, np.maximum(a, b), out=t_far)
+            miss = (t_far < t_near) | (t_far < 0.0)
+            np.maximum(t_near, 0.0, out=t_near)
+            t_near[miss] = np.inf
+            first = np.flatnonzero(np.r_[True, robots[1:] != robots[:-1]])  # pairs by robot
+            owners = robots[first]
+            t[owners] = np.minimum(t[owners], np.minimum.reduceat(t_near, first, axis=0))
         t = np.where(t < self.sense_range, t, RANGE_MAX)
         return quantize(t)
+
+
+_FAR = np.array([1e6, 1e6, 1e6 + 1, 1e6 + 1])      # padding rectangle: never near, never hit
