@@ -153,8 +153,11 @@ def occupancy(world: World, resolution: float = 0.1) -> np.ndarray:
 
 
 def quantize(ranges: np.ndarray) -> np.ndarray:
-    """Ranges rounded to ``RANGE_RESOLUTION`` and clipped to [RANGE_MIN, RANGE_MAX]."""
-    return np.clip(np.round(ranges / RANGE_RESOLUTION) * RANGE_RESOLUTION, RANGE_MIN, RANGE_MAX)
+    """Ranges rounded to ``RANGE_RESOLUTION``, clipped to [RANGE_MIN, RANGE_MAX] and made
+    float32 values (as a LaserScan carries them), so a strategy reading the message and one
+    reading the engine see the same numbers."""
+    r = np.clip(np.round(ranges / RANGE_RESOLUTION) * RANGE_RESOLUTION, RANGE_MIN, RANGE_MAX)
+    return r.astype(np.float32).astype(np.float64)
 
 
 def to_rep117(ranges: np.ndarray) -> np.ndarray:
@@ -162,6 +165,23 @@ def to_rep117(ranges: np.ndarray) -> np.ndarray:
     out = np.asarray(ranges, dtype=np.float32).copy()
     out[np.asarray(ranges) >= RANGE_MAX] = np.inf
     return out
+
+
+def scan_to_ranges(ranges, angle_min: float, angle_increment: float) -> np.ndarray:
+    """The 360 ranges of a LaserScan as the strategies and alphabets read them: no return
+    (``+inf``, beyond RANGE_MAX) and NaN read RANGE_MAX, ``-inf`` (closer than range_min)
+    reads 0. Raises ObservationError unless the layout is this lidar's (360 beams, 1° apart
+    from -π)."""
+    from roomba_sim.sensors import ObservationError
+
+    r = np.asarray(ranges, dtype=np.float64)
+    if (r.size != N_BEAMS or abs(angle_increment - ANGLE_INCREMENT) > 1e-6
+            or abs(angle_min - ANGLE_MIN) > 1e-3):
+        raise ObservationError(f"scan has {r.size} beams {angle_increment:.4f} rad apart from "
+                               f"{angle_min:.4f}; the diff-drive world needs {N_BEAMS} beams "
+                               f"1 degree apart from -pi")
+    r = np.where(np.isnan(r) | (r > RANGE_MAX), RANGE_MAX, r)
+    return np.where(np.isneginf(r), 0.0, r)
 
 
 class BatchEngine:

@@ -4,7 +4,8 @@ A driver subscribes ``scan`` (sensor_msgs/LaserScan, any number of beams, discre
 :func:`roomba_sim.sensors.discretize_scan`) and answers every scan with one ``cmd_vel``
 (geometry_msgs/TwistStamped whose ``header.stamp`` is the scan's stamp; plain Twist with
 ``stamped_cmd_vel:=false``): a unit velocity along the chosen action (REP 103). Subclasses
-only choose the action: ``choose(percept, uniform) -> action``.
+only choose the action: ``choose(percept, uniform) -> action``; a driver of the continuous
+world overrides ``answer(scan)`` instead and returns (linear.x, 0, angular.z).
 
 Uniforms come from ``numpy.random.default_rng(seed).random()``, one per answered scan, so a run
 reproduces the batch agent (:mod:`roomba_sim.batch`) with the same map, policy and seed. A scan
@@ -63,6 +64,13 @@ class DriverNode(Node):
         """The action answering ``percept``; ``uniform`` is this step's random number."""
         raise NotImplementedError
 
+    def answer(self, scan: LaserScan) -> tuple[float, float, float]:
+        """(linear.x, linear.y, angular.z) answering ``scan``: a grid action's unit velocity.
+        Raises ObservationError for a scan that cannot be discretised (no uniform drawn)."""
+        percept = discretize_scan(scan, self.obstacle_range)
+        vx, vy = ACTION_VELOCITIES[self.choose(percept, self.rng.random())]
+        return vx, vy, 0.0
+
     def on_scan(self, scan: LaserScan):
         if self.cmd_pub.get_subscription_count() < self.wait_subscribers:
             self.unanswered += 1
@@ -74,18 +82,18 @@ class DriverNode(Node):
                 self.cmd_pub.publish(self.last_command)
             return
         try:
-            percept = discretize_scan(scan, self.obstacle_range)
+            velocity = self.answer(scan)
         except ObservationError as exc:
             self.get_logger().warning(f"{exc}; scan not answered", throttle_duration_sec=1.0)
             return
-        msg = self.command(self.choose(percept, self.rng.random()), scan)
+        msg = self.command(velocity, scan)
         self.cmd_pub.publish(msg)
         self.last_stamp, self.last_command = key, msg
         self.answered += 1
 
-    def command(self, action: int, scan: LaserScan):
-        """The cmd_vel message of ``action``, stamped with ``scan``'s stamp when stamped."""
-        vx, vy = ACTION_VELOCITIES[action]
+    def command(self, velocity: tuple[float, float, float], scan: LaserScan):
+        """The cmd_vel message of ``velocity``, stamped with ``scan``'s stamp when stamped."""
+        vx, vy, wz = velocity
         if self.stamped:
             msg = TwistStamped()
             msg.header.stamp = scan.header.stamp
@@ -93,5 +101,5 @@ class DriverNode(Node):
             twist = msg.twist
         else:
             msg = twist = Twist()
-        twist.linear.x, twist.linear.y = vx, vy
+        twist.linear.x, twist.linear.y, twist.angular.z = vx, vy, wz
         return msg

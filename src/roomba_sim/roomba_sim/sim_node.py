@@ -1,4 +1,12 @@
-"""``ros2 run roomba_sim sim``: the grid world as a ROS 2 node.
+"""``ros2 run roomba_sim sim``: the grid world (or, with ``world:=diff_drive``, the continuous
+differential-drive world of :mod:`roomba_sim.diff_drive`, run by IR-SIM) as a ROS 2 node.
+
+``world:=diff_drive``: ``scan`` has 360 beams, 1° apart from -π (REP 117: ``+inf`` = no return
+within 8 m), ``odom`` the continuous pose, ``map`` a 0.1 m OccupancyGrid of the 30 × 20 m room
+(origin (0, 0)), ``cmd_vel`` is read as (``linear.x``, ``angular.z``) and a lockstep command
+drives one 0.1 s step; ``seed``/``obstacles`` pick the room; ``backend:=numpy`` runs the
+vectorised engine instead of IR-SIM (the same runs, faster); no ``obstacles`` topic.
+Collisions (the step's translation undone) are counted and logged.
 
 Publishes ``scan`` (sensor_msgs/LaserScan: 4 beams at 0, π/2, π, 3π/2 = right, up, left,
 down), ``obstacles`` (std_msgs/UInt8, the 4 bits of :mod:`roomba_sim.world`), ``odom``
@@ -20,7 +28,9 @@ stamp from the node clock. ``max_steps`` (0 = unlimited) ends the node cleanly (
 
 from __future__ import annotations
 
+import math
 import time
+from array import array
 
 from geometry_msgs.msg import Twist, TwistStamped
 from nav_msgs.msg import OccupancyGrid, Odometry
@@ -30,17 +40,11 @@ from rclpy.task import Future
 from sensor_msgs.msg import LaserScan
 from std_msgs.msg import UInt8
 
-from roomba_sim.commands import twist_to_action
+from roomba_sim.diff_drive import DEFAULT_OBSTACLES as DD_OBSTACLES
 from roomba_sim.node_params import at_least, choice, declare_all, run_node
-from roomba_sim.sensors import (
-    SIM_ANGLE_INCREMENT,
-    SIM_ANGLE_MIN,
-    SIM_RANGE_MAX,
-    SIM_RANGE_MIN,
-    ObservationError,
-    grid_ranges,
-)
-from roomba_sim.world import DEFAULT_OBSTACLES, load_map, random_map
+from roomba_sim.sensors import ObservationError
+from roomba_sim.sim_worlds import WORLDS, DiffDriveSimWorld, GridSimWorld
+from roomba_sim.world import DEFAULT_OBSTACLES
 
 MODES = ("lockstep", "rate")
 LATCHED = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
@@ -52,9 +56,12 @@ RELIABLE = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
 PUBLISHED = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
 
 PARAMETERS = {
+    "world": ("grid", "grid (the paper's 40x60 grid) or diff_drive (continuous, IR-SIM)"),
+    "backend": ("irsim", "diff_drive: irsim, or numpy (the experiments' vectorised engine)"),
     "map": ("random", "training-map name, 'random' or the path of a map file"),
     "seed": (0, "seed of the random map"),
-    "obstacles": (DEFAULT_OBSTACLES, "obstacles of a random map"),
+    "obstacles": (-1, "obstacles of a random map (-1: the world's default, "
+                      f"{DEFAULT_OBSTACLES} cells or {DD_OBSTACLES} rectangles)"),
     "mode": ("lockstep", "lockstep: one step per command; rate: steps at rate_hz"),
     "rate_hz": (10.0, "steps per second in rate mode"),
     "max_steps": (0, "stop after this many steps (0 = unlimited)"),
@@ -83,11 +90,14 @@ class SimNode(Node):
                                          strict=True) * 1e9)
         rate_hz = at_least("rate_hz", p["rate_hz"], 0.0, strict=True)
         self.frame_id = p["frame_id"]
-        if p["map"] == "random":
-            self.grid = random_map(p["seed"], at_least("obstacles", p["obstacles"], 0))
+        world = choice("world", p["world"], WORLDS)
+        if world == "grid":
+            obstacles = DEFAULT_OBSTACLES if p["obstacles"] == -1 else p["obstacles"]
+            self.world = GridSimWorld(p["map"], p["seed"], at_least("obstacles", obstacles, 0))
         else:
-            self.grid = load_map(p["map"])
-        self.row, self.col = self.grid.start
+            obstacles = DD_OBSTACLES if p["obstacles"] == -1 else p["obstacles"]
+            self.world = DiffDriveSimWorld(p["seed"], at_least("obstacles", obstacles, 0),
+                                           choice("backend", p["backend"], ("irsim", "numpy")))
         self.steps = 0
         self.stale_commands = 0
         self.bad_commands = 0
@@ -99,7 +109,8 @@ class SimNode(Node):
         self.done = Future()
 
         self.scan_pub = self.create_publisher(LaserScan, "scan", PUBLISHED)
-        self.obstacles_pub = self.create_publisher(UInt8, "obstacles", PUBLISHED)
+        self.obstacles_pub = (self.create_publisher(UInt8, "obstacles", PUBLISHED)
+                              if self.world.has_obstacle_bits else None)
         self.odom_pub = self.create_publisher(Odometry, "odom", PUBLISHED)
         self.map_pub = self.create_publisher(OccupancyGrid, "map", LATCHED)
         self.cmd_sub = self.create_subscription(
@@ -108,9 +119,8 @@ class SimNode(Node):
             RELIABLE)
         self.scan = LaserScan()
         self.scan.header.frame_id = self.frame_id
-        self.scan.angle_min, self.scan.angle_increment = SIM_ANGLE_MIN, SIM_ANGLE_INCREMENT
-        self.scan.angle_max = SIM_ANGLE_MIN + 3 * SIM_ANGLE_INCREMENT
-        self.scan.range_min, self.scan.range_max = SIM_RANGE_MIN, SIM_RANGE_MAX
+        (self.scan.angle_min, self.scan.angle_max, self.scan.angle_increment,
+         self.scan.range_min, self.scan.range_max) = self.world.scan_layout
         self.odom = Odometry()
         self.odom.header.frame_id = "map"
         self.odom.child_frame_id = self.frame_id
@@ -121,7 +131,7 @@ class SimNode(Node):
         else:
             self.timer = self.create_timer(1.0 / rate_hz, self.on_rate_timer)
         self.get_logger().info(
-            f"map {self.grid.name}, start (row {self.row}, col {self.col}), mode {self.mode}"
+            f"{self.world.describe()}, mode {self.mode}"
             + (f" {rate_hz:g} Hz" if self.mode == "rate" else "")
             + (f", max_steps {self.max_steps}" if self.max_steps else ""))
 
@@ -149,7 +159,7 @@ class SimNode(Node):
 
     def on_command_rate(self, msg):
         try:
-            self.held_action = twist_to_action(msg)
+            self.held_action = self.world.parse(msg)
         except ObservationError as exc:
             self.warn_bad(exc)
             if "zero" in str(exc):
@@ -180,9 +190,9 @@ class SimNode(Node):
             self.ready_since = now
         return now - self.ready_since >= self.start_delay
 
-    def parse(self, msg) -> int | None:
+    def parse(self, msg):
         try:
-            return twist_to_action(msg)
+            return self.world.parse(msg)
         except ObservationError as exc:
             self.warn_bad(exc)
             return None
@@ -192,18 +202,22 @@ class SimNode(Node):
         self.get_logger().warning(f"{exc} (staying put; {self.bad_commands} bad commands so "
                                   f"far)", throttle_duration_sec=1.0)
 
-    def step(self, action: int | None):
-        if action is not None:
-            self.row, self.col = self.grid.step(self.row, self.col, action)
+    def step(self, command):
+        collisions = self.world.collisions
+        self.world.step(command)
+        if self.world.collisions > collisions:
+            self.get_logger().warning(
+                f"collision at step {self.steps} (pose {self.pose_text()}); "
+                f"{self.world.collisions} so far", throttle_duration_sec=1.0)
         self.steps += 1
         if self.max_steps and self.steps >= self.max_steps:
             if not self.done.done():
                 elapsed = time.monotonic() - self.t_start
                 self.get_logger().info(
-                    f"max_steps {self.max_steps} reached at (row {self.row}, col {self.col}) "
+                    f"max_steps {self.max_steps} reached at {self.pose_text()} "
                     f"in {elapsed:.3f} s ({self.steps / elapsed:.0f} steps/s); "
-                    f"{self.stale_commands} stale and {self.bad_commands} bad commands; "
-                    f"exiting")
+                    f"{self.stale_commands} stale and {self.bad_commands} bad commands, "
+                    f"{self.world.collisions} collisions; exiting")
                 self.done.set_result(self.steps)
             return
         self.publish_state()
@@ -214,25 +228,37 @@ class SimNode(Node):
         self.last_stamp_ns = stamp_ns
         stamp = self.scan.header.stamp
         stamp.sec, stamp.nanosec = divmod(stamp_ns, 1_000_000_000)
-        self.scan.ranges = grid_ranges(self.grid, self.row, self.col)
+        ranges = self.world.ranges()
+        # a float32 numpy array goes in as its bytes (rclpy checks a list item by item)
+        self.scan.ranges = (array("f", ranges.tobytes()) if hasattr(ranges, "tobytes")
+                            else ranges)
         self.scan_pub.publish(self.scan)
         self.last_publish = time.monotonic_ns()
-        self.obstacles_pub.publish(UInt8(data=self.grid.percept(self.row, self.col)))
+        if self.obstacles_pub is not None:
+            self.obstacles_pub.publish(UInt8(data=self.world.obstacle_bits()))
         self.odom.header.stamp = stamp
-        self.odom.pose.pose.position.x = float(self.col)
-        self.odom.pose.pose.position.y = float(self.grid.shape[0] - 1 - self.row)
+        x, y, theta = self.world.pose()
+        pose = self.odom.pose.pose
+        pose.position.x, pose.position.y = x, y
+        pose.orientation.z, pose.orientation.w = math.sin(theta / 2), math.cos(theta / 2)
         self.odom_pub.publish(self.odom)
+
+    def pose_text(self) -> str:
+        if isinstance(self.world, GridSimWorld):
+            return f"(row {self.world.row}, col {self.world.col})"
+        x, y, theta = self.world.pose()
+        return f"({x:.2f}, {y:.2f}, {theta:.2f})"
 
     def occupancy_grid(self) -> OccupancyGrid:
         msg = OccupancyGrid()
         msg.header.frame_id = "map"
         msg.header.stamp = self.get_clock().now().to_msg()
-        height, width = self.grid.shape
-        msg.info.resolution = 1.0
-        msg.info.width, msg.info.height = width, height
-        msg.info.origin.position.x = msg.info.origin.position.y = -0.5
+        rows, resolution, (x0, y0) = self.world.occupancy()
+        msg.info.resolution = resolution
+        msg.info.height, msg.info.width = rows.shape
+        msg.info.origin.position.x, msg.info.origin.position.y = x0, y0
         msg.info.origin.orientation.w = 1.0
-        msg.data = [100 if cell else 0 for row in self.grid.occupied[::-1] for cell in row]
+        msg.data = (rows.astype("int8") * 100).ravel().tolist()
         return msg
 
 

@@ -1,5 +1,9 @@
 """``ros2 run roomba_sim strategy``: one of the six strategies of §3.2 driving a robot.
 
+``world:=diff_drive`` drives the continuous robot with the strategy of the same name in
+:mod:`roomba_sim.diff_strategies`: the scan's ranges (any layout of 360 beams 1° apart from
+-π, as the diff-drive sim publishes; REP 117 infinities) give (``linear.x``, ``angular.z``).
+
 Topics, stamping, seeding and the handling of re-sent scans are those of every driver
 (:mod:`roomba_sim.driver_node`): ``scan`` in, one ``cmd_vel`` per scan out. With the same map
 and seed, a run reproduces the :mod:`roomba_sim.batch` agent step for step.
@@ -9,12 +13,15 @@ from __future__ import annotations
 
 import numpy as np
 
+from roomba_sim import diff_strategies
+from roomba_sim.diff_drive import scan_to_ranges
 from roomba_sim.driver_node import DriverNode
-from roomba_sim.node_params import run_node
+from roomba_sim.node_params import choice, run_node
 from roomba_sim.strategies import make_strategy
 
 PARAMETERS = {
     "strategy": ("RND_WALK", "one of WALK, RND_WALK, CRASH, RND_CRASH, ZIGZAG, RND_ZIGZAG"),
+    "world": ("grid", "grid (4-beam scan, grid moves) or diff_drive (360 beams, v and w)"),
 }
 
 
@@ -23,12 +30,22 @@ class StrategyNode(DriverNode):
 
     def __init__(self):
         super().__init__("strategy", PARAMETERS)
-        self.strategy = make_strategy(self.params["strategy"])
+        self.world = choice("world", self.params["world"], ("grid", "diff_drive"))
+        self.strategy = (make_strategy if self.world == "grid" else
+                         diff_strategies.make_strategy)(self.params["strategy"])
         self.strategy.reset(1)
         self.get_logger().info(f"strategy {self.strategy.name}, seed {self.params['seed']}")
 
     def choose(self, percept: int, uniform: float) -> int:
         return int(self.strategy.act(np.array([percept]), np.array([uniform]))[0])
+
+    def answer(self, scan):
+        if self.world == "grid":
+            return super().answer(scan)
+        ranges = scan_to_ranges(scan.ranges, scan.angle_min, scan.angle_increment)
+        v, w = self.strategy.act(ranges[None, :], np.array([self.rng.random()]))
+        return float(v[0]), 0.0, float(w[0])
+
 
 
 def main(args=None) -> int:
