@@ -6,7 +6,8 @@ A driver subscribes ``scan`` (sensor_msgs/LaserScan, any number of beams, discre
 ``stamped_cmd_vel:=false``): a unit velocity along the chosen action (REP 103). Subclasses
 choose the action (``choose(percept, uniform) -> action``) and may discretise and command
 another way (``percept_of(scan)``, ``velocity(action) -> (linear.x, linear.y, angular.z)``;
-the clone node does, for its model's alphabet).
+the clone node does, for its model's alphabet). A driver of the continuous world overrides
+``answer(scan) -> (linear.x, linear.y, angular.z)`` instead.
 
 Uniforms come from ``numpy.random.default_rng(seed).random()``, one per answered scan, so a run
 reproduces the batch agent (:mod:`roomba_sim.batch`) with the same map, policy and seed. A scan
@@ -76,14 +77,20 @@ class DriverNode(Node):
                 self.cmd_pub.publish(self.last_command)
             return
         try:
-            percept = self.percept_of(scan)
+            velocity = self.answer(scan)
         except ObservationError as exc:
             self.get_logger().warning(f"{exc}; scan not answered", throttle_duration_sec=1.0)
             return
-        msg = self.command(self.choose(percept, self.rng.random()), scan)
+        msg = self.command(velocity, scan)
         self.cmd_pub.publish(msg)
         self.last_stamp, self.last_command = key, msg
         self.answered += 1
+
+    def answer(self, scan: LaserScan) -> tuple[float, float, float]:
+        """(linear.x, linear.y, angular.z) answering ``scan``: the velocity of the action chosen
+        for its percept. Raises ObservationError for a scan that cannot be discretised (then
+        no uniform is drawn)."""
+        return self.velocity(self.choose(self.percept_of(scan), self.rng.random()))
 
     def percept_of(self, scan: LaserScan) -> int:
         """The percept of a scan (the grid's 4 obstacle bits)."""
@@ -94,9 +101,9 @@ class DriverNode(Node):
         vx, vy = ACTION_VELOCITIES[action]
         return vx, vy, 0.0
 
-    def command(self, action: int, scan: LaserScan):
-        """The cmd_vel message of ``action``, stamped with ``scan``'s stamp when stamped."""
-        vx, vy, wz = self.velocity(action)
+    def command(self, velocity: tuple[float, float, float], scan: LaserScan):
+        """The cmd_vel message of ``velocity``, stamped with ``scan``'s stamp when stamped."""
+        vx, vy, wz = velocity
         if self.stamped:
             msg = TwistStamped()
             msg.header.stamp = scan.header.stamp
