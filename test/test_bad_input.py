@@ -40,6 +40,7 @@ from test_live_recognition import (  # noqa: F401  (fixtures)
 from lfo_recognizer.bags import BagWriter
 from lfo_recognizer.pfa import PFA
 from lfo_recognizer.recognition import RiskStream, training_traces
+from lfo_recognizer.traces import Trace
 from roomba_sim.commands import ACTION_VELOCITIES
 
 T0 = 1_700_000_000 * 10**9
@@ -235,6 +236,10 @@ def bad_files(tmp_path_factory, models) -> dict[str, str]:  # noqa: F811
     write("pickle.json", "\x80\x04\x95\x05\x00\x00\x00\x00\x00\x00\x00K\x05.")
     PFA(model=3, label="RND_WALK").fit(training_traces(steps=300)["RND_WALK"]).save(
         root / "model3.json")
+    rng = np.random.default_rng(0)
+    PFA(model=1, label="TURTLE", alphabet="diff_drive").fit(
+        Trace(rng.integers(0, 24, 300), rng.integers(0, 7, 300), 24, 7)).save(root / "diff.json")
+    files["diff"] = str(root / "diff.json")
     files["model1"] = str(models / "RND_WALK.json")
     files["model3"] = str(root / "model3.json")
     files["proc"] = "/proc/lfo_cannot_create_this"
@@ -276,6 +281,20 @@ NODE_CASES = {
                              "'window' must be an integer"),
     "recognize unknown score": ("lfo_recognizer", "recognize",
                                 ["models:={model1}", "score:=vibes"], "choose one of"),
+    "recognize unknown alphabet": ("lfo_recognizer", "recognize",
+                                   ["models:={model1}", "alphabet:=turtle"],
+                                   "no alphabet 'turtle': give a preset (grid, diff_drive)"),
+    "recognize grid model, diff_drive alphabet": (
+        "lfo_recognizer", "recognize", ["models:={model1}", "alphabet:=diff_drive"],
+        "was trained with alphabet 'grid' (16 percepts"),
+    "recognize diff_drive model, grid alphabet": (
+        "lfo_recognizer", "recognize", ["models:={diff}"],
+        "was trained with alphabet 'diff_drive' (24 percepts"),
+    "clone grid model, diff_drive alphabet": (
+        "lfo_cloner", "clone", ["model:={model1}", "alphabet:=diff_drive"],
+        "was trained with alphabet 'grid'"),
+    "clone diff_drive model, grid alphabet": (
+        "lfo_cloner", "clone", ["model:={diff}"], "pass -p alphabet:=diff_drive"),
     "clone no model": ("lfo_cloner", "clone", [], "parameter 'model' is empty"),
     "clone truncated model": ("lfo_cloner", "clone", ["model:={truncated}"],
                               "not JSON (truncated?)"),
