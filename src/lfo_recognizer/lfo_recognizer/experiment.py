@@ -1,8 +1,10 @@
-"""The behaviour recognition experiment of §3.4: Tables 2 and 3 for memory models 1–3.
+"""The behaviour recognition experiment of §3.4: Tables 2 and 3 for memory models 1–3,
+and the adaptive context model beside them.
 
 Example::
 
     ros2 run lfo_recognizer experiment --json out.json --plots plots/
+    ros2 run lfo_recognizer experiment --obstacles 60 --obstacle-size 3   # another map family
 """
 
 from __future__ import annotations
@@ -18,6 +20,15 @@ import numpy as np
 from tqdm import tqdm
 
 from lfo_recognizer.cli import markdown_table, run_tool
+from lfo_recognizer.context_experiment import (
+    DEFAULT_VALIDATION_MAPS,
+    ContextResult,
+    context_json,
+    format_context,
+    plot_decisions,
+    run_context,
+    stages,
+)
 from lfo_recognizer.paper_tables import TABLE2_MEAN_RISK, TABLE3_CONFUSION
 from lfo_recognizer.pfa import PFA
 from lfo_recognizer.recognition import (
@@ -38,13 +49,14 @@ from roomba_sim.world import DEFAULT_OBSTACLES
 def run_experiment(models: Sequence[int] = (1, 2, 3), seed: int = DEFAULT_SEED,
                    n_maps: int = DEFAULT_TEST_MAPS, steps: int = DEFAULT_STEPS,
                    obstacles: int = DEFAULT_OBSTACLES, concatenate: bool = False,
-                   progress: bool = False, score: str = "joint") -> dict[int, RecognitionTables]:
+                   progress: bool = False, score: str = "joint", obstacle_size: int = 1
+                   ) -> dict[int, RecognitionTables]:
     """Train one PFA per strategy per model, score the random-map test traces."""
     bar = tqdm(total=2 + len(models), desc="recognition", unit="stage", disable=not progress,
                file=sys.stderr)
     train = training_traces(steps, seed)
     bar.update()
-    maps = test_maps(seed, n_maps, obstacles)
+    maps = test_maps(seed, n_maps, obstacles, obstacle_size)
     test = test_traces(maps, steps, seed)
     bar.update()
     tables = {}
@@ -100,8 +112,20 @@ def format_score_comparison(joint: dict[int, RecognitionTables],
 
 
 def tables_to_json(tables: dict[int, RecognitionTables], config: dict,
-                   policy: dict[int, RecognitionTables] | None = None) -> dict:
+                   policy: dict[int, RecognitionTables] | None = None,
+                   context: ContextResult | None = None) -> dict:
+    def method(name: str, confusion: np.ndarray) -> dict:
+        return {"method": name, "labels": list(STRATEGY_NAMES),
+                "confusion": confusion.round(6).tolist(),
+                "diagonal": np.diag(confusion).round(6).tolist()}
+
+    methods = [method(f"pfa-model{m}-joint", t.confusion) for m, t in tables.items()]
+    methods += [method(f"pfa-model{m}-policy", t.confusion) for m, t in (policy or {}).items()]
+    if context is not None:
+        methods.append(method("context", context.confusion))
     return {
+        "methods": methods,
+        **({"context": context_json(context)} if context is not None else {}),
         "experiment": "recognition (Tirnauca et al. 2016, section 3.4)",
         "config": config, "strategies": list(STRATEGY_NAMES),
         "models": {str(m): {"mean_risk": t.mean_risk.round(6).tolist(),
@@ -155,7 +179,14 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--maps", type=int, default=DEFAULT_TEST_MAPS, help="random test maps")
     parser.add_argument("--steps", type=int, default=DEFAULT_STEPS, help="steps per trace")
     parser.add_argument("--obstacles", type=int, default=DEFAULT_OBSTACLES,
-                        help="obstacles per random map")
+                        help="obstacles per random test map")
+    parser.add_argument("--obstacle-size", type=int, default=1, metavar="K",
+                        help="test obstacles are K x K squares")
+    parser.add_argument("--validation-maps", type=int, default=DEFAULT_VALIDATION_MAPS,
+                        help="validation maps (default distribution, own seeds) on which the "
+                             "context model's contexts and hyper-parameters are chosen")
+    parser.add_argument("--no-ablation", action="store_true",
+                        help="skip the context model's ablation table")
     parser.add_argument("--concatenate", action="store_true",
                         help="merge each strategy's six training traces into one (paper §3.3)")
     parser.add_argument("--json", type=Path, metavar="PATH", help="also write the tables here")
@@ -166,31 +197,46 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
-    if args.maps < 1 or args.steps < 2:
-        raise LfoError("--maps must be at least 1 and --steps at least 2")
+    if args.maps < 1 or args.steps < 2 or args.validation_maps < 1:
+        raise LfoError("--maps and --validation-maps must be at least 1 and --steps at least 2")
+    if args.obstacle_size < 1 or args.obstacles < 0:
+        raise LfoError("--obstacle-size must be at least 1 and --obstacles at least 0")
     started = time.perf_counter()
     tables = run_experiment(args.models, args.seed, args.maps, args.steps, args.obstacles,
-                            args.concatenate, progress=not args.quiet)
+                            args.concatenate, progress=not args.quiet,
+                            obstacle_size=args.obstacle_size)
     policy = run_experiment(args.models, args.seed, args.maps, args.steps, args.obstacles,
-                            args.concatenate, progress=False, score="policy")
+                            args.concatenate, progress=False, score="policy",
+                            obstacle_size=args.obstacle_size)
+    bar = tqdm(total=stages(not args.no_ablation), desc="context model", unit="fit",
+               disable=args.quiet, file=sys.stderr)
+    test = test_traces(test_maps(args.seed, args.maps, args.obstacles, args.obstacle_size),
+                       args.steps, args.seed)
+    context = run_context(training_traces(args.steps, args.seed), test, args.maps, args.seed,
+                          args.steps, args.validation_maps, not args.no_ablation, bar)
+    bar.close()
     elapsed = time.perf_counter() - started
     config = {"seed": args.seed, "maps": args.maps, "steps": args.steps,
-              "obstacles": args.obstacles, "concatenate": args.concatenate,
-              "training": "6 training maps x steps per strategy"}
+              "obstacles": args.obstacles, "obstacle_size": args.obstacle_size,
+              "concatenate": args.concatenate,
+              "training": "6 training maps x steps per strategy",
+              "validation": context.validation}
     print(f"# Behaviour recognition (paper §3.4): seed {args.seed}, {args.maps} random maps, "
           f"{args.steps} steps\n")
     print(format_tables(tables))
     print(format_score_comparison(tables, policy))
+    print(format_context(context, tables, policy))
     print(f"_computed in {elapsed:.2f} s_")
     if args.json:
         try:
-            document = tables_to_json(tables, config, policy)
+            document = tables_to_json(tables, config, policy, context)
             args.json.write_text(json.dumps(document, indent=1) + "\n")
         except OSError as exc:
             raise LfoError(f"cannot write {args.json} ({exc.strerror}); choose a writable "
                            f"path") from None
     if args.plots:
-        for path in plot_confusions(tables, args.plots):
+        for path in plot_confusions(tables, args.plots) + [plot_decisions(context,
+                                                                          args.plots)]:
             print(f"wrote {path}", file=sys.stderr)
     return 0
 

@@ -28,9 +28,43 @@ def derive_seeds(seed: int, count: int, stream: int) -> list[int]:
 
 
 def test_maps(seed: int = DEFAULT_SEED, n_maps: int = DEFAULT_TEST_MAPS,
-              obstacles: int = DEFAULT_OBSTACLES) -> list[Grid]:
-    """The random test maps of §3.4 (shared with the cloning experiment)."""
-    return [random_map(s, obstacles) for s in derive_seeds(seed, n_maps, stream=0)]
+              obstacles: int = DEFAULT_OBSTACLES, obstacle_size: int = 1,
+              stream: int = 0) -> list[Grid]:
+    """The random test maps of §3.4 (shared with the cloning experiment).
+
+    ``obstacle_size`` K > 1 gives K×K square obstacles (:func:`block_map`); ``stream`` picks
+    another seed stream (the validation maps use :data:`VALIDATION_STREAMS`).
+    """
+    return [block_map(s, obstacles, obstacle_size)
+            for s in derive_seeds(seed, n_maps, stream=stream)]
+
+
+#: seed streams (maps, agents) of the validation set; 0 and 2 are the test set's
+VALIDATION_STREAMS = (3, 4)
+
+
+def block_map(seed: int, obstacles: int = DEFAULT_OBSTACLES, size: int = 1) -> Grid:
+    """A random map with ``obstacles`` K×K square obstacles (K = ``size``; 1 = random_map).
+
+    Squares are placed at uniformly random interior positions (they may overlap); the start
+    cell (1, 1) and its two neighbours stay free.
+    """
+    if size < 1:
+        raise LfoError(f"obstacle size {size} must be at least 1")
+    if size == 1:
+        return random_map(seed, obstacles)
+    rng = np.random.default_rng(seed)
+    base = random_map(seed, 0)
+    occupied = base.occupied.copy()
+    height, width = occupied.shape
+    if height - 2 < size or width - 2 < size:
+        raise LfoError(f"obstacle size {size} does not fit in a {height}x{width} map")
+    rows = rng.integers(1, height - size, size=obstacles)
+    cols = rng.integers(1, width - size, size=obstacles)
+    for r, c in zip(rows.tolist(), cols.tolist()):
+        occupied[r:r + size, c:c + size] = True
+    occupied[1, 1] = occupied[1, 2] = occupied[2, 1] = False
+    return Grid(occupied=occupied, name=f"blocks{size}_{seed}")
 
 
 def training_traces(steps: int = DEFAULT_STEPS, seed: int = DEFAULT_SEED,

@@ -1,0 +1,838 @@
+"""An adaptive variable-order behaviour model: back-off contexts, Witten–Bell, online counts.
+
+The paper's PFA scores a trace by P(α, π), mostly a model of the map, and its Laplace
+smoothing keeps P(a | q) near uniform. :class:`ContextModel` models only what the behaviour
+decides, the action given the history, and scores a trace T = (x_1, y_1) .. (x_m, y_m) by
+
+    R(T) = −(1/m) Σ_t log P(y_t | h_t),        h_t = (x_1, y_1, .., x_{t-1}, y_{t-1}, x_t).
+
+**Contexts.** A context is a tuple of features of h_t, over generic integer alphabets
+(|X| percepts, |Y| actions; no action names are assumed). The catalogue (:data:`FEATURES`):
+
+* ``x``      x_t                                             (|X| values)
+* ``y1``     y_{t-1}                                         (|Y| + 1: "none" at t = 1)
+* ``x1``     x_{t-1}                                         (|X| + 1)
+* ``d1``     the last action before y_{t-1}'s run, i.e. the last action ≠ y_{t-1}  (|Y| + 1)
+* ``d2``     the action of the run before that one                                 (|Y| + 1)
+* ``run``    the length of y_{t-1}'s run so far, capped at ``run_cap``           (run_cap + 1)
+* ``parity`` that length modulo 2                                                  (3)
+
+A model uses an ordered list of features f_1..f_K; level k's context is c_k = (f_1..f_k), so
+the levels form a back-off chain from coarse to fine.
+
+**Smoothing (Witten–Bell, interpolated with the parent).** With n(c, a) the count of action a
+in context c, n(c) = Σ_a n(c, a) and u(c) the number of distinct actions seen in c,
+
+    P_k(a | c_k) = (n(c_k, a) + β u(c_k) P_{k-1}(a)) / (n(c_k) + β u(c_k))
+    (P_k = P_{k-1} if n(c_k) = 0),
+
+with β = ``strength``. A context that always saw the same action gets P = n / (n + β) for it
+(confident after a few visits), unlike Laplace's (n + |Q|) / (n + |Q||Σ|).
+
+**Population prior.** The base P_0 below level 1 is the prediction of the same chain fitted on
+all behaviours' training data (its own base is uniform), so a context no behaviour-specific
+model has seen costs the same under every model and only contexts with evidence decide.
+
+**Adaptive (online Bayesian) counts.** While a trace is scored, its own past is added:
+n(c, a) = n_train(c, a) + w · n_trace<t(c, a) (w = ``adapt``), and u(c) counts the actions seen
+in either. This is the posterior predictive of a Dirichlet–process–style back-off model given
+the training data and the stream so far; it also answers contexts first met at test time.
+
+Training is a sum of per-trace count tables (:func:`trace_counts`, :class:`ContextCounts`,
+``+``) and :meth:`ContextModel.from_counts`, so it runs as map/reduce over bags.
+
+Model file (JSON, ``format: lfo-context``, ``version: 1``, :data:`CONTEXT_FILE`): the hyper-
+parameters, the alphabet sizes (``n_percepts``, ``n_actions``, ``alphabet``), and the finest-
+level counts of the behaviour and of the population as sparse ``[context, action, count]``
+triples, sealed with a SHA-256 like the PFA files.
+
+For a cloning policy: :meth:`ContextModel.action_proba` gives P(· | h_t, x_t) for the history
+so far, and :class:`ContextHistory` is the per-step state a rollout carries (``features``,
+``push``); ``sample``/``argmax`` act with them.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from lfo_recognizer.model_files import FileKind, write_json
+from lfo_recognizer.pfa import ModelFileError, NotFittedError
+from lfo_recognizer.traces import Trace, as_traces
+from roomba_sim.errors import LfoError
+
+CONTEXT_FORMAT = "lfo-context"
+CONTEXT_VERSION = 1
+CONTEXT_FILE = FileKind(CONTEXT_FORMAT, CONTEXT_VERSION, "model file", ModelFileError,
+                        "train one with 'ros2 run lfo_recognizer train'", "retrain",
+                        "lfo_recognizer")
+FEATURES = ("x", "y1", "x1", "d1", "d2", "run", "parity", "recency")
+#: The contexts greedy forward selection chose on the grid validation maps (``experiment``
+#: prints and records its own choice; see docs/recognition.md).
+DEFAULT_CONTEXTS = ("x", "y1", "d1", "x1")
+DEFAULT_RUN_CAP = 8
+#: test steps scored at once by :func:`context_log_proba` (bounds memory)
+CHUNK_STEPS = 200_000
+
+
+class ContextError(LfoError, ValueError):
+    """Bad hyper-parameters or incompatible context models."""
+
+
+# --------------------------------------------------------------------------- features
+def feature_sizes(contexts: Sequence[str], n_percepts: int, n_actions: int,
+                  run_cap: int = DEFAULT_RUN_CAP) -> list[int]:
+    """The number of values of each feature in ``contexts``."""
+    sizes = {"x": n_percepts, "y1": n_actions + 1, "x1": n_percepts + 1, "d1": n_actions + 1,
+             "d2": n_actions + 1, "run": run_cap + 1, "parity": 3,
+             "recency": math.factorial(n_actions)}
+    unknown = [c for c in contexts if c not in sizes]
+    if unknown:
+        raise ContextError(f"unknown context feature {unknown[0]!r}; choose from "
+                           f"{', '.join(FEATURES)}")
+    if len(set(contexts)) != len(contexts) or not contexts:
+        raise ContextError(f"contexts {list(contexts)} must be distinct and not empty")
+    return [sizes[c] for c in contexts]
+
+
+def trace_features(percepts: np.ndarray, actions: np.ndarray, n_percepts: int, n_actions: int,
+                   run_cap: int = DEFAULT_RUN_CAP) -> dict[str, np.ndarray]:
+    """Every feature of :data:`FEATURES` at every step, for (n, m) or (m,) arrays."""
+    x = np.atleast_2d(np.asarray(percepts, dtype=np.int64))
+    y = np.atleast_2d(np.asarray(actions, dtype=np.int64))
+    n, m = x.shape
+    feats = {"x": x}
+    none_y = np.full((n, 1), n_actions, np.int64)
+    feats["y1"] = np.concatenate([none_y, y[:, :-1]], axis=1)
+    feats["x1"] = np.concatenate([np.full((n, 1), n_percepts, np.int64), x[:, :-1]], axis=1)
+    # start[j]: index where the run holding y_j began
+    j = np.arange(m)
+    change = np.ones((n, m), bool)
+    change[:, 1:] = y[:, 1:] != y[:, :-1]
+    start = np.maximum.accumulate(np.where(change, j, 0), axis=1)
+    # previous run's action: y[start - 1]; the run before: y[start[start - 1] - 1]
+    prev_idx = start - 1
+    d1 = np.where(prev_idx >= 0, np.take_along_axis(y, np.maximum(prev_idx, 0), 1), n_actions)
+    start2 = np.take_along_axis(start, np.maximum(prev_idx, 0), 1)
+    prev2 = np.where(prev_idx >= 0, start2 - 1, -1)
+    d2 = np.where(prev2 >= 0, np.take_along_axis(y, np.maximum(prev2, 0), 1), n_actions)
+    length = j - start + 1                                      # run length of y_j
+    shift = np.concatenate  # features at t use step t - 1
+
+    feats["d1"] = shift([none_y, d1[:, :-1]], axis=1)
+    feats["d2"] = shift([none_y, d2[:, :-1]], axis=1)
+    zeros = np.zeros((n, 1), np.int64)
+    feats["run"] = shift([zeros, np.minimum(length[:, :-1], run_cap)], axis=1)
+    feats["parity"] = shift([zeros + 2, length[:, :-1] % 2], axis=1)
+    # recency: the actions ordered by their last use before t (never used: by code, last),
+    # as a Lehmer code; its first element is y_{t-1}, and it tells e.g. which of two
+    # opposite moves came last (the grid's "last move along each axis") without naming any
+    last = np.stack([np.maximum.accumulate(np.where(y == a, j, -1), axis=1)
+                     for a in range(n_actions)], axis=2)                  # (n, m, A)
+    last = np.concatenate([np.full((n, 1, n_actions), -1), last[:, :-1]], axis=1)
+    feats["recency"] = lehmer_code(np.argsort(-last, axis=2, kind="stable"))
+    return feats
+
+
+def lehmer_code(perm: np.ndarray) -> np.ndarray:
+    """The rank 0..A!-1 of each permutation along the last axis."""
+    n_a = perm.shape[-1]
+    code = np.zeros(perm.shape[:-1], np.int64)
+    for i in range(n_a):
+        smaller_after = (perm[..., i + 1:] < perm[..., i:i + 1]).sum(axis=-1)
+        code = code * (n_a - i) + smaller_after
+    return code
+
+
+_FEATURE_CACHE: dict[tuple, tuple[Trace, dict[str, np.ndarray]]] = {}
+FEATURE_CACHE_SIZE = 8192
+
+
+def cached_features(trace: Trace, n_percepts: int, n_actions: int, run_cap: int
+                    ) -> dict[str, np.ndarray]:
+    """:func:`trace_features` of one trace, memoised per trace object (selection re-scores
+    the same traces under many contexts; the cache holds the trace so its id stays unique)."""
+    key = (id(trace), n_percepts, n_actions, run_cap)
+    hit = _FEATURE_CACHE.get(key)
+    if hit is not None and hit[0] is trace:
+        return hit[1]
+    feats = {k: v[0] for k, v in trace_features(trace.percepts, trace.actions, n_percepts,
+                                                n_actions, run_cap).items()}
+    if len(_FEATURE_CACHE) >= FEATURE_CACHE_SIZE:
+        _FEATURE_CACHE.clear()
+    _FEATURE_CACHE[key] = (trace, feats)
+    return feats
+
+
+def context_keys(feats: dict[str, np.ndarray], contexts: Sequence[str],
+                 sizes: Sequence[int]) -> np.ndarray:
+    """The finest context c_K as one mixed-radix integer (the first feature most significant)."""
+    key = np.zeros_like(feats["x"])
+    for name, size in zip(contexts, sizes):
+        key = key * size + feats[name]
+    return key
+
+
+def level_divisors(sizes: Sequence[int]) -> list[int]:
+    """c_k = c_K // divisor[k-1] for k = 1..K."""
+    return [int(np.prod(sizes[k:], dtype=np.int64)) for k in range(1, len(sizes) + 1)]
+
+
+# ----------------------------------------------------------------------------- counts
+@dataclass
+class ContextCounts:
+    """Finest-level counts #(c_K, a) of some traces: sums exactly over traces (``+``)."""
+
+    contexts: tuple[str, ...]
+    n_percepts: int
+    n_actions: int
+    run_cap: int
+    table: dict[int, np.ndarray] = field(default_factory=dict)   # c_K -> counts per action
+    n_traces: int = 0
+
+    @property
+    def spec(self) -> tuple:
+        return (self.contexts, self.n_percepts, self.n_actions, self.run_cap)
+
+    @property
+    def n_steps(self) -> int:
+        return int(sum(int(v.sum()) for v in self.table.values()))
+
+    def __add__(self, other: ContextCounts) -> ContextCounts:
+        if other.spec != self.spec:
+            raise ContextError("cannot add context counts of different contexts or alphabets")
+        table = {k: v.copy() for k, v in self.table.items()}
+        for k, v in other.table.items():
+            table[k] = table[k] + v if k in table else v.copy()
+        return ContextCounts(*self.spec, table, self.n_traces + other.n_traces)
+
+    def arrays(self) -> tuple[np.ndarray, np.ndarray]:
+        """(sorted context keys (n,), counts (n, |Y|))."""
+        keys = np.array(sorted(self.table), dtype=np.int64)
+        counts = (np.stack([self.table[int(k)] for k in keys]) if keys.size
+                  else np.zeros((0, self.n_actions), np.int64))
+        return keys, counts
+
+
+def trace_counts(trace, contexts: Sequence[str] = DEFAULT_CONTEXTS, n_percepts: int | None = None,
+                 n_actions: int | None = None, run_cap: int = DEFAULT_RUN_CAP) -> ContextCounts:
+    """The map step: one trace's count table (alphabet sizes from the trace by default)."""
+    trace = as_traces(trace)[0]
+    n_percepts = n_percepts or getattr(trace, "n_percepts", 16)
+    n_actions = n_actions or getattr(trace, "n_actions", 4)
+    contexts = tuple(contexts)
+    sizes = feature_sizes(contexts, n_percepts, n_actions, run_cap)
+    counts = ContextCounts(contexts, n_percepts, n_actions, run_cap, {}, 1)
+    if len(trace) == 0:
+        return counts
+    feats = cached_features(trace, n_percepts, n_actions, run_cap)
+    key = context_keys(feats, contexts, sizes) * n_actions + trace.actions
+    unique, number = np.unique(key, return_counts=True)
+    ctx, act = np.divmod(unique, n_actions)
+    for c in np.unique(ctx).tolist():
+        counts.table[c] = np.zeros(n_actions, np.int64)
+    for c, a, k in zip(ctx.tolist(), act.tolist(), number.tolist()):
+        counts.table[c][a] += k
+    return counts
+
+
+def sum_counts(parts: Sequence[ContextCounts]) -> ContextCounts:
+    """The reduce step: the sum of count tables (exact)."""
+    parts = list(parts)
+    if not parts:
+        raise ContextError("no count tables to add")
+    total = parts[0]
+    for part in parts[1:]:
+        total = total + part
+    return total
+
+
+@dataclass
+class LevelTables:
+    """Counts of one back-off level: sorted context keys, per-action counts, totals, distinct."""
+
+    keys: np.ndarray       # (n,)
+    counts: np.ndarray     # (n, A)
+    totals: np.ndarray     # (n,)
+    distinct: np.ndarray   # (n,)
+
+
+def level_tables(counts: ContextCounts) -> list[LevelTables]:
+    """Marginal counts of every level k = 1..K (coarser contexts are prefixes)."""
+    sizes = feature_sizes(counts.contexts, counts.n_percepts, counts.n_actions, counts.run_cap)
+    keys, table = counts.arrays()
+    levels = []
+    for divisor in level_divisors(sizes):
+        coarse = keys // divisor
+        unique, inverse = np.unique(coarse, return_inverse=True)
+        summed = np.zeros((unique.size, counts.n_actions), np.float64)
+        np.add.at(summed, inverse, table)
+        levels.append(LevelTables(unique, summed, summed.sum(axis=1),
+                                  (summed > 0).sum(axis=1).astype(np.float64)))
+    return levels
+
+
+# ------------------------------------------------------------------------------ model
+class ContextModel:
+    """A behaviour's action model over back-off contexts (scikit-learn style).
+
+    Parameters
+    ----------
+    contexts : ordered feature names (coarse to fine) from :data:`FEATURES`.
+    strength : β of the Witten–Bell interpolation (mass given to the parent per distinct action).
+    adapt : w, the weight of the scored trace's own past counts (0 = no adaptation).
+    population : μ, the weight of the population's prediction in each level's parent
+        ((1 − μ) P_{k-1} + μ P_pop,k); 0 = no population prior.
+    run_cap : cap of the ``run`` feature.
+    label : the behaviour's name, stored in the model file.
+    """
+
+    def __init__(self, contexts: Sequence[str] = DEFAULT_CONTEXTS, strength: float = 1.0,
+                 adapt: float = 1.0, population: float = 1.0, run_cap: int = DEFAULT_RUN_CAP,
+                 label: str = ""):
+        self.contexts = tuple(contexts)
+        self.strength = strength
+        self.adapt = adapt
+        self.population = population
+        self.run_cap = run_cap
+        self.label = label
+
+    # ------------------------------------------------------------------ fitting
+    def counts_of(self, traces) -> ContextCounts:
+        """The summed count table of ``traces`` under this model's contexts."""
+        traces = as_traces(traces)
+        if not traces:
+            raise ContextError("no traces to fit")
+        n_x = getattr(traces[0], "n_percepts", 16)
+        n_y = getattr(traces[0], "n_actions", 4)
+        return sum_counts([trace_counts(t, self.contexts, n_x, n_y, self.run_cap)
+                           for t in traces])
+
+    def fit(self, traces, y=None, population=None) -> ContextModel:
+        """Count ``traces``; ``population``: all behaviours' traces (or their ContextCounts)
+        for the prior (default: the behaviour's own traces)."""
+        own = self.counts_of(traces)
+        if population is None:
+            pop = own
+        elif isinstance(population, ContextCounts):
+            pop = population
+        else:
+            pop = self.counts_of(population)
+        return self.set_counts(own, pop)
+
+    @classmethod
+    def from_counts(cls, counts: ContextCounts, population: ContextCounts | None = None,
+                    **params) -> ContextModel:
+        """A fitted model from summed count tables (the reduce side of map/reduce)."""
+        model = cls(contexts=counts.contexts, run_cap=counts.run_cap, **params)
+        return model.set_counts(counts, population or counts)
+
+    def set_counts(self, own: ContextCounts, population: ContextCounts) -> ContextModel:
+        if own.spec != population.spec or own.contexts != self.contexts \
+                or own.run_cap != self.run_cap:
+            raise ContextError("the behaviour's and the population's counts must use this "
+                               "model's contexts and alphabet")
+        if not self.strength > 0 or not self.adapt >= 0 or not 0 <= self.population <= 1:
+            raise ContextError(f"strength must be > 0, adapt >= 0 and population in [0, 1] "
+                               f"(got {self.strength}, {self.adapt}, {self.population})")
+        self.counts_ = own
+        self.population_counts_ = population
+        self.n_percepts_ = own.n_percepts
+        self.n_actions_ = own.n_actions
+        self.sizes_ = feature_sizes(self.contexts, own.n_percepts, own.n_actions, self.run_cap)
+        self.divisors_ = level_divisors(self.sizes_)
+        self.levels_ = level_tables(own)
+        self.population_levels_ = level_tables(population)
+        self.n_traces_ = own.n_traces
+        self.n_observations_ = own.n_steps
+        return self
+
+    def _check_fitted(self) -> None:
+        if not hasattr(self, "counts_"):
+            raise NotFittedError("this ContextModel is not fitted yet; call fit(traces) or "
+                                 "ContextModel.load(path)")
+
+    # ------------------------------------------------------------------ scoring
+    def log_proba(self, traces) -> list[np.ndarray]:
+        """log P(y_t | h_t) of every step of every trace (adaptive)."""
+        self._check_fitted()
+        items = as_traces(traces)
+        return [row[0] for row in context_log_proba([self], items)]
+
+    def risk(self, traces, log_base: float = math.e) -> np.ndarray | float:
+        """R(T) = −(1/m) Σ log P(y_t | h_t) of one trace, or an array for many."""
+        self._check_fitted()
+        single = isinstance(traces, Trace) or (isinstance(traces, tuple) and len(traces) == 2
+                                               and np.ndim(traces[0]) == 1)
+        risks = context_risks([self], traces, log_base)[0]
+        return float(risks[0]) if single else risks
+
+    def score(self, traces, y=None) -> float:
+        """Mean negative risk (higher is better), scikit-learn's convention."""
+        return -float(np.mean(self.risk(as_traces(traces))))
+
+    def predict_proba(self, traces) -> list[np.ndarray]:
+        """P(· | h_t) before each step of each trace: arrays (m, |Y|), adaptive counts included
+        up to (not including) step t. The row for step t is what a cloning policy samples."""
+        self._check_fitted()
+        out = []
+        stream = ContextStream([self])
+        for trace in as_traces(traces):
+            stream.reset()
+            rows = []
+            for x, a in zip(trace.percepts.tolist(), trace.actions.tolist()):
+                rows.append(stream.predict_proba(x)[0])
+                stream.update(x, a)
+            out.append(np.array(rows).reshape(-1, self.n_actions_))
+        return out
+
+    # -------------------------------------------------------------- model files
+    def to_dict(self) -> dict:
+        self._check_fitted()
+
+        def triples(counts: ContextCounts) -> list[list[int]]:
+            keys, table = counts.arrays()
+            c, a = np.nonzero(table)
+            return np.stack([keys[c], a, table[c, a]], axis=1).tolist()
+
+        content = {
+            "label": str(self.label), "contexts": list(self.contexts),
+            "strength": float(self.strength), "adapt": float(self.adapt),
+            "population": float(self.population), "run_cap": int(self.run_cap),
+            "n_percepts": int(self.n_percepts_), "n_actions": int(self.n_actions_),
+            "alphabet": getattr(self, "alphabet_", None), "n_traces": int(self.n_traces_),
+            "population_traces": int(self.population_counts_.n_traces),
+            "counts": triples(self.counts_), "population_counts": triples(
+                self.population_counts_),
+        }
+        return CONTEXT_FILE.seal(content)
+
+    def save(self, path: str | Path) -> Path:
+        """Write the model file (compact JSON); returns the path."""
+        return write_json(path, self.to_dict())
+
+    @classmethod
+    def from_dict(cls, data: dict, source: str = "model") -> ContextModel:
+        """Rebuild a fitted model from :meth:`to_dict` output, checking every field."""
+        CONTEXT_FILE.check(data, source)
+        try:
+            model = cls(contexts=[str(c) for c in data["contexts"]],
+                        strength=float(data["strength"]), adapt=float(data["adapt"]),
+                        population=float(data["population"]), run_cap=int(data["run_cap"]),
+                        label=str(data["label"]))
+            n_x, n_y = int(data["n_percepts"]), int(data["n_actions"])
+            if n_x < 1 or n_y < 1:
+                raise ValueError("alphabet size")
+            sizes = feature_sizes(model.contexts, n_x, n_y, model.run_cap)
+            n_ctx = int(np.prod(sizes, dtype=np.int64))
+
+            def counts(triples, n_traces) -> ContextCounts:
+                arr = np.asarray(triples, dtype=np.int64).reshape(-1, 3)
+                if ((arr[:, 0] < 0) | (arr[:, 0] >= n_ctx) | (arr[:, 1] < 0)
+                        | (arr[:, 1] >= n_y) | (arr[:, 2] <= 0)).any():
+                    raise ValueError("count out of range")
+                out = ContextCounts(model.contexts, n_x, n_y, model.run_cap, {}, int(n_traces))
+                for c, a, k in arr.tolist():
+                    row = out.table.setdefault(c, np.zeros(n_y, np.int64))
+                    if row[a]:
+                        raise ValueError("duplicate count")
+                    row[a] = k
+                return out
+
+            own = counts(data["counts"], data["n_traces"])
+            pop = counts(data["population_counts"], data["population_traces"])
+            model.set_counts(own, pop)
+            if data.get("alphabet") is not None:
+                model.alphabet_ = data["alphabet"]
+        except (KeyError, TypeError, ValueError, LfoError) as exc:
+            raise ModelFileError(f"{source} has invalid content ({exc}); retrain it") from None
+        return model
+
+    @classmethod
+    def load(cls, path: str | Path) -> ContextModel:
+        """Read a model file written by :meth:`save` (JSON only, nothing is executed)."""
+        return cls.from_dict(CONTEXT_FILE.read(path), source=f"model file {str(path)!r}")
+
+
+def is_context_file(data) -> bool:
+    return isinstance(data, dict) and data.get("format") == CONTEXT_FORMAT
+
+
+def load_context_models(paths) -> list[ContextModel]:
+    """Load several context model files; they must share contexts and alphabet."""
+    models = [ContextModel.load(p) for p in paths]
+    if not models:
+        raise ModelFileError("no context model files given; pass NAME.context.json files "
+                             "written by 'ros2 run lfo_recognizer train'")
+    check_compatible(models)
+    return models
+
+
+def check_compatible(models: Sequence[ContextModel]) -> None:
+    first = models[0]
+    for m in models:
+        m._check_fitted()
+        if (m.contexts, m.n_percepts_, m.n_actions_, m.run_cap) != (
+                first.contexts, first.n_percepts_, first.n_actions_, first.run_cap):
+            raise ModelFileError(f"context models {first.label!r} and {m.label!r} use different "
+                                 f"contexts or alphabets; retrain them together")
+
+
+# ---------------------------------------------------------------- batch scoring
+@dataclass
+class UnionTables:
+    """Per level, the union of the models' contexts: counts (n, M, A), totals, distinct."""
+
+    keys: list[np.ndarray]
+    counts: list[np.ndarray]
+    totals: list[np.ndarray]
+    distinct: list[np.ndarray]
+    by_action: list[np.ndarray] = field(default_factory=list)   # counts as (n, A, M)
+    action_bits: list[np.ndarray] = field(default_factory=list)  # (n, M) bit set of seen a
+
+
+def union_tables(per_model: Sequence[Sequence[LevelTables]]) -> UnionTables:
+    n_models, n_levels = len(per_model), len(per_model[0])
+    out = UnionTables([], [], [], [])
+    for k in range(n_levels):
+        keys = np.unique(np.concatenate([levels[k].keys for levels in per_model]))
+        n_a = per_model[0][k].counts.shape[1]
+        counts = np.zeros((keys.size + 1, n_models, n_a))     # last row: unseen context
+        for m, levels in enumerate(per_model):
+            counts[np.searchsorted(keys, levels[k].keys), m] = levels[k].counts
+        out.keys.append(keys)
+        out.counts.append(counts)
+        out.totals.append(counts.sum(axis=2))
+        out.distinct.append((counts > 0).sum(axis=2).astype(np.float64))
+        out.by_action.append(np.ascontiguousarray(counts.transpose(0, 2, 1)))
+        bits = (counts > 0).astype(np.int64) @ (1 << np.arange(n_a, dtype=np.int64))
+        out.action_bits.append(bits)
+    return out
+
+
+_POPCOUNT16 = np.array([bin(i).count("1") for i in range(1 << 16)], np.float64)
+
+
+def popcount(bits: np.ndarray) -> np.ndarray:
+    """The number of set bits of non-negative integers, as float64."""
+    table = _POPCOUNT16
+    out = table[bits & 0xFFFF]
+    bits = bits >> 16
+    while bits.any():
+        out += table[bits & 0xFFFF]
+        bits = bits >> 16
+    return out
+
+
+def _rows(keys: np.ndarray, query: np.ndarray) -> np.ndarray:
+    """Row of each query key in ``keys``, or len(keys) (the zero row) if absent."""
+    if keys.size == 0:
+        return np.zeros(query.shape, np.int64)
+    pos = np.minimum(np.searchsorted(keys, query), keys.size - 1)
+    return np.where(keys[pos] == query, pos, keys.size)
+
+
+def _runs(groups: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """One stable sort of ``groups``: for each position, how many earlier positions hold the
+    same value (cumcount); a dense id of its value; and the first position of each id."""
+    order = np.argsort(groups, kind="stable")
+    sorted_groups = groups[order]
+    first = np.r_[True, sorted_groups[1:] != sorted_groups[:-1]]
+    starts = np.maximum.accumulate(np.where(first, np.arange(groups.size), 0))
+    count = np.empty(groups.size, np.int64)
+    count[order] = np.arange(groups.size) - starts
+    ids = np.empty(groups.size, np.int64)
+    ids[order] = np.cumsum(first) - 1
+    return count, ids, order[first]
+
+
+def _chain(union: UnionTables, level_keys: list[np.ndarray], actions: np.ndarray,
+           trace_ids: np.ndarray, strength: np.ndarray, adapt: np.ndarray,
+           base: np.ndarray, priors: list[np.ndarray] | None = None,
+           mix: np.ndarray | None = None) -> list[np.ndarray]:
+    """P_k(y_t | c_k) (N, M) of every level k by the Witten–Bell chain, with adaptive counts.
+
+    The parent of level k is P_{k-1} (``base`` for k = 1), or with ``priors`` (the population's
+    P_k) the mixture (1 − μ) P_{k-1} + μ prior_k, μ = ``mix`` per model.
+
+    Adaptive counts of step t are the trace's own steps s < t in the same context:
+    n(c, a) gains w · #(earlier (c, a)), n(c) gains w · #(earlier c), and u(c) gains the
+    actions first seen in c earlier in the trace that the model had never seen in c.
+    """
+    p = base
+    out = []
+    n_a = union.counts[0].shape[2]
+    adaptive = bool((adapt > 0).any())
+    for k, ctx in enumerate(level_keys):
+        rows = _rows(union.keys[k], ctx)
+        n_ca = union.by_action[k][rows, actions]                                     # (N, M)
+        n_c = union.totals[k][rows]
+        u = union.distinct[k][rows]
+        if adaptive:
+            group = trace_ids * (int(ctx.max()) + 1) + ctx
+            ca_key = group * n_a + actions
+            # u(c) = |actions the model saw in c ∪ actions seen earlier in c in this trace|,
+            # as bit sets: the earlier actions are those first seen in the group before t
+            seen_ca, _, ca_first = _runs(ca_key)
+            seen_c, group_id, _ = _runs(group)
+            first_time = np.full((int(group_id.max()) + 1, n_a), np.iinfo(np.int64).max)
+            first_time[group_id[ca_first], actions[ca_first]] = ca_first
+            earlier = first_time[group_id] < np.arange(group.size)[:, None]   # (N, A)
+            test_bits = earlier.astype(np.int64) @ (1 << np.arange(n_a, dtype=np.int64))
+            u = popcount(union.action_bits[k][rows] | test_bits[:, None])
+            n_ca = n_ca + adapt * seen_ca[:, None]
+            n_c = n_c + adapt * seen_c[:, None]
+        if priors is not None:
+            p = (1 - mix) * p + mix * priors[k]
+        mass = strength * u
+        denom = n_c + mass
+        empty = denom == 0                       # no evidence at this level: keep the parent
+        p = (n_ca + (mass + empty) * p) / (denom + empty)
+        out.append(p)
+    return out
+
+
+def context_log_proba(models: Sequence[ContextModel], traces) -> list[np.ndarray]:
+    """log P(y_t | h_t) under every model: one (M, m) array per trace (vectorised)."""
+    check_compatible(models)
+    first = models[0]
+    traces = as_traces(traces)
+    own = union_tables([m.levels_ for m in models])
+    shared_pop = all(m.population_counts_ is first.population_counts_
+                     or m.population_counts_.table.keys() == first.population_counts_.table.keys()
+                     and all(np.array_equal(v, first.population_counts_.table[c])
+                             for c, v in m.population_counts_.table.items())
+                     for m in models) and len({m.strength for m in models}) == 1
+    pop = union_tables([m.population_levels_ for m in (models[:1] if shared_pop else models)])
+    strength = np.array([m.strength for m in models], np.float64)
+    adapt = np.array([m.adapt for m in models], np.float64)
+    mix = np.array([m.population for m in models], np.float64)
+    out: list[np.ndarray] = []
+    chunk: list[Trace] = []
+    size = 0
+
+    def flush():
+        if not chunk:
+            return
+        lengths = [len(t) for t in chunk]
+        ys = np.concatenate([t.actions for t in chunk])
+        ids = np.repeat(np.arange(len(chunk)), lengths)
+        keys = np.concatenate([
+            context_keys(cached_features(t, first.n_percepts_, first.n_actions_, first.run_cap),
+                         first.contexts, first.sizes_) for t in chunk])
+        level_keys = [keys // d for d in first.divisors_]
+        uniform = np.full((keys.size, len(models)), 1.0 / first.n_actions_)
+        n_pop = 1 if shared_pop else len(models)
+        priors = _chain(pop, level_keys, ys, ids, strength[:n_pop], adapt[:n_pop] * 0,
+                        uniform[:, :n_pop])
+        log_p = np.log(_chain(own, level_keys, ys, ids, strength, adapt, uniform, priors,
+                              mix)[-1]).T
+        out.extend(np.split(log_p, np.cumsum(lengths)[:-1], axis=1))
+        chunk.clear()
+
+    for trace in traces:
+        chunk.append(trace)
+        size += len(trace)
+        if size >= CHUNK_STEPS:
+            flush()
+            size = 0
+    flush()
+    return out
+
+
+def context_risks(models: Sequence[ContextModel], traces, log_base: float = math.e
+                  ) -> np.ndarray:
+    """R of every trace under every model: an (M, n) array. Accepts a pair of (n, m) arrays."""
+    if isinstance(traces, tuple) and len(traces) == 2 and np.ndim(traces[0]) == 2:
+        traces = [Trace(x, y) for x, y in zip(*traces)]
+    items = as_traces(traces)
+    scale = math.log(log_base)
+    rows = context_log_proba(models, items)
+    return np.stack([-r.sum(axis=1) / max(r.shape[1], 1) / scale for r in rows],
+                    axis=1) if rows else np.zeros((len(models), 0))
+
+
+# -------------------------------------------------------------------- streaming
+class ContextHistory:
+    """The per-step state of one stream: what the context features need of the past.
+
+    ``key(x)`` is the finest context c_K of the next step given its percept x; ``push(x, a)``
+    records the step. A cloning rollout keeps one per agent (:meth:`ContextModel.action_proba`
+    or :class:`ContextStream` read it).
+    """
+
+    def __init__(self, model: ContextModel):
+        model._check_fitted()
+        self.contexts = model.contexts
+        self.sizes = model.sizes_
+        self.n_percepts, self.n_actions, self.run_cap = (model.n_percepts_, model.n_actions_,
+                                                         model.run_cap)
+        self.reset()
+
+    def reset(self) -> None:
+        none = self.n_actions
+        self.x1, self.y1, self.d1, self.d2, self.length = self.n_percepts, none, none, none, 0
+        self.order = list(range(self.n_actions))      # actions, most recently used first
+        self._recency = int(lehmer_code(np.array(self.order)))
+
+    def key(self, percept: int) -> int:
+        values = {"x": percept, "y1": self.y1, "x1": self.x1, "d1": self.d1, "d2": self.d2,
+                  "run": min(self.length, self.run_cap),
+                  "parity": self.length % 2 if self.length else 2, "recency": self._recency}
+        key = 0
+        for name, size in zip(self.contexts, self.sizes):
+            key = key * size + values[name]
+        return key
+
+    def push(self, percept: int, action: int) -> None:
+        if self.length and action == self.y1:
+            self.length += 1
+        else:
+            if self.length:
+                self.d2, self.d1 = self.d1, self.y1
+            self.length = 1
+        self.x1, self.y1 = percept, action
+        if self.order[0] != action:
+            self.order.remove(action)
+            self.order.insert(0, action)
+            self._recency = int(lehmer_code(np.array(self.order)))
+
+
+class ContextStream:
+    """Running risk of one observation stream under several context models (like RiskStream).
+
+    ``update(x, y)`` costs O(levels × models): one dictionary look-up per level for the union
+    of the models' contexts, then the Witten–Bell chain for all models at once. The risks equal
+    :meth:`ContextModel.risk` of the trace so far (the window risk is the mean of the last
+    ``window`` steps' −log P, each predicted from the whole stream so far). ``last_log_proba``
+    holds the last step's log P(y_t | h_t) per model (for :mod:`lfo_recognizer.switching`).
+    """
+
+    def __init__(self, models: Sequence[ContextModel], window: int = 100):
+        check_compatible(models)
+        self.models = list(models)
+        self.labels = [m.label for m in models]
+        self.window = max(int(window), 1)
+        first = models[0]
+        self.history = ContextHistory(first)
+        self.divisors = first.divisors_
+        self.n_actions = first.n_actions_
+        self._strength = np.array([m.strength for m in models], np.float64)
+        self._adapt = np.array([m.adapt for m in models], np.float64)
+        self._mix = np.array([m.population for m in models], np.float64)[:, None]
+        own = union_tables([m.levels_ for m in models])
+        self._pop = union_tables([m.population_levels_ for m in models])
+        # all levels' rows in one table: row offset[k] + i is context keys[k][i] of level k
+        self._index = [dict(zip(keys.tolist(), range(keys.size))) for keys in own.keys]
+        offsets = np.cumsum([0] + [keys.size + 1 for keys in own.keys])
+        self._offsets = offsets[:-1].tolist()
+        self._unseen = [offsets[k] + own.keys[k].size for k in range(len(own.keys))]
+        self._counts = np.concatenate(own.counts)              # (rows, M, A)
+        self._totals = np.concatenate(own.totals)              # (rows, M)
+        self._distinct = np.concatenate(own.distinct)
+        self.n_models = len(models)
+        self._zero_a, self._zero_m = np.zeros(self.n_actions), np.zeros(self.n_models)
+        self._uniform = np.full((self.n_models, self.n_actions), 1.0 / self.n_actions)
+        self._prior: dict[int, np.ndarray] = {}
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget the stream (and its adaptive counts): the next observation starts a trace."""
+        k = len(self.labels)
+        self.history.reset()
+        self.steps = 0
+        self._total = np.zeros(k)
+        self._terms = np.zeros((self.window, k))
+        self._window_sum = np.zeros(k)
+        # per level: context -> [test-stream counts per action (A,), actions new to each
+        # model among them (M,)]
+        self._test: list[dict[int, list[np.ndarray]]] = [{} for _ in self.divisors]
+        self.last_log_proba = np.zeros(k)
+
+    def _prior_proba(self, key: int) -> np.ndarray:
+        """The population chain's P_k(· | c_k) (K, M, A) of a finest context (memoised)."""
+        p = self._prior.get(key)
+        if p is None:
+            level = np.full((self.n_models, self.n_actions), 1.0 / self.n_actions)
+            levels = []
+            for k, divisor in enumerate(self.divisors):
+                row = _rows(self._pop.keys[k], np.array([key // divisor]))[0]
+                n_ca, n_c = self._pop.counts[k][row], self._pop.totals[k][row][:, None]
+                mass = self._strength[:, None] * self._pop.distinct[k][row][:, None]
+                denom = n_c + mass
+                empty = denom == 0
+                level = (n_ca + (mass + empty) * level) / (denom + empty)
+                levels.append(level)
+            p = self._prior[key] = np.stack(levels)
+        return p
+
+    def _proba(self, key: int):
+        """P(· | h_t) (M, A) for the finest context ``key``, and what ``update`` reuses."""
+        contexts = [key // d for d in self.divisors]
+        rows = [self._index[k].get(c, -1) for k, c in enumerate(contexts)]
+        rows = [self._offsets[k] + r if r >= 0 else self._unseen[k] for k, r in enumerate(rows)]
+        tests = [self._test[k].get(c) for k, c in enumerate(contexts)]
+        seen = np.stack([t[0] if t else self._zero_a for t in tests])        # (K, A)
+        extra = np.stack([t[1] if t else self._zero_m for t in tests])       # (K, M)
+        train_ca = self._counts[rows]                                        # (K, M, A)
+        n_ca = train_ca + self._adapt[None, :, None] * seen[:, None, :]
+        n_c = self._totals[rows] + self._adapt * seen.sum(axis=1)[:, None]
+        mass = self._strength * (self._distinct[rows] + extra)
+        denom = n_c + mass
+        known = denom > 0
+        safe = np.where(known, denom, 1.0)
+        alpha = np.where(known[..., None], n_ca / safe[..., None], 0.0)  # p_k = α_k + γ_k p_k-1
+        gamma = np.where(known, mass / safe, 1.0)[..., None]
+        priors = self._prior_proba(key)
+        p = self._uniform
+        for k in range(len(rows)):
+            p = alpha[k] + gamma[k] * ((1 - self._mix) * p + self._mix * priors[k])
+        return p, contexts, tests, train_ca
+
+    def predict_proba(self, percept: int) -> np.ndarray:
+        """P(a | history so far, x_t = percept) for every model and action: (M, |Y|).
+
+        A cloning rollout samples (or takes the argmax of) a row, then calls ``update``."""
+        return self._proba(self.history.key(percept))[0]
+
+    def update(self, percept: int, action: int) -> None:
+        """Add one observation (x_t, y_t)."""
+        p, contexts, tests, train_ca = self._proba(self.history.key(percept))
+        log_p = np.log(p[:, action])
+        for k, c in enumerate(contexts):          # the stream so far now includes this step
+            entry = tests[k]
+            if entry is None:
+                entry = self._test[k][c] = [np.zeros(self.n_actions), np.zeros(self.n_models)]
+            if entry[0][action] == 0:
+                entry[1] += train_ca[k, :, action] == 0
+            entry[0][action] += 1
+        self.history.push(percept, action)
+        slot = self.steps % self.window
+        self._window_sum += log_p - self._terms[slot]
+        self._terms[slot] = log_p
+        self._total += log_p
+        self.steps += 1
+        self.last_log_proba = log_p
+
+    @property
+    def risk(self) -> np.ndarray:
+        """R over the whole run so far, one value per model (inf before the first step)."""
+        if self.steps == 0:
+            return np.full(len(self.labels), np.inf)
+        return -self._total / self.steps
+
+    @property
+    def window_risk(self) -> np.ndarray:
+        """R over the last ``window`` observations, one value per model."""
+        if self.steps == 0:
+            return np.full(len(self.labels), np.inf)
+        return -self._window_sum / min(self.steps, self.window)
+
+    def recognized(self, windowed: bool = False) -> str:
+        """Label of the model with the smallest risk."""
+        risk = self.window_risk if windowed else self.risk
+        return self.labels[int(np.argmin(risk))]
