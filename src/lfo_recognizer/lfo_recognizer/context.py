@@ -71,9 +71,11 @@ CONTEXT_FILE = FileKind(CONTEXT_FORMAT, CONTEXT_VERSION, "model file", ModelFile
                         "train one with 'ros2 run lfo_recognizer train'", "retrain",
                         "lfo_recognizer")
 FEATURES = ("x", "y1", "x1", "d1", "d2", "run", "parity", "recency")
-#: The contexts greedy forward selection chose on the grid validation maps (``experiment``
-#: prints and records its own choice; see docs/recognition.md).
-DEFAULT_CONTEXTS = ("x", "y1", "d1", "x1")
+#: The contexts and hyper-parameters greedy forward selection chose on the grid validation
+#: maps (``experiment`` selects afresh every run, prints and records its choice; see
+#: docs/recognition.md). ``train`` and the benchmarks use these.
+DEFAULT_CONTEXTS = ("recency", "x", "parity")
+DEFAULT_STRENGTH, DEFAULT_ADAPT, DEFAULT_POPULATION = 0.5, 0.3, 0.3
 DEFAULT_RUN_CAP = 8
 #: test steps scored at once by :func:`context_log_proba` (bounds memory)
 CHUNK_STEPS = 200_000
@@ -291,8 +293,9 @@ class ContextModel:
     label : the behaviour's name, stored in the model file.
     """
 
-    def __init__(self, contexts: Sequence[str] = DEFAULT_CONTEXTS, strength: float = 1.0,
-                 adapt: float = 1.0, population: float = 1.0, run_cap: int = DEFAULT_RUN_CAP,
+    def __init__(self, contexts: Sequence[str] = DEFAULT_CONTEXTS,
+                 strength: float = DEFAULT_STRENGTH, adapt: float = DEFAULT_ADAPT,
+                 population: float = DEFAULT_POPULATION, run_cap: int = DEFAULT_RUN_CAP,
                  label: str = ""):
         self.contexts = tuple(contexts)
         self.strength = strength

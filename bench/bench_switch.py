@@ -1,0 +1,190 @@
+"""Switch detection: detection rate, delay and false alarms of the CUSUM rule on simulated runs.
+
+A switching run is a robot on a random test map that runs strategy A and, at a random step
+(uniform in 300..1200 of 1500), changes to strategy B != A (fresh internal state, same
+position). Context models (the defaults of :mod:`lfo_recognizer.context`, fitted on the six
+training maps, as ``train`` writes them) score every step, exactly as the live stream does,
+and :class:`lfo_recognizer.switching.SwitchDetector` watches the per-step log-likelihoods.
+
+* detected: an alarm after the switch makes B the current behaviour (``first_alarm_right``:
+  the first alarm after the switch already names B; ``early_alarms``: runs with an alarm
+  before the switch);
+* delay: the step of that alarm − the switch step (median over detected runs);
+* false alarms: the fraction of non-switching runs (one strategy throughout) with any alarm.
+
+The threshold is chosen first on validation runs (seeds of their own): the smallest candidate
+with at most 2 % false alarms there. Then the test runs are reported once.
+Targets (issue 8): detection >= 95 %, median delay <= 100 steps, false alarms <= 5 %.
+
+Usage: ``python bench/bench_switch.py [--runs 100]`` (about 20 s on the 2-core machine).
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+try:
+    import lfo_recognizer  # noqa: F401
+    import roomba_sim  # noqa: F401
+except ImportError:                     # not installed: use the sources next to this script
+    _SRC = Path(__file__).resolve().parents[1] / "src"
+    sys.path[:0] = [str(_SRC / "roomba_sim"), str(_SRC / "lfo_recognizer")]
+
+import numpy as np  # noqa: E402
+
+from lfo_recognizer.context import (  # noqa: E402
+    DEFAULT_ADAPT,
+    DEFAULT_CONTEXTS,
+    context_log_proba,
+)
+from lfo_recognizer.context_select import fit_models  # noqa: E402
+from lfo_recognizer.recognition import derive_seeds, training_traces  # noqa: E402
+from lfo_recognizer.switching import SwitchDetector  # noqa: E402
+from lfo_recognizer.traces import Trace  # noqa: E402
+from roomba_sim.batch import Policy, simulate  # noqa: E402
+from roomba_sim.strategies import STRATEGY_NAMES, make_strategy  # noqa: E402
+from roomba_sim.world import random_map  # noqa: E402
+
+STEPS = 1500
+THRESHOLDS = (6.0, 9.0, 12.0, 16.0, 20.0, 25.0)
+SEED = 2016
+#: seed streams: (maps, agents, plans) for validation and for test; disjoint from the
+#: recognition experiment's 0-4
+STREAMS = {"validation": (10, 11, 12), "test": (13, 14, 15)}
+
+
+class SwitchingPolicy(Policy):
+    """Strategy ``first[i]`` until step ``at[i]``, then ``second[i]`` from its initial state."""
+
+    def __init__(self, first, second, at):
+        self.first, self.second, self.at = list(first), list(second), np.asarray(at)
+
+    def reset(self, n_agents: int) -> None:
+        self.t = 0
+        self.strategies = {name: make_strategy(name) for name in set(self.first + self.second)}
+        for s in self.strategies.values():
+            s.reset(n_agents)
+        self.initial = {}
+        for name in self.strategies:
+            fresh = make_strategy(name)
+            fresh.reset(1)
+            self.initial[name] = fresh.state_codes()[0]
+
+    def act(self, percepts, uniforms):
+        n = percepts.size
+        starting = self.at == self.t
+        for name, s in self.strategies.items():
+            mine = np.array([b == name for b in self.second]) & starting
+            if mine.any():
+                codes = s.state_codes()
+                codes[mine] = self.initial[name]
+                s.set_state_codes(codes)
+        actions = {name: s.act(percepts, uniforms) for name, s in self.strategies.items()}
+        out = np.empty(n, np.int64)
+        for i in range(n):
+            name = self.first[i] if self.t < self.at[i] else self.second[i]
+            out[i] = actions[name][i]
+        self.t += 1
+        return out
+
+
+def runs(kind: str, n_runs: int, switching: bool):
+    map_stream, agent_stream, plan_stream = STREAMS[kind]
+    rng = np.random.default_rng(derive_seeds(SEED, 1, plan_stream + (0 if switching else 100)))
+    first = [STRATEGY_NAMES[i] for i in rng.integers(len(STRATEGY_NAMES), size=n_runs)]
+    if switching:
+        second = [STRATEGY_NAMES[(STRATEGY_NAMES.index(a) + 1
+                                  + rng.integers(len(STRATEGY_NAMES) - 1))
+                                 % len(STRATEGY_NAMES)] for a in first]
+        at = rng.integers(300, 1201, size=n_runs)
+    else:
+        second, at = list(first), np.full(n_runs, STEPS + 1)
+    maps = [random_map(s) for s in derive_seeds(SEED, n_runs, map_stream
+                                                + (0 if switching else 100))]
+    result = simulate(maps, SwitchingPolicy(first, second, at), STEPS,
+                      derive_seeds(SEED, n_runs, agent_stream + (0 if switching else 100)))
+    traces = [Trace(x, y) for x, y in zip(result.percepts, result.actions)]
+    return traces, second, at
+
+
+def detect(log_proba, labels, threshold):
+    """Per run, the list of (step, from, to) alarms."""
+    out = []
+    for rows in log_proba:
+        detector = SwitchDetector(labels, threshold)
+        alarms = []
+        for t in range(rows.shape[1]):
+            switch = detector.update(rows[:, t])
+            if switch:
+                alarms.append((switch.step, switch.previous, switch.current))
+        out.append(alarms)
+    return out
+
+
+def score(alarms_switch, second, at, alarms_still):
+    """Detection: an alarm after the switch makes B the current behaviour; ``first_right``:
+    the first alarm after the switch already names B (no detour through a third label)."""
+    detected, first_right, delays, early = 0, 0, [], 0
+    for alarms, to, step in zip(alarms_switch, second, at):
+        before = [a for a in alarms if a[0] <= step]
+        after = [a for a in alarms if a[0] > step]
+        early += bool(before)
+        reaching = [a for a in after if a[2] == to]
+        if reaching:
+            detected += 1
+            delays.append(reaching[0][0] - step)
+            first_right += after[0][2] == to
+    false = sum(bool(a) for a in alarms_still)
+    n = len(alarms_switch)
+    return {"detected": detected / n, "first_alarm_right": first_right / n,
+            "median_delay": float(np.median(delays)) if delays else float("inf"),
+            "p90_delay": float(np.percentile(delays, 90)) if delays else float("inf"),
+            "early_alarms": early / n, "false_alarms": false / max(len(alarms_still), 1)}
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--runs", type=int, default=100, help="runs of each kind (100)")
+    parser.add_argument("--adapt", type=float, default=DEFAULT_ADAPT,
+                        help="the models' adaptive-count weight (default: the model default, "
+                             "as recognize uses it; 0 = no adaptation)")
+    args = parser.parse_args()
+    started = time.perf_counter()
+    models = fit_models(training_traces(STEPS, SEED), DEFAULT_CONTEXTS,
+                        adapt=args.adapt)
+    labels = [m.label for m in models]
+    scored = {}
+    for kind in ("validation", "test"):
+        switch_traces, second, at = runs(kind, args.runs, True)
+        still_traces, _, _ = runs(kind, args.runs, False)
+        scored[kind] = (context_log_proba(models, switch_traces), second, at,
+                        context_log_proba(models, still_traces))
+    chosen = THRESHOLDS[-1]
+    print("validation runs (threshold choice):")
+    for threshold in THRESHOLDS:
+        lp_switch, second, at, lp_still = scored["validation"]
+        figures = score(detect(lp_switch, labels, threshold), second, at,
+                        detect(lp_still, labels, threshold))
+        print(f"  threshold {threshold:5.1f} nats: " + ", ".join(
+            f"{k} {v:.3g}" for k, v in figures.items()))
+        if figures["false_alarms"] <= 0.02:
+            chosen = threshold
+            break
+    lp_switch, second, at, lp_still = scored["test"]
+    figures = score(detect(lp_switch, labels, chosen), second, at,
+                    detect(lp_still, labels, chosen))
+    print(f"test runs ({args.runs} switching, {args.runs} not), threshold {chosen:g} nats: "
+          + ", ".join(f"{k} {v:.3g}" for k, v in figures.items()))
+    print(f"_{time.perf_counter() - started:.1f} s_")
+    ok = (figures["detected"] >= 0.95 and figures["median_delay"] <= 100
+          and figures["false_alarms"] <= 0.05)
+    print("PASS" if ok else "MISS: targets are detection >= 0.95, median delay <= 100, "
+                            "false alarms <= 0.05")
+    return 0 if ok else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())
