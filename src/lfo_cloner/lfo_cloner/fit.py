@@ -4,6 +4,13 @@ Example::
 
     ros2 run lfo_cloner fit bags/RND_CRASH_* --learner DT --model 3 --out rnd_crash.dt3.json
     ros2 run lfo_cloner clone --ros-args -p model:=rnd_crash.dt3.json
+    ros2 run lfo_cloner fit /shared/fleet_bags/ --learner PFA --model 3 --out f.pfa3.json \\
+        --scheduler tcp://10.0.0.5:8786
+
+The bags are read as in ``train`` (``--workers N`` or ``--scheduler`` reads them on a Dask
+cluster, :mod:`lfo_recognizer.distributed`). The learners other than the PFA need every
+(q, y) pair (KNN even their order), so here the bags' traces travel back in bag order, not
+count tables; the learner is then fitted as in the serial run, with the same result.
 """
 
 from __future__ import annotations
@@ -14,8 +21,9 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from lfo_cloner.learners import LEARNER_NAMES, make_learner
-from lfo_recognizer.bags import read_traces
 from lfo_recognizer.cli import run_tool
+from lfo_recognizer.distributed import BagSettings, read_traces_mapped
+from lfo_recognizer.train import add_cluster_arguments
 from roomba_sim.errors import LfoError
 from roomba_sim.sensors import DEFAULT_OBSTACLE_RANGE
 
@@ -34,12 +42,18 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--scan-topic", default="scan")
     parser.add_argument("--cmd-topic", default="cmd_vel")
     parser.add_argument("--obstacle-range", type=float, default=DEFAULT_OBSTACLE_RANGE)
+    add_cluster_arguments(parser)
     return parser
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
-    traces, _ = read_traces(args.bags, args.scan_topic, args.cmd_topic, args.obstacle_range)
+    if args.workers is not None and args.workers < 1:
+        raise LfoError(f"--workers {args.workers}: give at least 1")
+    traces, _ = read_traces_mapped(
+        args.bags, BagSettings(args.scan_topic, args.cmd_topic, args.obstacle_range),
+        workers=args.workers, scheduler=args.scheduler, skip_bad=args.skip_bad, progress=True,
+        on_failure=lambda f: print(f"  skipped {f.line()}", file=sys.stderr))
     steps = sum(len(t) for t in traces)
     if steps < 2:
         raise LfoError(f"the bags hold {steps} paired steps; record a longer session")

@@ -80,24 +80,30 @@ class PFA:
         traces = as_traces(traces)
         if self.concatenate:
             traces = [concatenate(traces)]
-        n_q = n_states(model)
-        off = first_state_index(model)
-        q_all, qa_all, qax_all = [], [], []
-        for trace in traces:
-            if len(trace) <= off:
-                continue
-            q = memory_states(trace.percepts, trace.actions, model)
-            a = trace.actions[off:]
-            q_all.append(q)
-            qa_all.append(q * N_ACTIONS + a)
-            qax_all.append((q[:-1] * N_ACTIONS + a[:-1]) * N_PERCEPTS + trace.percepts[off + 1:])
-        self.state_counts_ = np.bincount(cat(q_all), minlength=n_q)
-        self.state_action_counts_ = np.bincount(
-            cat(qa_all), minlength=n_q * N_ACTIONS).reshape(n_q, N_ACTIONS)
-        self.transition_counts_ = np.bincount(
-            cat(qax_all), minlength=n_q * N_ACTIONS * N_PERCEPTS).reshape(n_q, N_ACTIONS,
-                                                                          N_PERCEPTS)
-        self.n_traces_ = len(traces)
+        codes = [_count_codes(trace, model) for trace in traces]
+        counts = {name: np.bincount(cat([c[name] for c in codes]), minlength=size)
+                  for name, size in _count_sizes(model).items()}
+        return self._set_counts(counts, len(traces))
+
+    @classmethod
+    def from_counts(cls, counts: dict[str, np.ndarray], n_traces: int, model: int = 1,
+                    concatenate: bool = False, label: str = "") -> PFA:
+        """A fitted PFA from summed :func:`trace_counts` tables (what ``fit`` counts itself).
+
+        Counting is a sum over traces, so the tables of separate traces (or bags, on separate
+        machines) add up to exactly the counts of ``fit`` on all of them.
+        """
+        return cls(model=model, concatenate=concatenate, label=label)._set_counts(
+            counts, n_traces)
+
+    def _set_counts(self, counts: dict[str, np.ndarray], n_traces: int) -> PFA:
+        n_q = n_states(check_model(self.model))
+        self.state_counts_ = np.asarray(counts["state"], dtype=np.int64).reshape(n_q)
+        self.state_action_counts_ = np.asarray(counts["state_action"], dtype=np.int64
+                                               ).reshape(n_q, N_ACTIONS)
+        self.transition_counts_ = np.asarray(counts["transition"], dtype=np.int64
+                                             ).reshape(n_q, N_ACTIONS, N_PERCEPTS)
+        self.n_traces_ = int(n_traces)
         self._derive()
         return self
 
@@ -251,6 +257,32 @@ class PFA:
         """Read a model file written by :meth:`save` (JSON only, nothing is executed)."""
         data = PFA_FILE.read(path)
         return cls.from_dict(data, source=f"model file {str(path)!r}")
+
+
+def _count_sizes(model: int) -> dict[str, int]:
+    n_q = n_states(model)
+    return {"state": n_q, "state_action": n_q * N_ACTIONS,
+            "transition": n_q * N_ACTIONS * N_PERCEPTS}
+
+
+def _count_codes(trace: Trace, model: int) -> dict[str, np.ndarray]:
+    """Flat codes of one trace's states q, state-actions (q, a) and transitions (q, a, x')."""
+    off = first_state_index(model)
+    if len(trace) <= off:
+        return {name: np.zeros(0, np.int64) for name in _count_sizes(model)}
+    q = memory_states(trace.percepts, trace.actions, model)
+    a = trace.actions[off:]
+    return {"state": q, "state_action": q * N_ACTIONS + a,
+            "transition": (q[:-1] * N_ACTIONS + a[:-1]) * N_PERCEPTS + trace.percepts[off + 1:]}
+
+
+def trace_counts(trace: Trace, model: int) -> dict[str, np.ndarray]:
+    """The count tables of one trace, flat: ``state`` #q, ``state_action`` #(q, a) (index
+    q·|Σ|+a) and ``transition`` #(q, a, x') (index (q·|Σ|+a)·16+x'). Summed over traces they
+    are the counts of :meth:`PFA.fit`; :meth:`PFA.from_counts` builds the PFA from them."""
+    model = check_model(model)
+    return {name: np.bincount(codes, minlength=_count_sizes(model)[name])
+            for name, codes in _count_codes(trace, model).items()}
 
 
 def cat(parts: list[np.ndarray]) -> np.ndarray:

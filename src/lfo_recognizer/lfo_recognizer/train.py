@@ -7,6 +7,10 @@ one (x, y) trace per bag with the same pairing and discretising code the live no
 model and writes ``DIR/NAME.model{N}.json``. Bags from other robots work as long as they hold a
 sensor_msgs/LaserScan topic and a geometry_msgs/Twist or TwistStamped topic (``--scan-topic``,
 ``--cmd-topic``; relative names also match a namespaced topic such as /robot1/scan).
+
+Counting is a map over bags and an exact sum (:mod:`lfo_recognizer.distributed`): ``--workers N``
+reads the bags on N local Dask worker processes, ``--scheduler tcp://HOST:PORT`` on a running
+Dask cluster (docs/fleet.md); the models are bit-identical to the serial run.
 """
 
 from __future__ import annotations
@@ -18,17 +22,22 @@ import time
 from collections.abc import Sequence
 from pathlib import Path
 
-from lfo_recognizer.bags import BagError, read_traces
+from tqdm import tqdm
+
+from lfo_recognizer.bags import BagError
 from lfo_recognizer.cli import run_tool
+from lfo_recognizer.distributed import BagSettings, PFAFamily, train_counts
 from lfo_recognizer.observations import DEFAULT_OBSTACLE_RANGE
-from lfo_recognizer.pfa import PFA
 from lfo_recognizer.traces import MEMORY_MODELS
 from roomba_sim.errors import LfoError
 
 EXAMPLE = """examples:
   ros2 run lfo_recognizer train bags/RND_WALK_* --label RND_WALK --out models/
   ros2 run lfo_recognizer train my_robot_bag/ --label patrol --out models/ --model 2 \\
-      --scan-topic /robot1/scan --cmd-topic /robot1/cmd_vel --obstacle-range 0.5"""
+      --scan-topic /robot1/scan --cmd-topic /robot1/cmd_vel --obstacle-range 0.5
+  ros2 run lfo_recognizer train /shared/fleet_bags/ --label patrol --out models/ --workers 2
+  ros2 run lfo_recognizer train /shared/fleet_bags/ --label patrol --out models/ \\
+      --scheduler tcp://10.0.0.5:8786"""
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -52,8 +61,22 @@ def build_parser() -> argparse.ArgumentParser:
                              "(default: %(default)s)")
     parser.add_argument("--concatenate", action="store_true",
                         help="merge the bags' traces into one before counting (paper §3.3)")
-    parser.add_argument("--quiet", action="store_true", help="no per-bag lines")
+    add_cluster_arguments(parser)
+    parser.add_argument("--quiet", action="store_true", help="no per-bag lines, no progress bar")
     return parser
+
+
+def add_cluster_arguments(parser: argparse.ArgumentParser) -> None:
+    """--workers / --scheduler / --skip-bad (shared with ``lfo_cloner fit``)."""
+    where = parser.add_mutually_exclusive_group()
+    where.add_argument("--workers", type=int, metavar="N",
+                       help="read the bags on a local Dask cluster of N worker processes")
+    where.add_argument("--scheduler", metavar="tcp://HOST:PORT",
+                       help="read the bags on a running Dask cluster (workers must see the "
+                            "bag paths)")
+    parser.add_argument("--skip-bad", action="store_true",
+                        help="leave out bags that cannot be read (each is reported) instead "
+                             "of failing")
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -61,39 +84,49 @@ def main(argv: Sequence[str] | None = None) -> int:
     if not re.fullmatch(r"[A-Za-z0-9_.-]+", args.label):
         raise LfoError(f"--label {args.label!r}: use letters, digits, '_', '-' or '.' only "
                        f"(it becomes a file name)")
+    if args.workers is not None and args.workers < 1:
+        raise LfoError(f"--workers {args.workers}: give at least 1")
     started = time.perf_counter()
-    traces, stats = read_traces(args.bags, args.scan_topic, args.cmd_topic,
-                                args.obstacle_range)
+
+    def report(line: str) -> None:
+        if not args.quiet:
+            tqdm.write(f"  {line}", file=sys.stderr)
+
+    families = [PFAFamily(model, args.label, args.concatenate)
+                for model in sorted(set(args.model or MEMORY_MODELS))]
+    result = train_counts(args.bags, families,
+                          BagSettings(args.scan_topic, args.cmd_topic, args.obstacle_range),
+                          workers=args.workers, scheduler=args.scheduler,
+                          skip_bad=args.skip_bad, progress=not args.quiet,
+                          on_bag=lambda st: report(st.summary()),
+                          on_failure=lambda f: tqdm.write(f"  skipped {f.line()}",
+                                                          file=sys.stderr))
     elapsed = time.perf_counter() - started
-    if not args.quiet:
-        for st in stats:
-            print(f"  {st.summary()}", file=sys.stderr)
-    steps = sum(len(t) for t in traces)
+    steps = result.steps
     if steps == 0:
-        raise BagError(f"no paired steps in {len(traces)} bag(s); check --scan-topic and "
+        raise BagError(f"no paired steps in {result.bags} bag(s); check --scan-topic and "
                        f"--cmd-topic (and that commands answer scans)")
     try:
         args.out.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
         raise LfoError(f"cannot create --out {args.out} ({exc.strerror})") from None
-    totals = {"unpaired": sum(s.pairing.unpaired_scans + s.pairing.unpaired_commands
-                              for s in stats),
-              "duplicates": sum(s.pairing.duplicate_scans + s.pairing.duplicate_commands
-                                for s in stats),
-              "late": sum(s.pairing.late for s in stats),
-              "invalid": sum(s.pairing.invalid for s in stats)}
-    truncated = sum(s.truncated for s in stats)
+    p = result.pairing
+    totals = {"unpaired": p.unpaired_scans + p.unpaired_commands,
+              "duplicates": p.duplicate_scans + p.duplicate_commands,
+              "late": p.late, "invalid": p.invalid}
+    truncated = result.truncated
     pairing = ", ".join(f"{k} {v}" for k, v in totals.items())
-    for model in sorted(set(args.model or MEMORY_MODELS)):
-        pfa = PFA(model=model, concatenate=args.concatenate, label=args.label).fit(traces)
-        path = args.out / f"{args.label}.model{model}.json"
+    for family in families:
+        pfa = result.models[family.suffix]
+        path = args.out / f"{args.label}.{family.suffix}.json"
         try:
             pfa.save(path)
         except OSError as exc:
             raise LfoError(f"cannot write {path} ({exc.strerror})") from None
-        print(f"{path}: model {model}, {args.label}, {steps} steps from {len(traces)} bag(s) "
-              f"({pfa.n_observations_} states counted); pairing: {pairing}"
+        print(f"{path}: model {family.model}, {args.label}, {steps} steps from {result.bags} "
+              f"bag(s) ({pfa.n_observations_} states counted); pairing: {pairing}"
               + (f"; {truncated} bag(s) cut short" if truncated else "")
+              + (f"; {len(result.skipped)} bad bag(s) skipped" if result.skipped else "")
               + f"; read in {elapsed:.2f} s")
     return 0
 

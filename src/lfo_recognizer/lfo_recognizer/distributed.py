@@ -1,0 +1,451 @@
+"""Training as a map over bags and an exact reduce, in this process or on a Dask cluster.
+
+Every model family trained from bags here is a sum of per-trace counts, so training is
+
+* **map**: bag -> its trace (:func:`lfo_recognizer.bags.extract_observations`, the shared
+  observation pipeline) -> the trace's count tables, one set per family
+  (:meth:`CountFamily.count`), sent back sparse ((index, count) pairs of the non-zero cells);
+* **reduce**: add the tables (integers: exact, in any order), then build each model from its
+  summed tables (:meth:`CountFamily.build`).
+
+The models are bit-identical to fitting on all traces in one process, because the counts are.
+Only count tables and per-bag statistics travel; the driver holds one summed table set and at
+most ``window`` bags in flight, so its memory does not grow with the number of bags.
+
+A family is any object with ``suffix`` (file-name part), ``count(trace) -> {name: int array}``
+and ``build(counts, n_traces) -> estimator``; :class:`PFAFamily` is the PFA's (and with
+``concatenate=True`` also joins consecutive bags exactly, see :meth:`PFAFamily.join`).
+
+Where: ``workers=None, scheduler=None`` runs the map in this process; ``workers=N`` starts a
+``dask.distributed.LocalCluster`` of N single-threaded processes; ``scheduler="tcp://host:port"``
+uses a running cluster (``dask scheduler`` + ``dask worker``, see docs/fleet.md), whose workers
+must see the bag paths (shared storage) and import this package (the ROS environment).
+
+Dask is chosen over :mod:`concurrent.futures` / :mod:`multiprocessing` because the same code
+then scales from one machine's cores to a cluster of machines, with its scheduler handling
+worker loss and placement.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import itertools
+import os
+import sys
+import tempfile
+from collections.abc import Callable, Iterator, Sequence
+from dataclasses import dataclass, field
+from typing import Any, Protocol
+
+import numpy as np
+
+from lfo_recognizer.observations import DEFAULT_OBSTACLE_RANGE, PairingStats
+from lfo_recognizer.pfa import PFA, trace_counts
+from lfo_recognizer.traces import Trace, concatenate, first_state_index
+from roomba_sim.errors import LfoError
+
+#: Bags in flight per worker thread (bounds the driver's memory, keeps workers busy).
+WINDOW_PER_THREAD = 4
+
+
+class BagFailedError(LfoError):
+    """A bag could not be read; the run stops unless bad bags are skipped."""
+
+
+@dataclass(frozen=True)
+class BagSettings:
+    """How a bag becomes a trace (the options of ``train`` and ``fit``)."""
+
+    scan_topic: str = "scan"
+    cmd_topic: str = "cmd_vel"
+    obstacle_range: float = DEFAULT_OBSTACLE_RANGE
+
+
+class CountFamily(Protocol):
+    """A model family fitted from the sum of per-trace count tables."""
+
+    suffix: str
+
+    def count(self, trace: Trace) -> dict[str, np.ndarray]:
+        """Integer count tables of one trace (fixed shapes)."""
+
+    def build(self, counts: dict[str, np.ndarray], n_traces: int) -> Any:
+        """The fitted model from the tables summed over ``n_traces`` traces."""
+
+
+@dataclass(frozen=True)
+class PFAFamily:
+    """The PFA of one memory model (:mod:`lfo_recognizer.pfa`) as a count family."""
+
+    model: int
+    label: str = ""
+    concatenate: bool = False
+
+    @property
+    def suffix(self) -> str:
+        return f"model{self.model}"
+
+    @property
+    def edge_steps(self) -> int:
+        """Steps at each end of a trace a junction with its neighbour can involve."""
+        return first_state_index(self.model) + 1 if self.concatenate else 0
+
+    def count(self, trace: Trace) -> dict[str, np.ndarray]:
+        return trace_counts(trace, self.model)
+
+    def build(self, counts: dict[str, np.ndarray], n_traces: int) -> PFA:
+        return PFA.from_counts(counts, 1 if self.concatenate else n_traces, self.model,
+                               self.concatenate, self.label)
+
+    def join(self, counts: dict[str, np.ndarray], edges: Sequence[Trace]) -> None:
+        """Add, in place, what concatenating the traces in order adds to their own counts.
+
+        ``edges`` are the traces' :func:`trace_edges` in bag order. A state or transition that
+        straddles the junction of trace i with trace i+1 spans at most ``edge_steps`` steps on
+        each side, so it is counted by counts(carry + head) - counts(carry) - counts(head),
+        where carry is the last ``edge_steps`` steps of everything before the junction (more
+        than one bag when bags are short) and head the first steps of trace i+1.
+        """
+        k = self.edge_steps
+        carry: Trace | None = None
+        for head, tail in edges:
+            if not len(head):
+                continue
+            if carry is not None:
+                joint = self.count(concatenate([carry, head]))
+                alone = (self.count(carry), self.count(head))
+                for name in counts:
+                    counts[name] += joint[name] - alone[0][name] - alone[1][name]
+            if tail is None:                       # a short trace: head is the whole of it
+                merged = head if carry is None else concatenate([carry, head])
+            else:
+                merged = tail
+            carry = Trace(merged.percepts[-k:], merged.actions[-k:])
+
+
+def trace_edges(trace: Trace, k: int) -> tuple[Trace, Trace | None]:
+    """(first k steps, last k steps) of a trace; (whole trace, None) if it has <= 2k steps."""
+    if len(trace) <= 2 * k:
+        return trace, None
+    return (Trace(trace.percepts[:k], trace.actions[:k]),
+            Trace(trace.percepts[-k:], trace.actions[-k:]))
+
+
+# ------------------------------------------------------------------------------ map
+@dataclass
+class SparseCounts:
+    """The non-zero cells of one count table: what travels from a worker."""
+
+    size: int
+    index: np.ndarray
+    count: np.ndarray
+
+    @classmethod
+    def of(cls, dense: np.ndarray) -> SparseCounts:
+        flat = np.asarray(dense, dtype=np.int64).reshape(-1)
+        index = np.flatnonzero(flat)
+        return cls(flat.size, index.astype(np.int32), flat[index])
+
+    def add_to(self, dense: np.ndarray) -> None:
+        np.add.at(dense.reshape(-1), self.index, self.count)
+
+
+@dataclass
+class BagFailure:
+    """A bag that could not be read, with its one-line reason."""
+
+    path: str
+    message: str
+
+    def line(self) -> str:
+        text = self.message if self.message.startswith(self.path) else \
+            f"{self.path}: {self.message}"
+        return text.splitlines()[0] if text else self.path
+
+
+@dataclass
+class BagSummary:
+    """What one bag gave besides its counts (small: it travels back)."""
+
+    path: str
+    stats: Any                                    # lfo_recognizer.bags.BagTraceStats
+    steps: int
+    edges: tuple[Trace, Trace | None] | None = None
+
+
+@dataclass
+class ChunkCounts:
+    """The map result of a few consecutive bags: per-bag summaries (or failures) and the sum
+    of their count tables per family, sparse."""
+
+    bags: list[BagSummary | BagFailure]
+    counts: dict[str, dict[str, SparseCounts]]
+
+
+def read_bag_trace(path: str, settings: BagSettings):
+    """(trace, BagTraceStats) of one bag (runs on a worker)."""
+    from lfo_recognizer.bags import extract_observations
+    from lfo_recognizer.observations import observations_to_trace
+
+    observations, stats = extract_observations(path, settings.scan_topic, settings.cmd_topic,
+                                               settings.obstacle_range)
+    return observations_to_trace(observations), stats
+
+
+def count_bags(paths: Sequence[str], settings: BagSettings, families: Sequence[CountFamily]
+               ) -> ChunkCounts:
+    """The map step: bags -> their summed count tables (a failed bag adds nothing)."""
+    k = max([getattr(f, "edge_steps", 0) for f in families] + [0])
+    sums: dict[str, dict[str, np.ndarray]] = {}
+    bags: list[BagSummary | BagFailure] = []
+    for path in paths:
+        try:
+            trace, stats = read_bag_trace(path, settings)
+            counts = {f.suffix: f.count(trace) for f in families}
+        except LfoError as exc:
+            bags.append(BagFailure(str(path), str(exc)))
+            continue
+        for suffix, tables in counts.items():
+            target = sums.setdefault(suffix, {})
+            for name, table in tables.items():
+                target[name] = table + target[name] if name in target else table
+        bags.append(BagSummary(str(path), stats, len(trace), trace_edges(trace, k) if k
+                               else None))
+    return ChunkCounts(bags, {suffix: {name: SparseCounts.of(t) for name, t in tables.items()}
+                              for suffix, tables in sums.items()})
+
+
+def read_bags(paths: Sequence[str], settings: BagSettings) -> list:
+    """Map step of learners that need every training pair: bags -> [(trace, stats)]."""
+    out = []
+    for path in paths:
+        try:
+            out.append(read_bag_trace(path, settings))
+        except LfoError as exc:
+            out.append(BagFailure(str(path), str(exc)))
+    return out
+
+
+@contextlib.contextmanager
+def dask_client(workers: int | None = None, scheduler: str | None = None):
+    """A ``distributed.Client``: on a new LocalCluster of ``workers`` processes, or connected
+    to ``scheduler``; None (run in this process) when neither is given."""
+    if workers is None and scheduler is None:
+        yield None
+        return
+    try:
+        from distributed import Client, LocalCluster
+    except ImportError:                                  # pragma: no cover - pinned dependency
+        raise LfoError("--workers/--scheduler need dask[distributed]; install "
+                       "requirements.txt") from None
+    import logging
+    if scheduler is not None:
+        try:
+            client = Client(scheduler, timeout="10s")
+        except (OSError, TimeoutError, ValueError) as exc:
+            raise LfoError(f"cannot reach the Dask scheduler {scheduler} ({exc}); start one "
+                           f"with 'dask scheduler' and give its tcp://HOST:PORT") from None
+        try:
+            yield client
+        finally:
+            client.close()
+        return
+    if workers < 1:
+        raise LfoError(f"--workers {workers}: give at least 1")
+    scratch = tempfile.mkdtemp(prefix="lfo-dask-")
+    cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
+                           dashboard_address=None, silence_logs=logging.ERROR,
+                           local_directory=scratch)
+    client = Client(cluster)
+    try:
+        yield client
+    finally:
+        client.close()
+        cluster.close()
+        with contextlib.suppress(OSError):
+            import shutil
+            shutil.rmtree(scratch)
+
+
+def chunk_size(n_bags: int, threads: int) -> int:
+    """Bags per task: about 8 tasks per worker thread, at most 16 bags (load balance against
+    the scheduler's per-task cost, which is about a bag's)."""
+    return max(1, min(16, n_bags // (8 * max(threads, 1))))
+
+
+def map_bags(function: Callable, paths: Sequence[str | os.PathLike], *args,
+             client=None, progress: bool = False) -> Iterator[tuple[int, Any]]:
+    """Yield (i, function(paths[i:i + n], *args)) for consecutive chunks of the bags, in
+    completion order (in order without ``client``).
+
+    At most ``WINDOW_PER_THREAD`` chunks per worker thread are in flight, so the driver's
+    memory is bounded. An exception on a worker (or a lost worker) becomes a
+    :class:`BagFailedError` naming the chunk's bags.
+    """
+    from tqdm import tqdm
+
+    paths = [str(p) for p in paths]
+    bar = tqdm(total=len(paths), unit="bag", desc="bags", file=sys.stderr,
+               disable=None if progress else True, dynamic_ncols=True)  # None: on a tty only
+    try:
+        if client is None:
+            n = chunk_size(len(paths), 1)
+            for i in range(0, len(paths), n):
+                result = function(paths[i:i + n], *args)
+                bar.update(len(paths[i:i + n]))
+                yield i, result
+            return
+        yield from _map_on_cluster(function, paths, args, client, bar)
+    finally:
+        bar.close()
+
+
+def _map_on_cluster(function, paths, args, client, bar):
+    from distributed import as_completed
+
+    threads = max(1, sum(client.nthreads().values()))
+    n = chunk_size(len(paths), threads)
+    starts = iter(range(0, len(paths), n))
+    index_of = {}            # settings and families are small: they go with each task
+    tag = f"{os.getpid()}-{id(index_of)}"
+
+    def submit(i):
+        future = client.submit(function, paths[i:i + n], *args, pure=False,
+                               key=f"lfo-bags-{i}-{tag}")
+        index_of[future.key] = i
+        return future
+
+    futures = as_completed([submit(i) for i in itertools.islice(starts, WINDOW_PER_THREAD *
+                                                                threads)])
+    try:
+        for future in futures:
+            i = index_of.pop(future.key)
+            try:
+                result = future.result()
+            except Exception as exc:        # the worker raised or died: name the bags
+                names = ", ".join(paths[i:i + n])
+                raise BagFailedError(f"{names}: {type(exc).__name__}: "
+                                     f"{str(exc).splitlines()[0] if str(exc) else ''}"
+                                     ) from None
+            future.release()
+            bar.update(len(paths[i:i + n]))
+            nxt = next(starts, None)
+            if nxt is not None:
+                futures.add(submit(nxt))
+            yield i, result
+    finally:
+        for future in list(futures.futures):
+            future.cancel()
+
+
+def check_bag(entry, skip_bad: bool, on_failure: Callable[[BagFailure], None] | None) -> bool:
+    """True for a bag that was read; a :class:`BagFailure` raises unless ``skip_bad``."""
+    if not isinstance(entry, BagFailure):
+        return True
+    if not skip_bad:
+        raise BagFailedError(f"{entry.line()} (pass --skip-bad to leave it out)")
+    if on_failure is not None:
+        on_failure(entry)
+    return False
+
+
+# ------------------------------------------------------------------------------ reduce
+@dataclass
+class TrainingResult:
+    """What training over many bags gave: the models and the totals of what was read."""
+
+    models: dict[str, Any]
+    bags: int = 0
+    steps: int = 0
+    skipped: list[BagFailure] = field(default_factory=list)
+    pairing: PairingStats = field(default_factory=PairingStats)
+    truncated: int = 0
+
+
+def train_counts(paths: Sequence[str | os.PathLike], families: Sequence[CountFamily],
+                 settings: BagSettings = BagSettings(), workers: int | None = None,
+                 scheduler: str | None = None, skip_bad: bool = False,
+                 progress: bool = False,
+                 on_bag: Callable[[Any], None] | None = None,
+                 on_failure: Callable[[BagFailure], None] | None = None) -> TrainingResult:
+    """Fit every family from the bags: map :func:`count_bags`, add the tables, build.
+
+    ``on_bag(stats)`` is called with each bag's ``BagTraceStats`` as it arrives (completion
+    order on a cluster).
+    """
+    from lfo_recognizer.bags import expand_bag_paths
+
+    bags = [str(p) for p in expand_bag_paths(paths)]
+    families = list(families)
+    if len({f.suffix for f in families}) != len(families):
+        raise LfoError("two model families with one file suffix")
+    totals: dict[str, dict[str, np.ndarray]] = {}
+    edges: dict[int, tuple] = {}
+    result = TrainingResult({})
+
+    def skipped(failure: BagFailure) -> None:
+        result.skipped.append(failure)
+        if on_failure is not None:
+            on_failure(failure)
+
+
+    with dask_client(workers, scheduler) as client:
+        for first, chunk in map_bags(count_bags, bags, settings, families, client=client,
+                                     progress=progress):
+            for suffix, tables in chunk.counts.items():
+                target = totals.setdefault(suffix, {})
+                for name, sparse in tables.items():
+                    if name not in target:
+                        target[name] = np.zeros(sparse.size, dtype=np.int64)
+                    sparse.add_to(target[name])
+            for i, bag in enumerate(chunk.bags, start=first):
+                if not check_bag(bag, skip_bad, skipped):
+                    continue
+                if bag.edges is not None:
+                    edges[i] = bag.edges
+                result.bags += 1
+                result.steps += bag.steps
+                _add_pairing(result.pairing, bag.stats.pairing)
+                result.truncated += bool(bag.stats.truncated)
+                if on_bag is not None:
+                    on_bag(bag.stats)
+    if result.bags == 0:
+        raise BagFailedError(f"none of the {len(bags)} bag(s) could be read")
+    for family in families:
+        counts = totals[family.suffix]
+        if getattr(family, "edge_steps", 0):
+            family.join(counts, [edges[i] for i in sorted(edges)])
+        result.models[family.suffix] = family.build(counts, result.bags)
+    return result
+
+
+def _add_pairing(total: PairingStats, part: PairingStats) -> None:
+    for name, value in vars(part).items():
+        if isinstance(value, int):
+            setattr(total, name, getattr(total, name) + value)
+
+
+def read_traces_mapped(paths: Sequence[str | os.PathLike],
+                       settings: BagSettings = BagSettings(), workers: int | None = None,
+                       scheduler: str | None = None, skip_bad: bool = False,
+                       progress: bool = False,
+                       on_failure: Callable[[BagFailure], None] | None = None):
+    """(traces, stats) of the bags in bag order, read on the cluster (for learners that need
+    every training pair, e.g. ``lfo_cloner fit``): the traces travel, not count tables."""
+    from lfo_recognizer.bags import expand_bag_paths
+
+    bags = [str(p) for p in expand_bag_paths(paths)]
+    found: dict[int, tuple] = {}
+    with dask_client(workers, scheduler) as client:
+        for first, chunk in map_bags(read_bags, bags, settings, client=client,
+                                     progress=progress):
+            for i, entry in enumerate(chunk, start=first):
+                if check_bag(entry, skip_bad, on_failure):
+                    found[i] = entry
+    order = sorted(found)
+    return [found[i][0] for i in order], [found[i][1] for i in order]
+
+
+__all__ = ["BagFailedError", "BagFailure", "BagSettings", "CountFamily", "PFAFamily",
+           "TrainingResult", "count_bags", "dask_client", "map_bags", "read_traces_mapped",
+           "train_counts", "trace_edges"]

@@ -1,0 +1,124 @@
+"""Training as a map over bags and an exact reduce (lfo_recognizer.distributed).
+
+The core (per-trace counts, from_counts, the junctions of --concatenate) is tested on synthetic
+traces; the map over the shipped bags in this process and on a two-process LocalCluster.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from lfo_recognizer.distributed import (
+    BagFailedError,
+    BagSettings,
+    PFAFamily,
+    SparseCounts,
+    chunk_size,
+    count_bags,
+    trace_edges,
+    train_counts,
+)
+from lfo_recognizer.pfa import PFA, trace_counts
+from lfo_recognizer.traces import Trace
+
+BAGS = Path(__file__).resolve().parents[3] / "bags"
+
+
+def random_traces(seed: int, lengths) -> list[Trace]:
+    rng = np.random.default_rng(seed)
+    return [Trace(rng.integers(0, 16, n), rng.integers(0, 4, n)) for n in lengths]
+
+
+def summed(family: PFAFamily, traces: list[Trace]) -> dict[str, np.ndarray]:
+    counts = [family.count(t) for t in traces]
+    return {name: sum(c[name] for c in counts) for name in counts[0]}
+
+
+@pytest.mark.parametrize("model", [1, 2, 3])
+def test_summed_trace_counts_give_the_fitted_pfa(model):
+    traces = random_traces(model, [0, 1, 2, 3, 50, 400, 7])
+    family = PFAFamily(model, label="X")
+    built = family.build(summed(family, traces), len(traces))
+    assert built.to_dict() == PFA(model, label="X").fit(traces).to_dict()
+
+
+@pytest.mark.parametrize("model", [1, 2, 3])
+@pytest.mark.parametrize("lengths", [[5, 9, 30], [0, 1, 2, 3, 1, 0, 40, 1, 2, 6, 3],
+                                     [1] * 9, [2, 0, 2, 0, 2], [300]])
+def test_concatenate_joins_the_bags_exactly(model, lengths):
+    """--concatenate: per-bag counts + the junctions computed from the edges only."""
+    traces = random_traces(sum(lengths) + model, lengths)
+    family = PFAFamily(model, label="X", concatenate=True)
+    counts = summed(family, traces)
+    family.join(counts, [trace_edges(t, family.edge_steps) for t in traces])
+    built = family.build(counts, len(traces))
+    assert built.to_dict() == PFA(model, concatenate=True, label="X").fit(traces).to_dict()
+
+
+def test_sparse_counts_round_trip():
+    dense = trace_counts(random_traces(0, [200])[0], 3)["transition"]
+    sparse = SparseCounts.of(dense)
+    assert sparse.index.size == np.count_nonzero(dense) < 200
+    total = np.zeros(dense.size, np.int64)
+    sparse.add_to(total)
+    sparse.add_to(total)
+    assert np.array_equal(total, 2 * dense)
+
+
+def test_chunks_balance_the_workers():
+    assert chunk_size(36, 1) == 4 and chunk_size(720, 2) == 16 and chunk_size(3, 2) == 1
+
+
+# ------------------------------------------------------------------------------ real bags
+pytest.importorskip("rclpy")
+
+
+def serial_models(paths, models=(1, 2, 3), concatenate=False) -> dict[str, dict]:
+    from lfo_recognizer.bags import read_traces
+    traces, _ = read_traces(paths)
+    return {f"model{m}": PFA(m, concatenate, "ALL").fit(traces).to_dict() for m in models}
+
+
+def test_serial_map_equals_fit_on_all_traces():
+    paths = sorted(BAGS.iterdir())[:7]
+    for concatenate in (False, True):
+        families = [PFAFamily(m, "ALL", concatenate) for m in (1, 2, 3)]
+        result = train_counts(paths, families)
+        assert result.bags == 7 and result.steps == 7 * 1500
+        assert {k: v.to_dict() for k, v in result.models.items()} == serial_models(
+            paths, concatenate=concatenate)
+
+
+def test_a_bad_bag_is_named_or_skipped(tmp_path):
+    bad = tmp_path / "broken_bag"
+    bad.mkdir()
+    (bad / "broken_bag_0.mcap").write_bytes(b"not an mcap file at all")
+    good = sorted(BAGS.iterdir())[:2]
+    families = [PFAFamily(1, "ALL")]
+    with pytest.raises(BagFailedError, match=r"broken_bag.*not an MCAP file.*--skip-bad"):
+        train_counts([good[0], bad, good[1]], families)
+    seen = []
+    result = train_counts([good[0], bad, good[1]], families, skip_bad=True,
+                          on_failure=seen.append)
+    assert result.bags == 2 and [f.path for f in seen] == [str(bad)]
+    assert result.models["model1"].to_dict() == serial_models(good, (1,))["model1"]
+    chunk = count_bags([str(bad)], BagSettings(), families)
+    assert chunk.counts == {} and "bad magic" in chunk.bags[0].message
+
+
+def test_local_cluster_is_bit_identical_with_bounded_chunks(tmp_path):
+    """Two worker processes; every bag twice, so there are more chunks than the window."""
+    paths = sorted(BAGS.iterdir()) * 2
+    families = [PFAFamily(m, "ALL") for m in (1, 2, 3)]
+    seen = []
+    result = train_counts(paths, families, workers=2, on_bag=seen.append)
+    assert result.bags == len(paths) == len(seen)
+    serial = train_counts(paths, families)
+    for name, model in result.models.items():
+        a, b = tmp_path / f"w.{name}.json", tmp_path / f"s.{name}.json"
+        model.save(a)
+        serial.models[name].save(b)
+        assert a.read_bytes() == b.read_bytes()
