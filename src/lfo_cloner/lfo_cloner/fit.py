@@ -21,6 +21,7 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from lfo_cloner.learners import LEARNER_NAMES, make_learner
+from lfo_recognizer.alphabets import load_alphabet
 from lfo_recognizer.cli import run_tool
 from lfo_recognizer.distributed import BagSettings, read_traces_mapped
 from lfo_recognizer.train import add_cluster_arguments
@@ -42,22 +43,25 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--scan-topic", default="scan")
     parser.add_argument("--cmd-topic", default="cmd_vel")
     parser.add_argument("--obstacle-range", type=float, default=DEFAULT_OBSTACLE_RANGE)
+    parser.add_argument("--alphabet", default="grid", metavar="NAME_OR_FILE",
+                        help="observation alphabet: grid, diff_drive or a YAML/JSON file")
     add_cluster_arguments(parser)
     return parser
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
+    alphabet = load_alphabet(args.alphabet, args.obstacle_range)
     if args.workers is not None and args.workers < 1:
         raise LfoError(f"--workers {args.workers}: give at least 1")
     traces, _ = read_traces_mapped(
-        args.bags, BagSettings(args.scan_topic, args.cmd_topic, args.obstacle_range),
+        args.bags, BagSettings(args.scan_topic, args.cmd_topic, args.obstacle_range, alphabet),
         workers=args.workers, scheduler=args.scheduler, skip_bad=args.skip_bad, progress=True,
         on_failure=lambda f: print(f"  skipped {f.line()}", file=sys.stderr))
     steps = sum(len(t) for t in traces)
     if steps < 2:
         raise LfoError(f"the bags hold {steps} paired steps; record a longer session")
-    learner = make_learner(args.learner, args.model).fit(traces)
+    learner = make_learner(args.learner, args.model, alphabet=alphabet).fit(traces)
     try:
         learner.save(args.out)
     except OSError as exc:

@@ -39,6 +39,7 @@ from typing import Any, Protocol
 
 import numpy as np
 
+from lfo_recognizer.alphabets import load_alphabet
 from lfo_recognizer.observations import DEFAULT_OBSTACLE_RANGE, PairingStats
 from lfo_recognizer.pfa import PFA, trace_counts
 from lfo_recognizer.traces import Trace, concatenate, first_state_index
@@ -59,6 +60,7 @@ class BagSettings:
     scan_topic: str = "scan"
     cmd_topic: str = "cmd_vel"
     obstacle_range: float = DEFAULT_OBSTACLE_RANGE
+    alphabet: Any = None                      # an Alphabet, a preset name or None (grid)
 
 
 class CountFamily(Protocol):
@@ -80,6 +82,7 @@ class PFAFamily:
     model: int
     label: str = ""
     concatenate: bool = False
+    alphabet: Any = None                      # an Alphabet, a preset name or None (grid)
 
     @property
     def suffix(self) -> str:
@@ -94,8 +97,10 @@ class PFAFamily:
         return trace_counts(trace, self.model)
 
     def build(self, counts: dict[str, np.ndarray], n_traces: int) -> PFA:
+        alphabet = load_alphabet(self.alphabet)
         return PFA.from_counts(counts, 1 if self.concatenate else n_traces, self.model,
-                               self.concatenate, self.label)
+                               self.concatenate, self.label, self.alphabet,
+                               alphabet.n_percepts, alphabet.n_actions)
 
     def join(self, counts: dict[str, np.ndarray], edges: Sequence[Trace]) -> None:
         """Add, in place, what concatenating the traces in order adds to their own counts.
@@ -120,15 +125,18 @@ class PFAFamily:
                 merged = head if carry is None else concatenate([carry, head])
             else:
                 merged = tail
-            carry = Trace(merged.percepts[-k:], merged.actions[-k:])
+            carry = _steps(merged, slice(-k, None))
 
 
 def trace_edges(trace: Trace, k: int) -> tuple[Trace, Trace | None]:
     """(first k steps, last k steps) of a trace; (whole trace, None) if it has <= 2k steps."""
     if len(trace) <= 2 * k:
         return trace, None
-    return (Trace(trace.percepts[:k], trace.actions[:k]),
-            Trace(trace.percepts[-k:], trace.actions[-k:]))
+    return _steps(trace, slice(None, k)), _steps(trace, slice(-k, None))
+
+
+def _steps(trace: Trace, part: slice) -> Trace:
+    return Trace(trace.percepts[part], trace.actions[part], trace.n_percepts, trace.n_actions)
 
 
 # ------------------------------------------------------------------------------ map
@@ -187,9 +195,10 @@ def read_bag_trace(path: str, settings: BagSettings):
     from lfo_recognizer.bags import extract_observations
     from lfo_recognizer.observations import observations_to_trace
 
+    alphabet = load_alphabet(settings.alphabet, settings.obstacle_range)
     observations, stats = extract_observations(path, settings.scan_topic, settings.cmd_topic,
-                                               settings.obstacle_range)
-    return observations_to_trace(observations), stats
+                                               alphabet=alphabet)
+    return observations_to_trace(observations, alphabet), stats
 
 
 def count_bags(paths: Sequence[str], settings: BagSettings, families: Sequence[CountFamily]

@@ -6,7 +6,9 @@ one (x, y) trace per bag with the same pairing and discretising code the live no
 (:mod:`lfo_recognizer.bags` -> :mod:`lfo_recognizer.observations`), fits one PFA per memory
 model and writes ``DIR/NAME.model{N}.json``. Bags from other robots work as long as they hold a
 sensor_msgs/LaserScan topic and a geometry_msgs/Twist or TwistStamped topic (``--scan-topic``,
-``--cmd-topic``; relative names also match a namespaced topic such as /robot1/scan).
+``--cmd-topic``; relative names also match a namespaced topic such as /robot1/scan). The
+alphabet (``--alphabet``: ``grid``, ``diff_drive`` or a YAML/JSON file, see
+:mod:`lfo_recognizer.alphabets`) decides the symbols and is written into every model file.
 
 Counting is a map over bags and an exact sum (:mod:`lfo_recognizer.distributed`): ``--workers N``
 reads the bags on N local Dask worker processes, ``--scheduler tcp://HOST:PORT`` on a running
@@ -24,6 +26,7 @@ from pathlib import Path
 
 from tqdm import tqdm
 
+from lfo_recognizer.alphabets import load_alphabet
 from lfo_recognizer.bags import BagError
 from lfo_recognizer.cli import run_tool
 from lfo_recognizer.distributed import BagSettings, PFAFamily, train_counts
@@ -35,6 +38,8 @@ EXAMPLE = """examples:
   ros2 run lfo_recognizer train bags/RND_WALK_* --label RND_WALK --out models/
   ros2 run lfo_recognizer train my_robot_bag/ --label patrol --out models/ --model 2 \\
       --scan-topic /robot1/scan --cmd-topic /robot1/cmd_vel --obstacle-range 0.5
+  ros2 run lfo_recognizer train bags/diff_drive/WALK_* --label WALK --out models/ \
+      --alphabet diff_drive
   ros2 run lfo_recognizer train /shared/fleet_bags/ --label patrol --out models/ --workers 2
   ros2 run lfo_recognizer train /shared/fleet_bags/ --label patrol --out models/ \\
       --scheduler tcp://10.0.0.5:8786"""
@@ -59,6 +64,9 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--obstacle-range", type=float, default=DEFAULT_OBSTACLE_RANGE,
                         help="a sector reading at most this many metres is an obstacle "
                              "(default: %(default)s)")
+    parser.add_argument("--alphabet", default="grid", metavar="NAME_OR_FILE",
+                        help="observation alphabet: grid, diff_drive or a YAML/JSON alphabet "
+                             "file (default: grid)")
     parser.add_argument("--concatenate", action="store_true",
                         help="merge the bags' traces into one before counting (paper §3.3)")
     add_cluster_arguments(parser)
@@ -84,6 +92,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     if not re.fullmatch(r"[A-Za-z0-9_.-]+", args.label):
         raise LfoError(f"--label {args.label!r}: use letters, digits, '_', '-' or '.' only "
                        f"(it becomes a file name)")
+    alphabet = load_alphabet(args.alphabet, args.obstacle_range)
     if args.workers is not None and args.workers < 1:
         raise LfoError(f"--workers {args.workers}: give at least 1")
     started = time.perf_counter()
@@ -92,10 +101,11 @@ def main(argv: Sequence[str] | None = None) -> int:
         if not args.quiet:
             tqdm.write(f"  {line}", file=sys.stderr)
 
-    families = [PFAFamily(model, args.label, args.concatenate)
+    families = [PFAFamily(model, args.label, args.concatenate, alphabet)
                 for model in sorted(set(args.model or MEMORY_MODELS))]
     result = train_counts(args.bags, families,
-                          BagSettings(args.scan_topic, args.cmd_topic, args.obstacle_range),
+                          BagSettings(args.scan_topic, args.cmd_topic, args.obstacle_range,
+                                      alphabet),
                           workers=args.workers, scheduler=args.scheduler,
                           skip_bad=args.skip_bad, progress=not args.quiet,
                           on_bag=lambda st: report(st.summary()),
@@ -123,8 +133,9 @@ def main(argv: Sequence[str] | None = None) -> int:
             pfa.save(path)
         except OSError as exc:
             raise LfoError(f"cannot write {path} ({exc.strerror})") from None
-        print(f"{path}: model {family.model}, {args.label}, {steps} steps from {result.bags} "
-              f"bag(s) ({pfa.n_observations_} states counted); pairing: {pairing}"
+        print(f"{path}: model {family.model}, {args.label}, alphabet {alphabet.name}, {steps} "
+              f"steps from {result.bags} bag(s) "
+              f"({pfa.n_observations_} states counted); pairing: {pairing}"
               + (f"; {truncated} bag(s) cut short" if truncated else "")
               + (f"; {len(result.skipped)} bad bag(s) skipped" if result.skipped else "")
               + f"; read in {elapsed:.2f} s")
