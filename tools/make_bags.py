@@ -62,9 +62,15 @@ def wait_recorded(bag: Path, topic: str, count: int, timeout: float = 30.0) -> N
 
 
 def record_session(out: Path, strategy: str, grid: str, seed: int, steps: int, domain: int,
-                   log_dir: Path) -> Path:
-    """One sim + strategy + record session; returns the bag directory."""
-    bag = out / f"{strategy}_{grid}"
+                   log_dir: Path, world_args: tuple[str, ...] = (),
+                   types: dict[str, str] | None = None, name: str | None = None) -> Path:
+    """One sim + strategy + record session; returns the bag directory.
+
+    ``world_args`` are extra ``-p`` arguments of both sim and strategy (the diff-drive world:
+    ``world:=diff_drive``; then ``grid`` is the sim's ``seed``), ``types`` the topics recorded.
+    """
+    types = TYPES if types is None else types
+    bag = out / (name or f"{strategy}_{grid}")
     if bag.exists():
         shutil.rmtree(bag)
     env = {**os.environ, "ROS_DOMAIN_ID": str(domain), "ROS_AUTOMATIC_DISCOVERY_RANGE":
@@ -77,16 +83,17 @@ def record_session(out: Path, strategy: str, grid: str, seed: int, steps: int, d
                                 stdout=logs[name], stderr=subprocess.STDOUT,
                                 start_new_session=True)
 
-    topics = list(TYPES)
+    topics = list(types)
     record = start("lfo_recognizer", "record", "-p", f"bag:={bag}",
                    "-p", f"topics:=[{','.join(topics)}]",
-                   "-p", f"types:=[{','.join(TYPES[t] for t in topics)}]")
+                   "-p", f"types:=[{','.join(types[t] for t in topics)}]")
     strat = start("roomba_sim", "strategy", "-p", f"strategy:={strategy}", "-p", f"seed:={seed}",
-                  "-p", "wait_subscribers:=2")        # answer only once sim + record listen
+                  "-p", "wait_subscribers:=2", *world_args)  # answer once sim + record listen
+    place = ("-p", f"seed:={grid}") if world_args else ("-p", f"map:={grid}")
     try:
         time.sleep(1.5)
-        sim = start("roomba_sim", "sim", "-p", f"map:={grid}", "-p", f"max_steps:={steps}",
-                    "-p", "wait_subscribers:=2", "-p", "mode:=lockstep")
+        sim = start("roomba_sim", "sim", *place, "-p", f"max_steps:={steps}",
+                    "-p", "wait_subscribers:=2", "-p", "mode:=lockstep", *world_args)
         if sim.wait(timeout=600) != 0:
             raise RuntimeError(f"sim exited {sim.returncode}; see {logs['sim'].name}")
         wait_recorded(bag, "/scan", steps)

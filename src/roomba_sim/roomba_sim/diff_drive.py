@@ -21,7 +21,8 @@ is counted as a collision. The footprint is IR-SIM's: the 64-gon inscribed in th
 
 Lidar: 360 beams, 1° apart, beam ``i`` at ``-π + i°`` (beam 180 straight ahead), ranges
 0.1–8 m, in the robot frame (REP 117 in the ROS message: ``+inf`` for no return within 8 m).
-Ranges are rounded to ``RANGE_RESOLUTION`` (1 cm, a typical 2D lidar's resolution), which
+Ranges are rounded to ``RANGE_RESOLUTION`` (1/64 m, about 1.6 cm, within a low-cost 2D
+lidar's accuracy; a power of two keeps the float32 mantissas short), which
 also makes the recorded bags compress well.
 """
 
@@ -51,7 +52,7 @@ ANGLE_MIN = -math.pi
 ANGLE_MAX = ANGLE_MIN + (N_BEAMS - 1) * ANGLE_INCREMENT
 RANGE_MIN = 0.1
 RANGE_MAX = 8.0
-RANGE_RESOLUTION = 0.01
+RANGE_RESOLUTION = 1 / 64
 #: Beam angles in the robot frame, beam i at -π + i°.
 BEAM_ANGLES = ANGLE_MIN + ANGLE_INCREMENT * np.arange(N_BEAMS)
 #: The six training worlds' seeds (like the grid's six training maps).

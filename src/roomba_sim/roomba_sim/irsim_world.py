@@ -5,7 +5,7 @@ writes the world as an IR-SIM YAML file, runs it headless (matplotlib Agg, nothi
 window) and adds what IR-SIM lacks: walls at the room's edge (obstacles), the collision
 handling of :mod:`roomba_sim.diff_drive` (undo the translation of a colliding step; IR-SIM's
 ``stop`` mode would freeze the robot for good, ``unobstructed`` lets it pass through), and
-the 1 cm range rounding. IR-SIM spaces its beams ``angle_range / (number - 1)`` apart, so the
+the range rounding to 1/64 m. IR-SIM spaces its beams ``angle_range / (number - 1)`` apart, so the
 lidar's ``angle_range`` is 359° and its mounting is rotated by -0.5° to put beam i at -π + i°.
 """
 
