@@ -249,7 +249,8 @@ def run(args, layout: str, stress: int, models: Path, logs: Path
                 "-p", "wait_subscribers:=2"], env, logs)
             start(r, "sim", "roomba_sim", "sim", [
                 "-p", "map:=random", "-p", f"seed:={r.seed}", "-p", f"max_steps:={args.steps}",
-                "-p", "wait_subscribers:=2"], env, logs)
+                "-p", "wait_subscribers:=2", "-p", f"start_delay:={args.start_delay}"],
+                env, logs)
         every = unique_procs(robots)
         remaining = max(10.0, args.timeout - (time.monotonic() - t0))
         wait_all(lambda: all(r.procs["sim"].poll() is not None for r in robots) or any(
@@ -386,6 +387,9 @@ def main(argv=None) -> int:
                              "values: one run each (0)")
     parser.add_argument("--full", action="store_true",
                         help="the issue's figure: --robots 10 --steps 1500 --stress 0 2")
+    parser.add_argument("--start-delay", type=float, default=0.5,
+                        help="the sims' start_delay: seconds from their subscribers matching "
+                             "to the first scan (0.5, the sim's default)")
     parser.add_argument("--seed", type=int, default=500, help="robot i uses seed + i")
     parser.add_argument("--strategies", nargs="+", default=DEFAULT_STRATEGIES)
     parser.add_argument("--domain", type=int, default=210 + os.getpid() % 20,

@@ -238,6 +238,7 @@ class RobotStream:
         self.invalid = 0
         self.lost = 0
         self.published: tuple | None = None        # the stats last published on stats
+        self.matched = False                       # both subscriptions have had a publisher
         self.published_drops: tuple = (0,) * len(DROP_KEYS)
         self.tag = "" if ns is None else f"{ns or '/'}: "    # log prefix
         inputs = "" if ns is None else f"{ns}/"
@@ -277,6 +278,11 @@ class RobotStream:
         nothing joins the two sides."""
         for obs in self.pairer.expire(now):
             self.observe(obs.percept, obs.action)
+        if not self.matched and self.scan_sub.get_publisher_count() and \
+                self.cmd_sub.get_publisher_count():
+            self.matched = True
+            if self.ns is not None:
+                self.node.get_logger().info(f"{self.tag}scan and cmd_vel matched")
         stale_after = self.node.stale_after
         quiet = now - max(self.last_observation, self.last_activity)
         if stale_after <= 0 or self.gap_handled or quiet <= stale_after:

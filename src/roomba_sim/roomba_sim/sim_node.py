@@ -15,7 +15,8 @@ stale and ignored), then steps and publishes the next scan. Until a command arri
 current scan is republished (same stamp, so the answer is the same) every
 ``republish_period`` s, which also recovers from a command lost before discovery. ``rate``
 steps at ``rate_hz`` holding the last command. Every new scan has a new, strictly increasing
-stamp from the node clock. ``max_steps`` (0 = unlimited) ends the node cleanly (exit code 0).
+stamp from the node clock. ``max_steps`` (0 = unlimited) ends the node cleanly (exit code 0),
+once every scan subscriber acknowledged every scan (at most ``ACK_TIMEOUT`` s).
 """
 
 from __future__ import annotations
@@ -24,6 +25,7 @@ import time
 
 from geometry_msgs.msg import Twist, TwistStamped
 from nav_msgs.msg import OccupancyGrid, Odometry
+from rclpy.duration import Duration
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.task import Future
@@ -236,8 +238,21 @@ class SimNode(Node):
         return msg
 
 
+#: seconds a sim that reached ``max_steps`` waits for its scan subscribers' acknowledgements
+ACK_TIMEOUT = 2.0
+
+
+def deliver_last_scans(node: SimNode) -> None:
+    """At ``max_steps``, before the process exits: wait (up to ``ACK_TIMEOUT`` s) until every
+    reliable scan subscriber acknowledged every scan. A busy reader still owed the last
+    scans (a resend after a lost packet) would otherwise lose them with this process."""
+    if node.done.done() and node.context.ok():
+        node.scan_pub.wait_for_all_acked(Duration(seconds=ACK_TIMEOUT))
+
+
 def main(args=None) -> int:
-    return run_node("sim", SimNode, args, until=lambda node: node.done)
+    return run_node("sim", SimNode, args, until=lambda node: node.done,
+                    finish=deliver_last_scans)
 
 
 if __name__ == "__main__":
