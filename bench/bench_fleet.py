@@ -56,6 +56,7 @@ DEFAULT_STRATEGIES = ["RND_WALK", "RND_CRASH", "RND_ZIGZAG"]
 STEP_LINE = re.compile(r"(?:(/\S*): )?step (\d+): .* -> (\w+)")
 SUMMARY_LINE = re.compile(r"(?:(/\S*): )?(\d+) observations, recognized (\w+); pairing: (.*)")
 LAYOUTS = ("ten", "one")
+PAIR_TIMEOUT = 10.0          # recognize's default pair_timeout
 CLK_TCK = os.sysconf("SC_CLK_TCK")
 RATE_LINE = re.compile(r"max_steps (\d+) reached .* in ([\d.]+) s \(([\d.]+) steps/s\)")
 
@@ -255,19 +256,22 @@ def run(args, layout: str, stress: int, models: Path, logs: Path
         remaining = max(10.0, args.timeout - (time.monotonic() - t0))
         wait_all(lambda: all(r.procs["sim"].poll() is not None for r in robots) or any(
             p.poll() not in (None, 0) for p in every), remaining, "every sim to finish")
-        # until each recognizer logged the last step, or (steps lost) has gone idle
-        cpu = {id(p): (-1.0, time.monotonic()) for p in every if p.role == "recognize"}
+        # until each recognizer logged the last step, or (steps lost) has gone idle: under
+        # 1% of a core over 2 s (its timers alone keep a shared recognizer's clock ticking),
+        # once pairs held behind a missing message were released (recognize's pair_timeout)
+        sims_done = time.monotonic()
+        cpu = {id(p): (p.cpu_now(), time.monotonic()) for p in every if p.role == "recognize"}
 
         def settled(r: Robot) -> bool:
             proc = r.procs["recognize"]
             if last_step(proc.log(), r.ns, shared)[0] >= args.steps:
                 return True
             now, (before, since) = proc.cpu_now(), cpu[id(proc)]
-            if now != before:
-                cpu[id(proc)] = (now, time.monotonic())
+            if time.monotonic() - since < 2.0 or time.monotonic() < sims_done + PAIR_TIMEOUT:
                 return False
-            return time.monotonic() - since > 2.0
-        wait_all(lambda: all(settled(r) for r in robots), 30,
+            cpu[id(proc)] = (now, time.monotonic())
+            return now - before < 0.02
+        wait_all(lambda: all(settled(r) for r in robots), 30 + PAIR_TIMEOUT,
                  f"every recognizer to reach step {args.steps} or go idle")
     except TimeoutError as exc:
         error = str(exc)

@@ -94,7 +94,7 @@ class ObservationPairer:
     """
 
     stamped: bool = True
-    pair_timeout: float | None = 5.0
+    pair_timeout: float | None = 10.0
     max_pending: int | None = 10_000
     clock: Callable[[], float] = time.monotonic
     stats: PairingStats = field(default_factory=PairingStats)

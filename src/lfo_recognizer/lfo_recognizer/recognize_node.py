@@ -90,8 +90,8 @@ PARAMETERS = {
     "stale_after": (2.0, "seconds of silence before a warning and a new trace (0 = never)"),
     "qos_depth": (1000, "depth of the reliable scan and cmd_vel subscriptions"),
     "best_effort": (False, "subscribe best effort (for sensor-data publishers)"),
-    "pair_timeout": (5.0, "seconds a stamped scan waits for its command, and a command for "
-                          "its scan, from its arrival; then it is counted unpaired"),
+    "pair_timeout": (10.0, "seconds a stamped scan waits for its command, and a command for "
+                           "its scan, from its arrival; then it is counted unpaired"),
     "max_pending": (10000, "most messages and pairs held waiting for a partner, per robot; "
                            "beyond, the oldest waiting message is counted unpaired"),
     "robots": ("", "recognise these robots in one process: [/robot1, /robot2] (NS/scan + "

@@ -239,15 +239,17 @@ class SimNode(Node):
 
 
 #: seconds a sim that reached ``max_steps`` waits for its scan subscribers' acknowledgements
-ACK_TIMEOUT = 2.0
+ACK_TIMEOUT = 5.0
 
 
 def deliver_last_scans(node: SimNode) -> None:
     """At ``max_steps``, before the process exits: wait (up to ``ACK_TIMEOUT`` s) until every
     reliable scan subscriber acknowledged every scan. A busy reader still owed the last
     scans (a resend after a lost packet) would otherwise lose them with this process."""
-    if node.done.done() and node.context.ok():
-        node.scan_pub.wait_for_all_acked(Duration(seconds=ACK_TIMEOUT))
+    if node.done.done() and node.context.ok() and not node.scan_pub.wait_for_all_acked(
+            Duration(seconds=ACK_TIMEOUT)):
+        node.get_logger().warning(f"a scan subscriber had not acknowledged every scan "
+                                  f"{ACK_TIMEOUT:g} s after the last step; it may miss some")
 
 
 def main(args=None) -> int:
