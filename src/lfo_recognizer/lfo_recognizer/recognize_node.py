@@ -92,8 +92,8 @@ PARAMETERS = {
     "stale_after": (2.0, "seconds of silence before a warning and a new trace (0 = never)"),
     "qos_depth": (1000, "depth of the reliable scan and cmd_vel subscriptions"),
     "best_effort": (False, "subscribe best effort (for sensor-data publishers)"),
-    "pair_timeout": (5.0, "seconds a stamped scan waits for its command, and a command for "
-                          "its scan, from its arrival; then it is counted unpaired"),
+    "pair_timeout": (10.0, "seconds a stamped scan waits for its command, and a command for "
+                           "its scan, from its arrival; then it is counted unpaired"),
     "max_pending": (10000, "most messages and pairs held waiting for a partner, per robot; "
                            "beyond, the oldest waiting message is counted unpaired"),
     "robots": ("", "recognise these robots in one process: [/robot1, /robot2] (NS/scan + "
@@ -240,6 +240,7 @@ class RobotStream:
         self.invalid = 0
         self.lost = 0
         self.published: tuple | None = None        # the stats last published on stats
+        self.matched = False                       # both subscriptions have had a publisher
         self.published_drops: tuple = (0,) * len(DROP_KEYS)
         self.tag = "" if ns is None else f"{ns or '/'}: "    # log prefix
         inputs = "" if ns is None else f"{ns}/"
@@ -279,6 +280,11 @@ class RobotStream:
         nothing joins the two sides."""
         for obs in self.pairer.expire(now):
             self.observe(obs.percept, obs.action)
+        if not self.matched and self.scan_sub.get_publisher_count() and \
+                self.cmd_sub.get_publisher_count():
+            self.matched = True
+            if self.ns is not None:
+                self.node.get_logger().info(f"{self.tag}scan and cmd_vel matched")
         stale_after = self.node.stale_after
         quiet = now - max(self.last_observation, self.last_activity)
         if stale_after <= 0 or self.gap_handled or quiet <= stale_after:
