@@ -575,7 +575,7 @@ def robot_namespaces(spec: str, node_namespace: str) -> list[str] | str | None:
 
 def summarize(node: RecognizeNode) -> None:
     # not the node's logger: its rosout publisher is gone once a signal shut us down
-    logger = rclpy.logging.get_logger("recognize.summary")
+    logger = rclpy.logging.get_logger(f"{node.get_logger().name}.summary")
     if not node.robots:
         logger.info("no robot found")
     for robot in node.robots.values():
@@ -583,7 +583,7 @@ def summarize(node: RecognizeNode) -> None:
 
 
 def main(args=None) -> int:
-    return run_node("recognize", RecognizeNode, args, finish=summarize)
+    return run_node("recognize", RecognizeNode, args, finish=summarize, parameters=PARAMETERS)
 
 
 if __name__ == "__main__":

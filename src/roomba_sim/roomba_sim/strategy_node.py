@@ -15,7 +15,7 @@ import numpy as np
 
 from roomba_sim import diff_strategies
 from roomba_sim.diff_drive import scan_to_ranges
-from roomba_sim.driver_node import DriverNode
+from roomba_sim.driver_node import DriverNode, driver_parameters
 from roomba_sim.node_params import choice, run_node
 from roomba_sim.strategies import make_strategy
 
@@ -47,9 +47,11 @@ class StrategyNode(DriverNode):
         return float(v[0]), 0.0, float(w[0])
 
 
-
 def main(args=None) -> int:
-    return run_node("strategy", StrategyNode, args)
+    return run_node("strategy", StrategyNode, args, finish=StrategyNode.wait_for_readers,
+                    parameters=driver_parameters(PARAMETERS),
+                    example="ros2 run roomba_sim strategy --ros-args -p strategy:=RND_CRASH "
+                            "-p seed:=3")
 
 
 if __name__ == "__main__":
