@@ -21,8 +21,9 @@ $(VENV)/.installed: requirements.txt
 	$(BIN)/pip install --quiet --disable-pip-version-check -r requirements.txt
 	touch $@
 
+# colcon itself needs no AMENT_PREFIX_PATH, and warns about every entry not yet built
 install/.built: $(VENV)/.installed $(SOURCES)
-	$(BIN)/colcon --log-base log build --symlink-install --base-paths src \
+	env -u AMENT_PREFIX_PATH $(BIN)/colcon --log-base log build --symlink-install --base-paths src \
 	    --event-handlers console_cohesion- summary- status-
 	touch $@
 

@@ -261,3 +261,23 @@ def test_lockstep_recording_under_cpu_load_holds_every_step(processes, tmp_path)
     from lfo_recognizer.bags import read_traces
     traces, _ = read_traces([bag])
     assert len(traces[0]) == STEPS
+
+
+# ------------------------------------------------------------------ a fresh first build
+def test_first_build_prints_no_colcon_warnings(tmp_path):
+    """`make` in a fresh copy (no install/ yet) builds without colcon's AMENT_PREFIX_PATH
+    warnings about install directories that do not exist yet."""
+    import shutil
+
+    from conftest import ROOT
+    shutil.copytree(ROOT / "src", tmp_path / "src",
+                    ignore=shutil.ignore_patterns("__pycache__", "*.egg-info"))
+    for name in ("Makefile", "requirements.txt"):
+        shutil.copy2(ROOT / name, tmp_path / name)         # keeps the mtime: no venv rebuild
+    (tmp_path / ".venv").symlink_to((ROOT / ".venv").resolve())
+    env = {k: v for k, v in os.environ.items() if not k.startswith(("AMENT", "COLCON"))}
+    result = subprocess.run(["make", "all"], cwd=tmp_path, env=env, capture_output=True,
+                            text=True, timeout=600)
+    assert result.returncode == 0, result.stdout + result.stderr
+    assert (tmp_path / "install" / "roomba_sim").is_dir()
+    assert "WARNING" not in result.stdout + result.stderr, result.stdout + result.stderr
