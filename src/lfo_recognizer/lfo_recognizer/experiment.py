@@ -161,7 +161,8 @@ def plot_confusions(tables: dict[int, RecognitionTables], directory: Path) -> li
             for (m, n), value in np.ndenumerate(matrix):
                 ax.text(n, m, f"{value:.2f}", ha="center", va="center",
                         color="white" if value < 0.5 else "black", fontsize=8)
-        fig.colorbar(image, ax=axes, shrink=0.8)
+        fig.colorbar(image, ax=axes, shrink=0.8).set_label(
+            "fraction of the true strategy's test traces (recognised by lowest risk)")
         path = directory / f"confusion_model{model}.png"
         fig.savefig(path, dpi=110)
         plt.close(fig)

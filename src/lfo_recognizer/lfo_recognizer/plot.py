@@ -62,16 +62,20 @@ class MapImage:
 
 def plot_run(grid_or_none, positions, risk_history, labels: Sequence[str], path,
              title: str | None = None, truth: str | None = None,
-             risk_label: str = "running risk R (Eq. 5)") -> Path:
+             risk_label: str = "running risk R (Eq. 5)", risk_unit: str = "nats") -> Path:
     """Write a PNG: map + trajectory (left), running risk per PFA over the steps (right).
 
     grid_or_none: a :class:`MapImage`, a roomba_sim ``Grid``, or None (blank, odometry extent).
     positions: (n, 2) robot positions (x, y) in the map frame (metres). risk_history: (steps,
-    k) running risks, one column per label (inf/NaN before the first state are not drawn).
+    k) running risks, one column per label (inf/NaN before the first state are not drawn), in
+    ``risk_unit`` (``RiskStream`` computes natural logs: nats). The trajectory is coloured by
+    time (so the direction of travel shows); the risk legend is ranked, lowest (most likely)
+    first; both legends sit outside the data.
     """
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+    from matplotlib.collections import LineCollection
 
     pos = np.asarray(positions, dtype=float).reshape(-1, 2)
     risks = np.asarray(risk_history, dtype=float)
@@ -80,7 +84,7 @@ def plot_run(grid_or_none, positions, risk_history, labels: Sequence[str], path,
     image = grid_or_none
     if image is not None and not isinstance(image, MapImage):
         image = MapImage.from_grid(image)
-    fig, (ax_map, ax_risk) = plt.subplots(1, 2, figsize=(13, 5.5),
+    fig, (ax_map, ax_risk) = plt.subplots(1, 2, figsize=(15, 5.8),
                                           gridspec_kw={"width_ratios": [1.25, 1]})
     if image is not None:
         shown = np.where(image.occupied, 0.15, 1.0)
@@ -93,26 +97,36 @@ def plot_run(grid_or_none, positions, risk_history, labels: Sequence[str], path,
         ax_map.set_xlim(lo[0], hi[0])
         ax_map.set_ylim(lo[1], hi[1])
     if len(pos):
-        ax_map.plot(pos[:, 0], pos[:, 1], "-", color="tab:blue", lw=1, alpha=0.7)
-        ax_map.plot(*pos[0], "o", color="tab:green", ms=7, label="start")
-        ax_map.plot(*pos[-1], "s", color="tab:red", ms=7, label="end")
-        ax_map.legend(loc="upper right", fontsize=8)
+        if len(pos) > 1:
+            segments = np.stack([pos[:-1], pos[1:]], axis=1)
+            line = LineCollection(segments, cmap="viridis", linewidths=1.4, alpha=0.9)
+            line.set_array(np.arange(1, len(pos)))
+            ax_map.add_collection(line)
+            bar = fig.colorbar(line, ax=ax_map, fraction=0.035, pad=0.02)
+            bar.set_label("step (trajectory colour: early → late)")
+        ax_map.plot(*pos[0], "o", color="tab:green", ms=7, label="start", mec="black")
+        ax_map.plot(*pos[-1], "s", color="tab:red", ms=7, label="end", mec="black")
+        ax_map.legend(loc="upper center", bbox_to_anchor=(0.5, -0.1), ncol=2, fontsize=8,
+                      frameon=False)
     ax_map.set_aspect("equal")
     ax_map.set_xlabel("x [m]")
     ax_map.set_ylabel("y [m]")
-    ax_map.set_title(f"map and trajectory ({len(pos)} poses)")
+    ax_map.set_title(f"map and trajectory ({len(pos)} poses, 1 m cells)")
     if risks.size and len(labels):
         steps = np.arange(1, len(risks) + 1)
         final = risks[-1]
         best = int(np.nanargmin(np.where(np.isfinite(final), final, np.nan))) if np.isfinite(
             final).any() else None
-        for j, label in enumerate(labels):
+        ranked = sorted(range(len(labels)),
+                        key=lambda j: final[j] if np.isfinite(final[j]) else np.inf)
+        for j in ranked:                  # legend order: lowest final risk (most likely) first
             col = np.where(np.isfinite(risks[:, j]), risks[:, j], np.nan)
-            ax_risk.plot(steps, col, lw=2.2 if j == best else 1.1,
-                         label=f"{label} ({final[j]:.3f})")
-        ax_risk.set_xlabel("step")
-        ax_risk.set_ylabel(risk_label)
-        ax_risk.legend(fontsize=8, loc="upper right")
+            ax_risk.plot(steps, col, lw=2.2 if j == best else 1.1, color=f"C{j % 10}",
+                         label=f"{labels[j]} ({final[j]:.3f} {risk_unit})")
+        ax_risk.set_xlabel("step (paired observations)")
+        ax_risk.set_ylabel(f"{risk_label} [{risk_unit} per step]\nlower = more likely")
+        ax_risk.legend(fontsize=8, loc="upper left", bbox_to_anchor=(1.01, 1.0),
+                       title="final risk, ranked", title_fontsize=8)
         verdict = f"recognised {labels[best]}" if best is not None else "no state yet"
         if truth:
             verdict += f" (truth {truth})"
