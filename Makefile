@@ -38,8 +38,15 @@ experiment: install/.built
 test: install/.built
 	$(ENV) $(BIN)/python -m pytest
 
+# Every bench at its default size (each finishes in well under a minute; their --full or size
+# options give the big runs); progress and the time of each, and exit 1 at the first miss.
 bench: install/.built
-	$(ENV) for script in bench/*.py; do echo "== $$script"; $(BIN)/python $$script || exit 1; done
+	@$(ENV) scripts=(bench/*.py); total=$$SECONDS; i=0; \
+	for script in "$${scripts[@]}"; do i=$$((i + 1)); start=$$SECONDS; \
+	    echo "== [$$i/$${#scripts[@]}] $$script"; \
+	    $(BIN)/python $$script || { echo "== $$script missed its bar (exit $$?)"; exit 1; }; \
+	    echo "== $$script: $$((SECONDS - start)) s"; \
+	done; echo "== all $${#scripts[@]} benchmarks passed in $$((SECONDS - total)) s"
 
 lint: $(VENV)/.installed
 	$(BIN)/ruff check src test bench tools
