@@ -16,8 +16,9 @@ Method (one ``recognize`` process, 6 Model-1 PFAs, ``score:=policy``, ``stale_af
    must have grown by exactly 1500 and no drop count may have grown;
 5. SIGINT: exit code 0.
 
-Usage: ``python bench/bench_overload.py [--sustained N] [--seconds 10] [--factor 10]``
-(after ``make``; about 40 s, 20 s with ``--sustained``). Prints a table of the figures.
+Usage: ``python bench/bench_overload.py [--sustained N] [--seconds 5] [--factor 10]``
+(after ``make``; about 30 s, 15 s with ``--sustained``; ``--full``: 10 s of overload, the
+documented figure). Prints a table of the figures.
 """
 
 from __future__ import annotations
@@ -224,10 +225,13 @@ def main() -> int:
                         help="recognize's sustainable pairs/s (default: measure it; 0: "
                              "offer as fast as possible)")
     parser.add_argument("--factor", type=float, default=10.0, help="overload factor (10)")
-    parser.add_argument("--seconds", type=float, default=10.0, help="overload duration (10)")
+    parser.add_argument("--seconds", type=float, default=5.0, help="overload duration (5)")
+    parser.add_argument("--full", action="store_true", help="the documented size: --seconds 10")
     parser.add_argument("--normal", type=float, default=500.0,
                         help="pairs/s of the warm-up and recovery phases (500)")
     args = parser.parse_args()
+    if args.full:
+        args.seconds = 10.0
     sustained = args.sustained
     if sustained is None:
         print("measuring the sustainable rate (zero-loss bisection)", flush=True)

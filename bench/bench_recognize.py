@@ -28,9 +28,11 @@ Method (every trial is its own receiver process, so trials can never be merged):
    ``--warmup`` samples are discarded, p50/p99 of cmd_vel publish -> risk receipt are
    reported (an upper bound of recognize's publish -> publish: it includes one more hop).
 
-Usage: ``python bench/bench_recognize.py [--duration 2] [--steps 6] [--sweeps 1]``
-(after ``make``; about two minutes). Other DDS traffic on the machine makes single trials
-noisy: compare the ratio, not the absolute rates, and repeat (``--sweeps``).
+Usage: ``python bench/bench_recognize.py [--duration 1] [--steps 4] [--sweeps 1]``
+(after ``make``; under a minute on an idle 2-core machine; ``--full``: ``--duration 2 --steps
+6 --samples 2000 --warmup 300``, the documented figures, about two minutes). Other DDS
+traffic on the machine makes single trials noisy: compare the ratio, not the absolute rates,
+and repeat (``--sweeps``).
 """
 
 from __future__ import annotations
@@ -397,24 +399,29 @@ def latency(pub: Publisher, env, models: Path, rates: list[float], samples: int,
 
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--duration", type=float, default=2.0,
-                        help="seconds of traffic per trial (2; pairs = rate x duration)")
+    parser.add_argument("--duration", type=float, default=1.0,
+                        help="seconds of traffic per trial (1; pairs = rate x duration)")
     parser.add_argument("--low", type=float, default=500, help="lowest rate, pairs/s (500)")
     parser.add_argument("--high", type=float, default=12000,
                         help="highest rate, pairs/s (12000)")
-    parser.add_argument("--steps", type=int, default=6, help="bisection steps (6)")
+    parser.add_argument("--steps", type=int, default=4, help="bisection steps (4)")
     parser.add_argument("--sweeps", type=int, default=1,
                         help="repeat the bisection (1; 0: latency only)")
     parser.add_argument("--latency-rates", default="200,1000",
                         help="pairs/s of the latency runs (200,1000)")
-    parser.add_argument("--samples", type=int, default=2000, help="latency samples (2000)")
-    parser.add_argument("--warmup", type=int, default=300,
-                        help="latency samples discarded first (300)")
+    parser.add_argument("--samples", type=int, default=1000, help="latency samples (1000)")
+    parser.add_argument("--warmup", type=int, default=200,
+                        help="latency samples discarded first (200)")
+    parser.add_argument("--full", action="store_true",
+                        help="the documented sizes: --duration 2 --steps 6 --samples 2000 "
+                             "--warmup 300")
     parser.add_argument("--baseline", metavar="DIR",
                         help="also bisect the recognize of the lfo_recognizer package in DIR "
                              "(e.g. main's src/lfo_recognizer, from `git worktree add`), "
                              "interleaved: ratio against today's code in the same run")
     args = parser.parse_args()
+    if args.full:
+        args.duration, args.steps, args.samples, args.warmup = 2.0, 6, 2000, 300
     env = private_domain()
     models = train_models()
     pub = Publisher()

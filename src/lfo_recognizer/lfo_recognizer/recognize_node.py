@@ -583,7 +583,9 @@ def summarize(node: RecognizeNode) -> None:
 
 
 def main(args=None) -> int:
-    return run_node("recognize", RecognizeNode, args, finish=summarize, parameters=PARAMETERS)
+    return run_node("recognize", RecognizeNode, args, finish=summarize, parameters=PARAMETERS,
+                    example="ros2 run lfo_recognizer recognize --ros-args -p models:="
+                            "models/CRASH.model1.json,models/WALK.model1.json -p score:=policy")
 
 
 if __name__ == "__main__":

@@ -220,8 +220,8 @@ def help_text(package: str, name: str, spec: dict[str, tuple], description: str 
         wrapped = textwrap.wrap(meaning, max(40, 99 - indent)) or [""]
         lines.append(f"  {key:<{width}}  {default:<{dwidth}}  {wrapped[0]}")
         lines += [" " * indent + more for more in wrapped[1:]]
-    example = example or (f"ros2 run {package} {name} --ros-args "
-                          + " ".join(f"-p {k}:={d}" for k, d, _ in rows[:2]))
+    example = example or (f"ros2 run {package} {name} --ros-args " + " ".join(
+        f"-p {k}:={d}" for k, d, _ in [r for r in rows if r[1] != "''"][:2]))
     lines += ["", "example:", f"  {example}",
               "", "Ctrl-C or SIGTERM stops it cleanly (exit code 0; bad input: one line, "
               "exit code 2)."]
