@@ -170,11 +170,13 @@ def test_open_border(where):
 def test_missing_file_and_unknown_name(tmp_path):
     with pytest.raises(MapError) as exc:
         load_map(tmp_path / "nowhere.txt")
-    assert "no map" in _check_one_line(exc)
+    message = _check_one_line(exc)      # a path: say the file is missing, not "give a path"
+    assert "does not exist" in message and "give the path" not in message
     with pytest.raises(MapError) as exc:
         load_map("offices")
     message = _check_one_line(exc)
-    assert "'offices'" in message and "office" in message
+    assert "no map 'offices'" in message and "office" in message
+    assert load_map("Office").name == "office"          # names are case-insensitive
 
 
 def test_binary_file_is_a_map_error(tmp_path):
