@@ -198,10 +198,12 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
-    if args.maps < 1 or args.steps < 2 or args.validation_maps < 1:
-        raise LfoError("--maps and --validation-maps must be at least 1 and --steps at least 2")
-    if args.obstacle_size < 1 or args.obstacles < 0:
-        raise LfoError("--obstacle-size must be at least 1 and --obstacles at least 0")
+    for flag, value, minimum in (("--maps", args.maps, 1), ("--validation-maps",
+                                 args.validation_maps, 1), ("--steps", args.steps, 2),
+                                 ("--obstacle-size", args.obstacle_size, 1),
+                                 ("--obstacles", args.obstacles, 0)):
+        if value < minimum:
+            raise LfoError(f"{flag} must be at least {minimum}, not {value}")
     started = time.perf_counter()
     tables = run_experiment(args.models, args.seed, args.maps, args.steps, args.obstacles,
                             args.concatenate, progress=not args.quiet,
