@@ -76,6 +76,11 @@ ACTION_KINDS = ("grid", "diff_drive")
 PRESETS = ("grid", "diff_drive")
 #: distinct (beam count, angle_min, angle_increment) whose sector membership is memoised
 _MEMBERSHIP_CACHE = 64
+#: a beam this close (rad) to a sector edge is in the sector. LaserScan angles are float32, so
+#: a beam meant to lie on an edge (e.g. -30° of a 1° scan from -180°) is up to ~3e-7 rad off
+#: it, on either side depending on rounding; 1e-6 keeps such a beam in the sector either way.
+#: (The grid layout keeps discretize_ranges's 1e-9, i.e. today's behaviour exactly.)
+EDGE_TOLERANCE = 1e-6
 
 
 class AlphabetError(LfoError, ValueError):
@@ -181,7 +186,7 @@ class Alphabet:
         membership = self._membership.get(key)
         if membership is None:
             membership = sector_membership(n, angle_min, angle_increment, self._centres,
-                                           self._half_widths)
+                                           self._half_widths, EDGE_TOLERANCE)
             if len(self._membership) >= _MEMBERSHIP_CACHE:
                 self._membership.clear()
             self._membership[key] = membership

@@ -96,6 +96,10 @@ class RiskStream:
         if score not in SCORES:
             raise LfoError(f"unknown score {score!r}; choose one of {', '.join(SCORES)}")
         self.model = check_model(pfas[0].model)
+        sizes = {(p.n_percepts_, p.n_actions_) for p in pfas}
+        if len(sizes) > 1 or len({p.model for p in pfas}) > 1:
+            raise LfoError("PFAs of one risk stream need one memory model and one alphabet")
+        self.n_percepts, self.n_actions = sizes.pop()
         self.labels = [p.label for p in pfas]
         self.window = max(int(window), 1)
         # a window of W observations holds W states (Model 1) or W - 1 (Models 2 and 3)
@@ -120,7 +124,7 @@ class RiskStream:
     def update(self, percept: int, action: int) -> None:
         """Add one observation (x_t, y_t)."""
         prev_x, prev_y, prev_q = self._prev if self._prev else (None, None, None)
-        q = state_of(prev_x, prev_y, percept, self.model)
+        q = state_of(prev_x, prev_y, percept, self.model, self.n_percepts, self.n_actions)
         self.steps += 1
         if q is not None:
             if self.score == "policy":

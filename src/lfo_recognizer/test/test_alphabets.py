@@ -323,3 +323,14 @@ def test_learners_on_the_diff_drive_alphabet(tmp_path, name):
 def test_table_policy_takes_sizes_from_the_table():
     policy = TablePolicy(np.full((24 * 24 * 7, 7), 1 / 7), 3)
     assert (policy.n_percepts_, policy.n_actions_) == (24, 7)
+
+
+@pytest.mark.parametrize("model", [1, 2, 3])
+def test_risk_stream_on_the_diff_drive_alphabet(model):
+    from lfo_recognizer.recognition import RiskStream
+    pfas = [PFA(model, label=str(i), alphabet=DIFF).fit(diff_traces(10 + i)) for i in range(3)]
+    trace = diff_traces(20, 1, 120)[0]
+    stream = RiskStream(pfas, window=50)
+    for x, y in zip(trace.percepts, trace.actions):
+        stream.update(int(x), int(y))
+    assert np.allclose(stream.risk, [p.risk(trace) for p in pfas], rtol=1e-12)

@@ -102,11 +102,13 @@ def discretize_scan(scan, obstacle_range: float = DEFAULT_OBSTACLE_RANGE) -> int
 
 
 def sector_membership(n_beams: int, angle_min: float, angle_increment: float,
-                      centres: np.ndarray, half_widths: np.ndarray) -> np.ndarray:
+                      centres: np.ndarray, half_widths: np.ndarray,
+                      tolerance: float = 1e-9) -> np.ndarray:
     """(n_beams, n_sectors) True where a beam lies in a sector (its edges included).
 
     A beam belongs to a sector when its angular distance to the sector's centre is at most the
-    half width (+1e-9, as :func:`discretize_ranges`), so a beam on a shared edge is in both.
+    half width + ``tolerance`` (1e-9 rad, as :func:`discretize_ranges`), so a beam on a shared
+    edge is in both.
     """
     if not (math.isfinite(angle_min) and math.isfinite(angle_increment)):
         raise ObservationError("scan angles are not finite; check angle_min/angle_increment")
@@ -116,7 +118,7 @@ def sector_membership(n_beams: int, angle_min: float, angle_increment: float,
     angles = np.mod(angle_min + angle_increment * np.arange(n_beams), 2 * math.pi)
     offset = np.abs(np.mod(angles[:, None] - np.asarray(centres)[None, :] + math.pi,
                            2 * math.pi) - math.pi)
-    return offset < np.asarray(half_widths)[None, :] + 1e-9
+    return offset < np.asarray(half_widths)[None, :] + tolerance
 
 
 def sector_minima(ranges: Sequence[float] | np.ndarray, membership: np.ndarray,
