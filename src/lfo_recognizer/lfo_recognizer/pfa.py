@@ -93,6 +93,31 @@ class PFA:
         model = check_model(self.model)
         traces = as_traces(traces)
         n_x, n_y = alphabet_sizes(traces)
+        self._set_alphabet(n_x, n_y)
+        if self.concatenate:
+            traces = [concatenate(traces)]
+        codes = [_count_codes(trace, model) for trace in traces]
+        counts = {name: np.bincount(cat([c[name] for c in codes]), minlength=size)
+                  for name, size in _count_sizes(model, n_x, n_y).items()}
+        return self._set_counts(counts, len(traces), n_x, n_y)
+
+    @classmethod
+    def from_counts(cls, counts: dict[str, np.ndarray], n_traces: int, model: int = 1,
+                    concatenate: bool = False, label: str = "",
+                    alphabet: Alphabet | str | None = None, n_percepts: int = GRID_PERCEPTS,
+                    n_actions: int = GRID_ACTIONS) -> PFA:
+        """A fitted PFA from summed :func:`trace_counts` tables (what ``fit`` counts itself)
+        of traces over ``n_percepts`` x ``n_actions`` symbols.
+
+        Counting is a sum over traces, so the tables of separate traces (or bags, on separate
+        machines) add up to exactly the counts of ``fit`` on all of them.
+        """
+        pfa = cls(model=model, concatenate=concatenate, label=label, alphabet=alphabet)
+        check_model(model)
+        pfa._set_alphabet(n_percepts, n_actions)
+        return pfa._set_counts(counts, n_traces, n_percepts, n_actions)
+
+    def _set_alphabet(self, n_x: int, n_y: int) -> None:
         if self.alphabet is not None:
             alphabet = load_alphabet(self.alphabet)
             if (alphabet.n_percepts, alphabet.n_actions) != (n_x, n_y):
@@ -103,26 +128,17 @@ class PFA:
         else:
             grid = (n_x, n_y) == (GRID_PERCEPTS, GRID_ACTIONS)
             self.alphabet_ = load_alphabet("grid").to_dict() if grid else None
-        if self.concatenate:
-            traces = [concatenate(traces)]
-        n_q = n_states(model, n_x, n_y)
-        off = first_state_index(model)
-        q_all, qa_all, qax_all = [], [], []
-        for trace in traces:
-            if len(trace) <= off:
-                continue
-            q = memory_states(trace.percepts, trace.actions, model, n_x, n_y)
-            a = trace.actions[off:]
-            q_all.append(q)
-            qa_all.append(q * n_y + a)
-            qax_all.append((q[:-1] * n_y + a[:-1]) * n_x + trace.percepts[off + 1:])
+
+    def _set_counts(self, counts: dict[str, np.ndarray], n_traces: int, n_x: int,
+                    n_y: int) -> PFA:
+        n_q = n_states(self.model, n_x, n_y)
         self.n_percepts_, self.n_actions_ = n_x, n_y
-        self.state_counts_ = np.bincount(cat(q_all), minlength=n_q)
-        self.state_action_counts_ = np.bincount(
-            cat(qa_all), minlength=n_q * n_y).reshape(n_q, n_y)
-        self.transition_counts_ = np.bincount(
-            cat(qax_all), minlength=n_q * n_y * n_x).reshape(n_q, n_y, n_x)
-        self.n_traces_ = len(traces)
+        self.state_counts_ = np.asarray(counts["state"], dtype=np.int64).reshape(n_q)
+        self.state_action_counts_ = np.asarray(counts["state_action"], dtype=np.int64
+                                               ).reshape(n_q, n_y)
+        self.transition_counts_ = np.asarray(counts["transition"], dtype=np.int64
+                                             ).reshape(n_q, n_y, n_x)
+        self.n_traces_ = int(n_traces)
         self._derive()
         return self
 
@@ -291,6 +307,34 @@ class PFA:
         """Read a model file written by :meth:`save` (JSON only, nothing is executed)."""
         data = PFA_FILE.read(path)
         return cls.from_dict(data, source=f"model file {str(path)!r}")
+
+
+def _count_sizes(model: int, n_x: int = GRID_PERCEPTS, n_y: int = GRID_ACTIONS
+                 ) -> dict[str, int]:
+    n_q = n_states(model, n_x, n_y)
+    return {"state": n_q, "state_action": n_q * n_y, "transition": n_q * n_y * n_x}
+
+
+def _count_codes(trace: Trace, model: int) -> dict[str, np.ndarray]:
+    """Flat codes of one trace's states q, state-actions (q, a) and transitions (q, a, x')."""
+    off = first_state_index(model)
+    if len(trace) <= off:
+        return {name: np.zeros(0, np.int64) for name in _count_sizes(model)}
+    n_x, n_y = trace.n_percepts, trace.n_actions
+    q = memory_states(trace.percepts, trace.actions, model, n_x, n_y)
+    a = trace.actions[off:]
+    return {"state": q, "state_action": q * n_y + a,
+            "transition": (q[:-1] * n_y + a[:-1]) * n_x + trace.percepts[off + 1:]}
+
+
+def trace_counts(trace: Trace, model: int) -> dict[str, np.ndarray]:
+    """The count tables of one trace, flat: ``state`` #q, ``state_action`` #(q, a) (index
+    q·|Σ|+a) and ``transition`` #(q, a, x') (index (q·|Σ|+a)·|X|+x'), sized by the trace's
+    alphabet. Summed over traces they are the counts of :meth:`PFA.fit`;
+    :meth:`PFA.from_counts` builds the PFA from them."""
+    sizes = _count_sizes(check_model(model), trace.n_percepts, trace.n_actions)
+    return {name: np.bincount(codes, minlength=sizes[name])
+            for name, codes in _count_codes(trace, model).items()}
 
 
 def cat(parts: list[np.ndarray]) -> np.ndarray:

@@ -6,7 +6,8 @@ A driver subscribes ``scan`` (sensor_msgs/LaserScan, any number of beams, discre
 ``stamped_cmd_vel:=false``): a unit velocity along the chosen action (REP 103). Subclasses
 choose the action (``choose(percept, uniform) -> action``) and may discretise and command
 another way (``percept_of(scan)``, ``velocity(action) -> (linear.x, linear.y, angular.z)``;
-the clone node does, for its model's alphabet).
+the clone node does, for its model's alphabet). A driver of the continuous world overrides
+``answer(scan) -> (linear.x, linear.y, angular.z)`` instead.
 
 Uniforms come from ``numpy.random.default_rng(seed).random()``, one per answered scan, so a run
 reproduces the batch agent (:mod:`roomba_sim.batch`) with the same map, policy and seed. A scan
@@ -20,8 +21,11 @@ answered (the lockstep simulator re-sends them), so no step is lost to discovery
 
 from __future__ import annotations
 
+import sys
+
 import numpy as np
 from geometry_msgs.msg import Twist, TwistStamped
+from rclpy.duration import Duration
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import LaserScan
@@ -40,7 +44,14 @@ DRIVER_PARAMETERS = {
     "stamped_cmd_vel": (True, "publish TwistStamped (true) or Twist (false)"),
     "frame_id": ("base_link", "header.frame_id of the TwistStamped"),
     "wait_subscribers": (1, "answer scans only once cmd_vel has this many subscribers"),
+    "ack_timeout": (5.0, "on shutdown: wait up to this many seconds until every reliable "
+                         "subscriber has acknowledged every command"),
 }
+
+
+def driver_parameters(parameters: dict) -> dict:
+    """The whole parameter spec of a driver: its own ``parameters``, then the shared ones."""
+    return {**parameters, **DRIVER_PARAMETERS}
 
 
 class DriverNode(Node):
@@ -48,8 +59,9 @@ class DriverNode(Node):
 
     def __init__(self, name: str, parameters: dict):
         super().__init__(name)
-        self.params = p = declare_all(self, {**parameters, **DRIVER_PARAMETERS})
-        self.rng = np.random.default_rng(p["seed"])
+        self.params = p = declare_all(self, driver_parameters(parameters))
+        self.rng = np.random.default_rng(at_least("seed", p["seed"], 0))
+        self.ack_timeout = at_least("ack_timeout", p["ack_timeout"], 0.0)
         self.obstacle_range = at_least("obstacle_range", p["obstacle_range"], 0.0, strict=True)
         self.stamped = p["stamped_cmd_vel"]
         self.frame_id = p["frame_id"]
@@ -60,6 +72,19 @@ class DriverNode(Node):
         self.cmd_pub = self.create_publisher(TwistStamped if self.stamped else Twist,
                                              "cmd_vel", PUBLISHED)
         self.scan_sub = self.create_subscription(LaserScan, "scan", self.on_scan, RELIABLE)
+
+    def wait_for_readers(self) -> None:
+        """Before the writer goes: wait (at most ``ack_timeout`` s) until every matched
+        reliable reader acknowledged every command; warn if it timed out."""
+        try:
+            acked = self.cmd_pub.wait_for_all_acked(
+                Duration(nanoseconds=int(self.ack_timeout * 1e9)))
+        except Exception:       # noqa: BLE001  (the context may already be shut down)
+            return
+        if not acked:
+            print(f"[{self.get_logger().name}]: {self.cmd_pub.topic_name}: not every "
+                  f"subscriber acknowledged every command within ack_timeout "
+                  f"{self.ack_timeout:g} s", file=sys.stderr, flush=True)
 
     def choose(self, percept: int, uniform: float) -> int:
         """The action answering ``percept``; ``uniform`` is this step's random number."""
@@ -76,14 +101,20 @@ class DriverNode(Node):
                 self.cmd_pub.publish(self.last_command)
             return
         try:
-            percept = self.percept_of(scan)
+            velocity = self.answer(scan)
         except ObservationError as exc:
             self.get_logger().warning(f"{exc}; scan not answered", throttle_duration_sec=1.0)
             return
-        msg = self.command(self.choose(percept, self.rng.random()), scan)
+        msg = self.command(velocity, scan)
         self.cmd_pub.publish(msg)
         self.last_stamp, self.last_command = key, msg
         self.answered += 1
+
+    def answer(self, scan: LaserScan) -> tuple[float, float, float]:
+        """(linear.x, linear.y, angular.z) answering ``scan``: the velocity of the action chosen
+        for its percept. Raises ObservationError for a scan that cannot be discretised (then
+        no uniform is drawn)."""
+        return self.velocity(self.choose(self.percept_of(scan), self.rng.random()))
 
     def percept_of(self, scan: LaserScan) -> int:
         """The percept of a scan (the grid's 4 obstacle bits)."""
@@ -94,9 +125,9 @@ class DriverNode(Node):
         vx, vy = ACTION_VELOCITIES[action]
         return vx, vy, 0.0
 
-    def command(self, action: int, scan: LaserScan):
-        """The cmd_vel message of ``action``, stamped with ``scan``'s stamp when stamped."""
-        vx, vy, wz = self.velocity(action)
+    def command(self, velocity: tuple[float, float, float], scan: LaserScan):
+        """The cmd_vel message of ``velocity``, stamped with ``scan``'s stamp when stamped."""
+        vx, vy, wz = velocity
         if self.stamped:
             msg = TwistStamped()
             msg.header.stamp = scan.header.stamp
