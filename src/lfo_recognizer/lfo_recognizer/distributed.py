@@ -3,17 +3,19 @@
 Every model family trained from bags here is a sum of per-trace counts, so training is
 
 * **map**: bag -> its trace (:func:`lfo_recognizer.bags.extract_observations`, the shared
-  observation pipeline) -> the trace's count tables, one set per family
-  (:meth:`CountFamily.count`), sent back sparse ((index, count) pairs of the non-zero cells);
-* **reduce**: add the tables (integers: exact, in any order), then build each model from its
-  summed tables (:meth:`CountFamily.build`).
+  observation pipeline) -> the trace's counts, one per family (:meth:`CountFamily.count`),
+  summed over a chunk of bags on the worker and sent back compact (:class:`CountTables`
+  pickle as their non-zero cells);
+* **reduce**: add the counts (integers: exact, in any order), then build each model from its
+  sums (:meth:`CountFamily.build`).
 
 The models are bit-identical to fitting on all traces in one process, because the counts are.
-Only count tables and per-bag statistics travel; the driver holds one summed table set and at
-most ``window`` bags in flight, so its memory does not grow with the number of bags.
+Only counts and per-bag statistics travel; the driver holds one sum per family and at most
+``WINDOW_PER_THREAD`` tasks per worker thread in flight, so its memory does not grow with the
+number of bags.
 
-A family is any object with ``suffix`` (file-name part), ``count(trace) -> {name: int array}``
-and ``build(counts, n_traces) -> estimator``; :class:`PFAFamily` is the PFA's (and with
+A family is any object with ``suffix`` (file-name part), ``count(trace)`` (counts that add
+with ``+``) and ``build(counts, n_traces) -> estimator``; :class:`PFAFamily` is the PFA's (and with
 ``concatenate=True`` also joins consecutive bags exactly, see :meth:`PFAFamily.join`).
 
 Where: ``workers=None, scheduler=None`` runs the map in this process; ``workers=N`` starts a
@@ -29,6 +31,7 @@ worker loss and placement.
 from __future__ import annotations
 
 import contextlib
+import importlib
 import itertools
 import os
 import sys
@@ -68,11 +71,12 @@ class CountFamily(Protocol):
 
     suffix: str
 
-    def count(self, trace: Trace) -> dict[str, np.ndarray]:
-        """Integer count tables of one trace (fixed shapes)."""
+    def count(self, trace: Trace) -> Any:
+        """The counts of one trace: an object that adds with ``+``, exactly, and pickles
+        compactly (e.g. :class:`CountTables`)."""
 
-    def build(self, counts: dict[str, np.ndarray], n_traces: int) -> Any:
-        """The fitted model from the tables summed over ``n_traces`` traces."""
+    def build(self, counts: Any, n_traces: int) -> Any:
+        """The fitted model from the counts summed over ``n_traces`` traces."""
 
 
 @dataclass(frozen=True)
@@ -93,17 +97,17 @@ class PFAFamily:
         """Steps at each end of a trace a junction with its neighbour can involve."""
         return first_state_index(self.model) + 1 if self.concatenate else 0
 
-    def count(self, trace: Trace) -> dict[str, np.ndarray]:
-        return trace_counts(trace, self.model)
+    def count(self, trace: Trace) -> CountTables:
+        return CountTables(trace_counts(trace, self.model))
 
-    def build(self, counts: dict[str, np.ndarray], n_traces: int) -> PFA:
+    def build(self, counts: CountTables, n_traces: int) -> PFA:
         alphabet = load_alphabet(self.alphabet)
-        return PFA.from_counts(counts, 1 if self.concatenate else n_traces, self.model,
+        return PFA.from_counts(counts.tables, 1 if self.concatenate else n_traces, self.model,
                                self.concatenate, self.label, self.alphabet,
                                alphabet.n_percepts, alphabet.n_actions)
 
-    def join(self, counts: dict[str, np.ndarray], edges: Sequence[Trace]) -> None:
-        """Add, in place, what concatenating the traces in order adds to their own counts.
+    def join(self, counts: CountTables, edges: Sequence[Trace]) -> CountTables:
+        """Add what concatenating the traces in order adds to their own counts.
 
         ``edges`` are the traces' :func:`trace_edges` in bag order. A state or transition that
         straddles the junction of trace i with trace i+1 spans at most ``edge_steps`` steps on
@@ -117,15 +121,16 @@ class PFAFamily:
             if not len(head):
                 continue
             if carry is not None:
-                joint = self.count(concatenate([carry, head]))
-                alone = (self.count(carry), self.count(head))
-                for name in counts:
-                    counts[name] += joint[name] - alone[0][name] - alone[1][name]
+                joint = trace_counts(concatenate([carry, head]), self.model)
+                alone = (trace_counts(carry, self.model), trace_counts(head, self.model))
+                counts = CountTables({name: table + joint[name] - alone[0][name]
+                                      - alone[1][name] for name, table in counts.tables.items()})
             if tail is None:                       # a short trace: head is the whole of it
                 merged = head if carry is None else concatenate([carry, head])
             else:
                 merged = tail
             carry = _steps(merged, slice(-k, None))
+        return counts
 
 
 def trace_edges(trace: Trace, k: int) -> tuple[Trace, Trace | None]:
@@ -140,22 +145,32 @@ def _steps(trace: Trace, part: slice) -> Trace:
 
 
 # ------------------------------------------------------------------------------ map
-@dataclass
-class SparseCounts:
-    """The non-zero cells of one count table: what travels from a worker."""
+class CountTables:
+    """Named integer count tables of fixed shapes that add up (the PFA's #q, #(q, a),
+    #(q, a, x')). Pickled as their non-zero cells only: what travels from a worker."""
 
-    size: int
-    index: np.ndarray
-    count: np.ndarray
+    def __init__(self, tables: dict[str, np.ndarray]):
+        self.tables = {name: np.asarray(t, dtype=np.int64) for name, t in tables.items()}
 
-    @classmethod
-    def of(cls, dense: np.ndarray) -> SparseCounts:
-        flat = np.asarray(dense, dtype=np.int64).reshape(-1)
-        index = np.flatnonzero(flat)
-        return cls(flat.size, index.astype(np.int32), flat[index])
+    def __add__(self, other: CountTables) -> CountTables:
+        if self.tables.keys() != other.tables.keys():
+            raise LfoError("count tables of different families cannot be added")
+        return CountTables({name: t + other.tables[name] for name, t in self.tables.items()})
 
-    def add_to(self, dense: np.ndarray) -> None:
-        np.add.at(dense.reshape(-1), self.index, self.count)
+    def __getstate__(self) -> dict:
+        state = {}
+        for name, table in self.tables.items():
+            flat = table.reshape(-1)
+            index = np.flatnonzero(flat)
+            state[name] = (table.shape, index.astype(np.int32), flat[index])
+        return state
+
+    def __setstate__(self, state: dict) -> None:
+        self.tables = {}
+        for name, (shape, index, count) in state.items():
+            table = np.zeros(int(np.prod(shape)), dtype=np.int64)
+            table[index] = count
+            self.tables[name] = table.reshape(shape)
 
 
 @dataclass
@@ -187,7 +202,7 @@ class ChunkCounts:
     of their count tables per family, sparse."""
 
     bags: list[BagSummary | BagFailure]
-    counts: dict[str, dict[str, SparseCounts]]
+    counts: dict[str, Any]                        # family suffix -> summed counts
 
 
 def read_bag_trace(path: str, settings: BagSettings):
@@ -205,7 +220,7 @@ def count_bags(paths: Sequence[str], settings: BagSettings, families: Sequence[C
                ) -> ChunkCounts:
     """The map step: bags -> their summed count tables (a failed bag adds nothing)."""
     k = max([getattr(f, "edge_steps", 0) for f in families] + [0])
-    sums: dict[str, dict[str, np.ndarray]] = {}
+    sums: dict[str, Any] = {}
     bags: list[BagSummary | BagFailure] = []
     for path in paths:
         try:
@@ -214,14 +229,11 @@ def count_bags(paths: Sequence[str], settings: BagSettings, families: Sequence[C
         except LfoError as exc:
             bags.append(BagFailure(str(path), str(exc)))
             continue
-        for suffix, tables in counts.items():
-            target = sums.setdefault(suffix, {})
-            for name, table in tables.items():
-                target[name] = table + target[name] if name in target else table
+        for suffix, part in counts.items():
+            sums[suffix] = part if suffix not in sums else sums[suffix] + part
         bags.append(BagSummary(str(path), stats, len(trace), trace_edges(trace, k) if k
                                else None))
-    return ChunkCounts(bags, {suffix: {name: SparseCounts.of(t) for name, t in tables.items()}
-                              for suffix, tables in sums.items()})
+    return ChunkCounts(bags, sums)
 
 
 def read_bags(paths: Sequence[str], settings: BagSettings) -> list:
@@ -250,7 +262,7 @@ def dask_client(workers: int | None = None, scheduler: str | None = None):
     import logging
     if scheduler is not None:
         try:
-            client = Client(scheduler, timeout="10s")
+            client = Client(scheduler, timeout="30s")
         except (OSError, TimeoutError, ValueError) as exc:
             raise LfoError(f"cannot reach the Dask scheduler {scheduler} ({exc}); start one "
                            f"with 'dask scheduler' and give its tcp://HOST:PORT") from None
@@ -261,10 +273,19 @@ def dask_client(workers: int | None = None, scheduler: str | None = None):
         return
     if workers < 1:
         raise LfoError(f"--workers {workers}: give at least 1")
+    import dask
+
+    # Forked workers inherit the bag reader and rclpy's serialisation, imported here first
+    # (no DDS: rclpy is not initialised); spawned ones import them again, which took 2-20 s
+    # per worker on the loaded 2-core machine, more than reading 700 bags.
+    with contextlib.suppress(ImportError):
+        importlib.import_module("rclpy.serialization")
+    importlib.import_module("lfo_recognizer.bags")
     scratch = tempfile.mkdtemp(prefix="lfo-dask-")
-    cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
-                           dashboard_address=None, silence_logs=logging.ERROR,
-                           local_directory=scratch)
+    with dask.config.set({"distributed.worker.multiprocessing-method": "fork"}):
+        cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
+                               dashboard_address=None, silence_logs=logging.ERROR,
+                               local_directory=scratch)
     client = Client(cluster)
     try:
         yield client
@@ -388,7 +409,7 @@ def train_counts(paths: Sequence[str | os.PathLike], families: Sequence[CountFam
     families = list(families)
     if len({f.suffix for f in families}) != len(families):
         raise LfoError("two model families with one file suffix")
-    totals: dict[str, dict[str, np.ndarray]] = {}
+    totals: dict[str, Any] = {}
     edges: dict[int, tuple] = {}
     result = TrainingResult({})
 
@@ -401,12 +422,8 @@ def train_counts(paths: Sequence[str | os.PathLike], families: Sequence[CountFam
     with dask_client(workers, scheduler) as client:
         for first, chunk in map_bags(count_bags, bags, settings, families, client=client,
                                      progress=progress):
-            for suffix, tables in chunk.counts.items():
-                target = totals.setdefault(suffix, {})
-                for name, sparse in tables.items():
-                    if name not in target:
-                        target[name] = np.zeros(sparse.size, dtype=np.int64)
-                    sparse.add_to(target[name])
+            for suffix, part in chunk.counts.items():
+                totals[suffix] = part if suffix not in totals else totals[suffix] + part
             for i, bag in enumerate(chunk.bags, start=first):
                 if not check_bag(bag, skip_bad, skipped):
                     continue
@@ -423,7 +440,7 @@ def train_counts(paths: Sequence[str | os.PathLike], families: Sequence[CountFam
     for family in families:
         counts = totals[family.suffix]
         if getattr(family, "edge_steps", 0):
-            family.join(counts, [edges[i] for i in sorted(edges)])
+            counts = family.join(counts, [edges[i] for i in sorted(edges)])
         result.models[family.suffix] = family.build(counts, result.bags)
     return result
 
@@ -455,6 +472,6 @@ def read_traces_mapped(paths: Sequence[str | os.PathLike],
     return [found[i][0] for i in order], [found[i][1] for i in order]
 
 
-__all__ = ["BagFailedError", "BagFailure", "BagSettings", "CountFamily", "PFAFamily",
-           "TrainingResult", "count_bags", "dask_client", "map_bags", "read_traces_mapped",
-           "train_counts", "trace_edges"]
+__all__ = ["BagFailedError", "BagFailure", "BagSettings", "CountFamily", "CountTables",
+           "PFAFamily", "TrainingResult", "count_bags", "dask_client", "map_bags",
+           "read_traces_mapped", "train_counts", "trace_edges"]

@@ -6,6 +6,7 @@ traces; the map over the shipped bags in this process and on a two-process Local
 
 from __future__ import annotations
 
+import pickle
 from pathlib import Path
 
 import numpy as np
@@ -14,8 +15,8 @@ import pytest
 from lfo_recognizer.distributed import (
     BagFailedError,
     BagSettings,
+    CountTables,
     PFAFamily,
-    SparseCounts,
     chunk_size,
     count_bags,
     trace_edges,
@@ -32,9 +33,9 @@ def random_traces(seed: int, lengths) -> list[Trace]:
     return [Trace(rng.integers(0, 16, n), rng.integers(0, 4, n)) for n in lengths]
 
 
-def summed(family: PFAFamily, traces: list[Trace]) -> dict[str, np.ndarray]:
+def summed(family: PFAFamily, traces: list[Trace]) -> CountTables:
     counts = [family.count(t) for t in traces]
-    return {name: sum(c[name] for c in counts) for name in counts[0]}
+    return sum(counts[1:], counts[0])
 
 
 @pytest.mark.parametrize("model", [1, 2, 3])
@@ -52,20 +53,23 @@ def test_concatenate_joins_the_bags_exactly(model, lengths):
     """--concatenate: per-bag counts + the junctions computed from the edges only."""
     traces = random_traces(sum(lengths) + model, lengths)
     family = PFAFamily(model, label="X", concatenate=True)
-    counts = summed(family, traces)
-    family.join(counts, [trace_edges(t, family.edge_steps) for t in traces])
+    counts = family.join(summed(family, traces),
+                         [trace_edges(t, family.edge_steps) for t in traces])
     built = family.build(counts, len(traces))
     assert built.to_dict() == PFA(model, concatenate=True, label="X").fit(traces).to_dict()
 
 
-def test_sparse_counts_round_trip():
-    dense = trace_counts(random_traces(0, [200])[0], 3)["transition"]
-    sparse = SparseCounts.of(dense)
-    assert sparse.index.size == np.count_nonzero(dense) < 200
-    total = np.zeros(dense.size, np.int64)
-    sparse.add_to(total)
-    sparse.add_to(total)
-    assert np.array_equal(total, 2 * dense)
+def test_count_tables_travel_as_their_non_zero_cells():
+    tables = CountTables(trace_counts(random_traces(0, [200])[0], 3))
+    dense = tables.tables["transition"]
+    assert dense.size == 1024 * 4 * 16 and np.count_nonzero(dense) < 200
+    wire = pickle.dumps(tables)
+    assert len(wire) < 200 * 3 * 12 + 1000 < dense.nbytes
+    back = pickle.loads(wire)
+    assert all(np.array_equal(back.tables[k], v) and back.tables[k].shape == v.shape
+               for k, v in tables.tables.items())
+    doubled = (back + tables).tables
+    assert np.array_equal(doubled["transition"], 2 * dense)
 
 
 def test_chunks_balance_the_workers():

@@ -1,0 +1,164 @@
+#!/usr/bin/env python3
+"""Training at scale: `train` over many bag paths, serial against --workers 2 (Dask).
+
+The shipped 36 bags are repeated to N bag paths; each run is one `train ... --quiet` process
+(all three memory models), timed from start to exit (interpreter start, Dask cluster start and
+stop included: what a user waits for), its process tree's peak RSS sampled every 20 ms
+(driver + Dask nannies and workers). Reported: messages/s (scans + commands read) of each
+mode at 720 bags, time per size (72 -> 720 bags, should grow linearly), peak RSS.
+
+Targets (exit 1 when one is missed):
+  --workers 2 >= 1.6x the serial throughput at 720 bags (ratio from one run);
+  the models of both modes bit-identical;
+  peak RSS at 720 bags <= 1.2x the peak RSS at 72 bags (each mode);
+  linear growth: time per bag at 720 within 1.3x of the per-bag slope from 72 to 240.
+
+Usage: .venv/bin/python bench/bench_train_scale.py [--full]
+(default sizes 72, 240, 720 serial and 72, 720 with --workers 2, about a minute on an idle
+2-core machine; --full runs both modes at 72, 144, 288, 432, 576, 720 and 1440)
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from pathlib import Path
+
+import psutil
+
+ROOT = Path(__file__).resolve().parents[1]
+BAGS = sorted(p for p in (ROOT / "bags").iterdir() if p.is_dir())
+
+
+def tree_rss(proc: psutil.Process) -> tuple[int, int]:
+    """(RSS of the process, RSS of it and all its descendants), bytes."""
+    try:
+        own = proc.memory_info().rss
+        total = own
+        for child in proc.children(recursive=True):
+            try:
+                total += child.memory_info().rss
+            except psutil.Error:
+                pass
+        return own, total
+    except psutil.Error:
+        return 0, 0
+
+
+def run_train(n_bags: int, out: Path, workers: int | None) -> dict:
+    """One `train` process over n_bags bag paths: wall time, peak RSS, its stdout."""
+    bags = [str(BAGS[i % len(BAGS)]) for i in range(n_bags)]
+    cmd = [sys.executable, "-m", "lfo_recognizer.train", *bags, "--label", "ALL",
+           "--out", str(out), "--quiet"] + ([] if workers is None else ["--workers",
+                                                                         str(workers)])
+    started = time.perf_counter()
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    peak = {"driver": 0, "tree": 0}
+    done = threading.Event()
+
+    def sample():
+        ps = psutil.Process(proc.pid)
+        while not done.is_set():
+            own, total = tree_rss(ps)
+            peak["driver"] = max(peak["driver"], own)
+            peak["tree"] = max(peak["tree"], total)
+            done.wait(0.02)
+
+    sampler = threading.Thread(target=sample, daemon=True)
+    sampler.start()
+    stdout, stderr = proc.communicate(timeout=900)
+    seconds = time.perf_counter() - started
+    done.set()
+    sampler.join()
+    if proc.returncode != 0:
+        raise SystemExit(f"train failed ({proc.returncode}): {stderr.strip()[-500:]}")
+    inside = float(stdout.strip().splitlines()[-1].rsplit("read in ", 1)[1].split(" s")[0])
+    return {"bags": n_bags, "workers": workers, "seconds": seconds, "inside": inside,
+            "driver_mb": peak["driver"] / 2**20, "tree_mb": peak["tree"] / 2**20,
+            "files": {p.name: p.read_bytes() for p in sorted(out.glob("*.json"))}}
+
+
+def messages_per_bag() -> list[int]:
+    from lfo_recognizer.bags import read_traces
+    _, stats = read_traces(BAGS)
+    return [s.scans + s.commands for s in stats]
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--full", action="store_true",
+                        help="both modes at 72 ... 1440 bags (several minutes)")
+    parser.add_argument("--workers", type=int, default=2)
+    args = parser.parse_args()
+    serial_sizes = [72, 144, 288, 432, 576, 720, 1440] if args.full else [72, 240, 720]
+    worker_sizes = serial_sizes if args.full else [72, 720]
+    per_bag = messages_per_bag()
+
+    def messages(n: int) -> int:
+        return sum(per_bag[i % len(per_bag)] for i in range(n))
+
+    load_before = os.getloadavg()
+    runs = {}
+    with tempfile.TemporaryDirectory(prefix="bench_train_") as tmp:
+        for n in sorted(set(serial_sizes) | set(worker_sizes)):
+            # interleaved, so both modes see the same background load at each size
+            if n in serial_sizes:
+                runs["serial", n] = run_train(n, Path(tmp) / f"s{n}", None)
+            if n in worker_sizes:
+                runs["workers", n] = run_train(n, Path(tmp) / f"w{n}", args.workers)
+    load_after = os.getloadavg()
+
+    print(f"train over N bag paths (the {len(BAGS)} shipped bags repeated), all three memory "
+          f"models; {os.cpu_count()} cores; load average before {load_before[0]:.1f}, "
+          f"after {load_after[0]:.1f} (1 min)")
+    print(f"{'mode':>10} {'bags':>5} {'wall s':>7} {'in train s':>10} {'s/bag':>7} "
+          f"{'msg/s':>9} {'peak RSS MB (driver / tree)':>28}")
+    for (mode, n), r in sorted(runs.items(), key=lambda kv: (kv[0][1], kv[0][0])):
+        label = mode if mode == "serial" else f"workers {args.workers}"
+        print(f"{label:>10} {n:>5} {r['seconds']:7.2f} {r['inside']:10.2f} "
+              f"{r['seconds'] / n:7.4f} {messages(n) / r['seconds']:9.0f} "
+              f"{r['driver_mb']:13.0f} / {r['tree_mb']:6.0f}")
+
+    failures = []
+    big, small = max(worker_sizes), min(worker_sizes)
+    serial, parallel = runs["serial", big], runs["workers", big]
+    ratio = serial["seconds"] / parallel["seconds"]
+    print(f"throughput at {big} bags: serial {messages(big) / serial['seconds']:.0f} msg/s, "
+          f"--workers {args.workers} {messages(big) / parallel['seconds']:.0f} msg/s: "
+          f"{ratio:.2f}x (target >= 1.6x); inside train (no interpreter start) "
+          f"{serial['inside'] / parallel['inside']:.2f}x")
+    if ratio < 1.6:
+        failures.append(f"--workers {args.workers} is {ratio:.2f}x serial, below 1.6x")
+    identical = all(runs["serial", n]["files"] == runs["workers", n]["files"]
+                    for n in worker_sizes if ("serial", n) in runs)
+    print(f"models bit-identical (serial vs --workers {args.workers}, every size run in both "
+          f"modes): {identical}")
+    if not identical:
+        failures.append("the models differ between serial and --workers")
+    for mode in ("serial", "workers"):
+        growth = runs[mode, big]["tree_mb"] / runs[mode, small]["tree_mb"]
+        print(f"peak RSS {mode}: {runs[mode, small]['tree_mb']:.0f} MB at {small} bags, "
+              f"{runs[mode, big]['tree_mb']:.0f} MB at {big}: {growth:.2f}x (target <= 1.2x)")
+        if growth > 1.2:
+            failures.append(f"{mode} RSS grows {growth:.2f}x from {small} to {big} bags")
+    sizes = sorted(serial_sizes)
+    t = {n: runs["serial", n]["inside"] for n in sizes}
+    slope = (t[sizes[1]] - t[sizes[0]]) / (sizes[1] - sizes[0])
+    marginal = (t[sizes[-1]] - t[sizes[-2]]) / (sizes[-1] - sizes[-2])
+    print("serial time inside train: " + ", ".join(f"{n} bags {t[n]:.2f} s" for n in sizes)
+          + f"; s/bag {sizes[0]}->{sizes[1]} {slope * 1000:.1f} ms, {sizes[-2]}->{sizes[-1]} "
+          f"{marginal * 1000:.1f} ms ({marginal / slope:.2f}x; linear: <= 1.3x)")
+    if marginal > 1.3 * slope:
+        failures.append(f"time grows faster than linearly ({marginal / slope:.2f}x per bag)")
+    for failure in failures:
+        print(f"MISSED: {failure}")
+    return 1 if failures else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
