@@ -234,7 +234,7 @@ def run(args, layout: str, stress: int, models: Path, logs: Path
     t0 = time.monotonic()
     error = None
     recognize_args = ["-p", f"models:={models}", "-p", "score:=policy", "-p", "stale_after:=0",
-                      "-p", f"log_every:={args.steps}"]
+                      "-p", f"log_every:={args.steps}", "-p", f"qos_depth:={args.qos_depth}"]
     try:
         if shared:
             start_shared(robots, recognize_args, env, logs, args.recognize_script)
@@ -391,9 +391,16 @@ def main(argv=None) -> int:
                              "values: one run each (0)")
     parser.add_argument("--full", action="store_true",
                         help="the issue's figure: --robots 10 --steps 1500 --stress 0 2")
-    parser.add_argument("--start-delay", type=float, default=0.5,
+    parser.add_argument("--start-delay", type=float, default=2.0,
                         help="the sims' start_delay: seconds from their subscribers matching "
-                             "to the first scan (0.5, the sim's default)")
+                             "to the first scan (2; the sim's default 0.5 s was seen too "
+                             "short for a recognizer's side of discovery of the strategy's "
+                             "cmd_vel on this loaded machine: the first commands were lost)")
+    parser.add_argument("--qos-depth", type=int, default=5000,
+                        help="the recognizers' qos_depth (5000): these lockstep robots run "
+                             "as fast as the CPUs allow (up to ~700 steps/s), so a recognizer "
+                             "starved for a few seconds falls thousands of messages behind, "
+                             "and a KEEP_LAST history drops the oldest silently")
     parser.add_argument("--seed", type=int, default=500, help="robot i uses seed + i")
     parser.add_argument("--strategies", nargs="+", default=DEFAULT_STRATEGIES)
     parser.add_argument("--domain", type=int, default=210 + os.getpid() % 20,
