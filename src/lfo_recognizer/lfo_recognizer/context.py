@@ -315,24 +315,25 @@ class ContextModel:
         return sum_counts([trace_counts(t, self.contexts, n_x, n_y, self.run_cap)
                            for t in traces])
 
-    def fit(self, traces, y=None, population=None) -> ContextModel:
-        """Count ``traces``; ``population``: all behaviours' traces (or their ContextCounts)
-        for the prior (default: the behaviour's own traces)."""
+    def fit(self, traces, y=None, background=None) -> ContextModel:
+        """Count ``traces``; ``background``: all behaviours' traces (or their ContextCounts),
+        the population the prior is fitted on (default: the behaviour's own traces)."""
         own = self.counts_of(traces)
-        if population is None:
+        if background is None:
             pop = own
-        elif isinstance(population, ContextCounts):
-            pop = population
+        elif isinstance(background, ContextCounts):
+            pop = background
         else:
-            pop = self.counts_of(population)
+            pop = self.counts_of(background)
         return self.set_counts(own, pop)
 
     @classmethod
-    def from_counts(cls, counts: ContextCounts, population: ContextCounts | None = None,
+    def from_counts(cls, counts: ContextCounts, background: ContextCounts | None = None,
                     **params) -> ContextModel:
-        """A fitted model from summed count tables (the reduce side of map/reduce)."""
+        """A fitted model from summed count tables (the reduce side of map/reduce):
+        ``counts`` of the behaviour, ``background`` of all behaviours."""
         model = cls(contexts=counts.contexts, run_cap=counts.run_cap, **params)
-        return model.set_counts(counts, population or counts)
+        return model.set_counts(counts, background or counts)
 
     def set_counts(self, own: ContextCounts, population: ContextCounts) -> ContextModel:
         if own.spec != population.spec or own.contexts != self.contexts \

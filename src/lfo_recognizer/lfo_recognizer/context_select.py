@@ -58,7 +58,7 @@ def fit_models(train: dict[str, list[Trace]], contexts: Sequence[str], **params
     pooled = [t for traces in train.values() for t in traces]
     first = ContextModel(contexts, **params)
     population = first.counts_of(pooled)
-    return [ContextModel(contexts, label=name, **params).fit(traces, population=population)
+    return [ContextModel(contexts, label=name, **params).fit(traces, background=population)
             for name, traces in train.items()]
 
 

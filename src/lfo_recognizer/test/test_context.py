@@ -1,0 +1,215 @@
+"""The context model: formulas by hand, batch = stream, counts add up, files, switch detection."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+import pytest
+
+from lfo_recognizer.context import (
+    ContextModel,
+    ContextStream,
+    context_risks,
+    sum_counts,
+    trace_counts,
+    trace_features,
+)
+from lfo_recognizer.context_select import fit_models
+from lfo_recognizer.pfa import ModelFileError
+from lfo_recognizer import recognition
+from lfo_recognizer.recognition import training_traces
+from lfo_recognizer.switching import SwitchDetector
+from lfo_recognizer.traces import Trace
+from roomba_sim.strategies import STRATEGY_NAMES
+
+TRAIN = Trace(np.array([0, 0, 0, 1]), np.array([1, 1, 2, 3]))
+
+
+def one_level(**params) -> ContextModel:
+    return ContextModel(("x",), **{"strength": 1.0, "adapt": 0.0, "population": 0.0,
+                                   **params}).fit(TRAIN)
+
+
+def test_witten_bell_by_hand():
+    # x=0: n(0,1)=2, n(0,2)=1 -> n=3, u=2; x=1: n(1,3)=1 -> n=1, u=1; parent uniform 1/4
+    model = one_level()
+    test = Trace(np.array([0, 1, 2]), np.array([1, 3, 0]))
+    expected = [(2 + 2 * 0.25) / (3 + 2), (1 + 0.25) / (1 + 1), 0.25]
+    np.testing.assert_allclose(np.exp(model.log_proba(test)[0]), expected, rtol=1e-12)
+    assert model.risk(test) == pytest.approx(-np.mean(np.log(expected)), rel=1e-12)
+    assert model.risk(test, log_base=2) == pytest.approx(model.risk(test) / math.log(2))
+
+
+def test_adaptive_counts_by_hand():
+    # w = 1: step 2 sees step 1's (x=0, a=3): n(0,3) = 1, n(0) = 4, u(0) = 3
+    model = one_level(adapt=1.0)
+    test = Trace(np.array([0, 0]), np.array([3, 3]))
+    expected = [(0 + 2 * 0.25) / (3 + 2), (1 + 3 * 0.25) / (4 + 3)]
+    np.testing.assert_allclose(np.exp(model.log_proba(test)[0]), expected, rtol=1e-12)
+
+
+def test_population_prior_by_hand():
+    # μ = 1: the parent is the population's P_1(a | x); x = 1 unseen by the behaviour
+    other = Trace(np.array([1, 1]), np.array([0, 0]))
+    population = [TRAIN, other]
+    model = ContextModel(("x",), strength=1.0, adapt=0.0, population=1.0).fit(
+        TRAIN, background=population)
+    # population at x=1: n(1,3)=1, n(1,0)=2 -> n=3, u=2: P_pop(0 | 1) = (2 + 2/4) / 5
+    p_pop = (2 + 2 * 0.25) / 5
+    # behaviour at x=1: n(1,3)=1 -> P(0 | 1) = (0 + 1 * p_pop) / (1 + 1)
+    test = Trace(np.array([1]), np.array([0]))
+    assert np.exp(model.log_proba(test)[0][0]) == pytest.approx(p_pop / 2, rel=1e-12)
+
+
+def test_unseen_context_costs_the_same_under_every_model():
+    a = Trace(np.array([0, 0, 0]), np.array([1, 1, 1]))
+    b = Trace(np.array([0, 0, 0]), np.array([2, 2, 2]))
+    models = [ContextModel(("x",), population=1.0, adapt=0.0, label=n).fit(t, background=[a, b])
+              for n, t in (("A", a), ("B", b))]
+    risks = context_risks(models, [Trace(np.array([5, 6]), np.array([3, 0]))])
+    assert risks[0, 0] == pytest.approx(risks[1, 0], rel=1e-12)
+
+
+def test_features_by_hand():
+    y = np.array([3, 3, 1, 1, 3, 2])
+    f = trace_features(np.zeros(6, np.int64), y, 16, 4)
+    none = 4
+    assert f["y1"][0].tolist() == [none, 3, 3, 1, 1, 3]
+    assert f["d1"][0].tolist() == [none, none, none, 3, 3, 1]
+    assert f["d2"][0].tolist() == [none, none, none, none, none, 3]
+    assert f["run"][0].tolist() == [0, 1, 2, 1, 2, 1]
+    assert f["parity"][0].tolist() == [2, 1, 0, 1, 0, 1]
+    # recency: order by last use, never-used by code; Lehmer code of that permutation
+    assert f["recency"][0, 0] == 0                           # (0, 1, 2, 3)
+    assert f["recency"][0, 1] == 3 * 6                       # (3, 0, 1, 2)
+    assert f["recency"][0, 3] == 1 * 6 + 2 * 2              # (1, 3, 0, 2)
+
+
+@pytest.fixture(scope="module")
+def train():
+    return training_traces(steps=400)
+
+
+@pytest.fixture(scope="module")
+def models(train):
+    return fit_models(train, ("recency", "x", "parity"), strength=0.5, adapt=0.3,
+                      population=0.3)
+
+
+@pytest.fixture(scope="module")
+def observed():
+    result = recognition.test_traces(recognition.test_maps(n_maps=1), steps=250)
+    return [Trace(x, y) for x, y in zip(result.percepts, result.actions)]
+
+
+def test_stream_equals_batch(models, observed):
+    stream = ContextStream(models, window=30)
+    assert stream.labels == list(STRATEGY_NAMES)
+    for trace in observed[::2]:
+        stream.reset()
+        assert np.isinf(stream.risk).all()
+        for t in range(len(trace)):
+            stream.update(int(trace.percepts[t]), int(trace.actions[t]))
+            n = t + 1
+            if n in (1, 2, 29, 30, 31, 97, len(trace)):
+                sub = Trace(trace.percepts[:n], trace.actions[:n])
+                np.testing.assert_allclose(stream.risk, context_risks(models, [sub])[:, 0],
+                                           rtol=0, atol=1e-9)
+                rows = np.stack([r for r in context_log_proba_rows(models, sub)])
+                np.testing.assert_allclose(stream.window_risk, -rows[:, -30:].mean(axis=1),
+                                           rtol=0, atol=1e-9)
+        assert stream.recognized() == STRATEGY_NAMES[int(np.argmin(stream.risk))]
+
+
+def context_log_proba_rows(models, trace):
+    from lfo_recognizer.context import context_log_proba
+    return context_log_proba(models, [trace])[0]
+
+
+def test_predict_proba_is_the_streams_distribution(models, observed):
+    model, trace = models[2], observed[2]
+    rows = model.predict_proba(Trace(trace.percepts[:60], trace.actions[:60]))[0]
+    np.testing.assert_allclose(rows.sum(axis=1), 1.0, atol=1e-12)
+    chosen = rows[np.arange(60), trace.actions[:60]]
+    np.testing.assert_allclose(np.log(chosen), model.log_proba(
+        Trace(trace.percepts[:60], trace.actions[:60]))[0], atol=1e-9)
+
+
+def test_counts_add_up_exactly(train, models):
+    traces = train["CRASH"]
+    parts = [trace_counts(t, models[0].contexts) for t in traces]
+    total = sum_counts(parts)
+    direct = models[0].counts_of(traces)
+    assert total.table.keys() == direct.table.keys()
+    assert all(np.array_equal(total.table[k], direct.table[k]) for k in total.table)
+    assert total.n_traces == len(traces) and total.n_steps == sum(len(t) for t in traces)
+    population = models[2].population_counts_
+    rebuilt = ContextModel.from_counts(total, population, strength=0.5, adapt=0.3,
+                                       population=0.3)
+    fitted = ContextModel(models[0].contexts, strength=0.5, adapt=0.3, population=0.3).fit(
+        traces, background=population)
+    probe = train["ZIGZAG"][:2]
+    np.testing.assert_array_equal(rebuilt.risk(probe), fitted.risk(probe))
+
+
+def test_save_load_round_trip(models, observed, tmp_path):
+    path = models[3].save(tmp_path / "RND_CRASH.context.json")
+    data = json.loads(path.read_text())
+    assert data["format"] == "lfo-context" and data["version"] == 1
+    assert data["n_percepts"] == 16 and data["n_actions"] == 4 and "alphabet" in data
+    loaded = ContextModel.load(path)
+    assert loaded.label == "RND_CRASH" and loaded.contexts == models[3].contexts
+    np.testing.assert_array_equal(loaded.risk(observed), models[3].risk(observed))
+
+
+@pytest.mark.parametrize("damage, message", [
+    (lambda text: text[: len(text) // 2], "not valid JSON"),
+    (lambda text: text.replace('"adapt":0.3', '"adapt":0.4'), "checksum"),
+    (lambda text: text.replace('"lfo-context"', '"lfo-pfa"'), "not an lfo-context"),
+    (lambda text: "[1, 2]", "not an lfo-context"),
+])
+def test_corrupt_files_give_one_line(models, tmp_path, damage, message):
+    path = models[0].save(tmp_path / "m.json")
+    path.write_text(damage(path.read_text()))
+    with pytest.raises(ModelFileError, match=message) as info:
+        ContextModel.load(path)
+    assert "\n" not in str(info.value)
+
+
+def test_invalid_content_is_refused(models, tmp_path):
+    from lfo_recognizer.context import CONTEXT_FILE
+    data = models[0].to_dict()
+    data = {k: v for k, v in data.items() if k not in ("sha256", "format", "version")}
+    data["counts"] = [[10 ** 9, 0, 5]]
+    path = tmp_path / "bad.json"
+    path.write_text(json.dumps(CONTEXT_FILE.seal(data)))
+    with pytest.raises(ModelFileError, match="invalid content"):
+        ContextModel.load(path)
+    with pytest.raises(ModelFileError, match="does not exist"):
+        ContextModel.load(tmp_path / "missing.json")
+
+
+def test_switch_detector_on_a_synthetic_stream():
+    labels = ["A", "B", "C"]
+    detector = SwitchDetector(labels, threshold=10.0)
+    a_better = np.log([0.9, 0.5, 0.4])
+    b_better = np.log([0.5, 0.9, 0.4])
+    switches = []
+    for t in range(400):
+        s = detector.update(a_better if t < 200 else b_better)
+        if s:
+            switches.append(s)
+    assert detector.current_label == "B"
+    assert len(switches) == 1 and (switches[0].previous, switches[0].current) == ("A", "B")
+    # S_B grows by log(0.9/0.5) per step from step 201: crosses 10 nats after 18 steps
+    assert switches[0].step == 200 + math.ceil(10 / math.log(0.9 / 0.5) + 1e-12)
+    assert switches[0].message(1.5) == "A->B at 1.5"
+
+
+def test_switch_detector_no_false_alarm_on_a_steady_stream():
+    rng = np.random.default_rng(0)
+    detector = SwitchDetector(["A", "B"], threshold=10.0)
+    alarms = [detector.update(np.log([0.8, 0.6]) + rng.normal(0, 0.05, 2)) for _ in range(2000)]
+    assert not any(alarms) and detector.current_label == "A"
