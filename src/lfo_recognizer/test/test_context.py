@@ -8,6 +8,7 @@ import math
 import numpy as np
 import pytest
 
+from lfo_recognizer import recognition
 from lfo_recognizer.context import (
     ContextModel,
     ContextStream,
@@ -18,7 +19,6 @@ from lfo_recognizer.context import (
 )
 from lfo_recognizer.context_select import fit_models
 from lfo_recognizer.pfa import ModelFileError
-from lfo_recognizer import recognition
 from lfo_recognizer.recognition import training_traces
 from lfo_recognizer.switching import SwitchDetector
 from lfo_recognizer.traces import Trace
