@@ -467,12 +467,19 @@ def is_context_file(data) -> bool:
 
 
 def load_context_models(paths) -> list[ContextModel]:
-    """Load several context model files; they must share contexts and alphabet."""
+    """Load several context model files; they must share contexts and alphabet.
+
+    ``train`` fits one behaviour at a time, so the population prior is rebuilt here from the
+    loaded behaviours together: the sum of their counts (what ``experiment`` uses too).
+    """
     models = [ContextModel.load(p) for p in paths]
     if not models:
         raise ModelFileError("no context model files given; pass NAME.context.json files "
                              "written by 'ros2 run lfo_recognizer train'")
     check_compatible(models)
+    population = sum_counts([m.counts_ for m in models])
+    for m in models:
+        m.set_counts(m.counts_, population)
     return models
 
 

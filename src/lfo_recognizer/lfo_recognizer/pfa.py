@@ -279,8 +279,9 @@ def load_models(paths, model: int | None = None) -> list[PFA]:
                              "'ros2 run lfo_recognizer train'")
     orders = sorted({p.model for p in pfas})
     if len(orders) > 1:
-        raise ModelFileError(f"model files mix memory models {orders}; pass models of one "
-                             f"memory model at a time")
+        raise ModelFileError(f"model files mix memory models {orders}; pick one with the "
+                             f"'model' parameter (-p model:=N, or --model N) or pass files of "
+                             f"one memory model")
     if model is not None and orders[0] != model:
         raise ModelFileError(f"model files are memory model {orders[0]}, not {model}")
     return pfas

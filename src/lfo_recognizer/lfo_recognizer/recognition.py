@@ -124,6 +124,7 @@ class RiskStream:
     sub-trace (its first state scored by ι). With ``score="policy"`` it is
     −(1/n) Σ log P(y_t | q_t) over the n steps that have a state. ``reset()`` starts a new trace
     (e.g. after a gap), so steps on both sides of a gap are never joined by a transition.
+    ``last_log_proba`` is the term the last step added, per PFA (for switch detection).
     """
 
     def __init__(self, pfas: Sequence[PFA], window: int = 100, score: str = "joint"):
@@ -150,6 +151,7 @@ class RiskStream:
         self._terms = np.zeros((self._capacity, k))                # the term step t added
         self._window_sum = np.zeros(k)
         self._scored = 0                                           # steps that have a state
+        self.last_log_proba = np.zeros(k)
 
     def update(self, percept: int, action: int) -> None:
         """Add one observation (x_t, y_t)."""
@@ -169,6 +171,7 @@ class RiskStream:
             self._initial[slot] = self._log_iota[q]
             self._total += term
             self._scored += 1
+        self.last_log_proba = term if q is not None else np.zeros(len(self.labels))
         self._prev = (percept, action, q)
 
     @property

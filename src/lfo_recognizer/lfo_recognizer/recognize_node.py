@@ -1,7 +1,9 @@
 """``ros2 run lfo_recognizer recognize``: live behaviour recognition by minimum risk.
 
-Loads one PFA per behaviour (``models``: a directory of ``*.json`` model files or a
-comma-separated list of files, all of one memory model), subscribes ``scan``
+Loads one model per behaviour (``models``: a directory or a comma-separated list of files):
+with ``method:=context`` (the default) the adaptive context models ``NAME.context.json``
+(:mod:`lfo_recognizer.context`), with ``method:=pfa`` the paper's PFAs ``NAME.model{N}.json``
+of memory model ``model:=N`` (``score:=joint|policy``). It subscribes ``scan``
 (sensor_msgs/LaserScan) and ``cmd_vel`` (geometry_msgs/TwistStamped, or Twist with
 ``stamped_cmd_vel:=false``), pairs them with :class:`lfo_recognizer.observations.
 ObservationPairer` and discretises with ``discretize_ranges`` (the very code ``train`` uses on
@@ -15,6 +17,9 @@ RiskStream` (O(number of PFAs)) and publishes:
   in the order of the risk arrays;
 * ``~/recognized`` (std_msgs/String, reliable + transient_local): the label of the smallest
   whole-run risk, published when it changes (and with every log line);
+* ``~/switch`` (std_msgs/String, reliable + transient_local): ``"FROM->TO at STAMP"`` when the
+  CUSUM rule of :mod:`lfo_recognizer.switching` detects a change of behaviour
+  (``switch_threshold`` nats; STAMP is the observation's stamp in seconds);
 * ``~/stats`` (std_msgs/String, reliable + transient_local): compact JSON of what could not be
   used, ``{"paired": n, "unpaired_scans": n, "unpaired_commands": n, "duplicates": n,
   "late": n, "invalid": n, "lost": n}`` (``lost``: messages the middleware reported lost
@@ -54,6 +59,7 @@ from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import LaserScan
 from std_msgs.msg import Float64MultiArray, String
 
+from lfo_recognizer.context import ContextStream, load_context_models
 from lfo_recognizer.observations import (
     DEFAULT_OBSTACLE_RANGE,
     ObservationError,
@@ -64,16 +70,23 @@ from lfo_recognizer.observations import (
 )
 from lfo_recognizer.pfa import SCORES, ModelFileError, load_models
 from lfo_recognizer.recognition import RiskStream
+from lfo_recognizer.switching import DEFAULT_THRESHOLD, SwitchDetector
+from lfo_recognizer.traces import MEMORY_MODELS
 from roomba_sim.node_params import at_least, choice, declare_all, run_node
 
 LATCHED = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
                      durability=DurabilityPolicy.TRANSIENT_LOCAL)
+METHODS = ("context", "pfa")
 PARAMETERS = {
-    "models": ("", "directory of *.json model files, or comma-separated model files"),
+    "models": ("", "directory of model files (NAME.context.json, NAME.model{N}.json), or "
+                   "comma-separated model files"),
+    "method": ("context", "context (adaptive context model) or pfa (the paper's PFA)"),
+    "model": (1, "pfa: memory model N (1, 2 or 3): from a directory, the *.model{N}.json files"),
+    "switch_threshold": (DEFAULT_THRESHOLD, "nats of evidence for a ~/switch (CUSUM)"),
     "window": (100, "steps of the sliding-window risk"),
     "log_every": (100, "log a line (and publish ~/stats) every this many observations "
                        "(0 = never)"),
-    "score": ("joint", "joint (Eq. 5, P(alpha, pi)) or policy (actions given states)"),
+    "score": ("joint", "pfa: joint (Eq. 5, P(alpha, pi)) or policy (actions given states)"),
     "obstacle_range": (DEFAULT_OBSTACLE_RANGE, "a sector reading at most this (m) is an "
                                                "obstacle"),
     "stamped_cmd_vel": (True, "true: TwistStamped paired by stamp; false: Twist paired with "
@@ -170,20 +183,68 @@ def float64_array_header(count: int, order: str = "<" if sys.byteorder == "littl
     return encapsulation + struct.pack(order + "III", 0, 0, count) + b"\x00" * 4
 
 
-def model_paths(spec: str) -> list[Path]:
-    """The model files named by the ``models`` parameter."""
+def model_paths(spec: str, method: str = "pfa", model: int = 1) -> list[Path]:
+    """The model files named by the ``models`` parameter: a directory gives those of
+    ``method`` (``*.context.json``; for pfa ``*.model{N}.json`` of memory model ``model``, or
+    any other ``*.json`` if it holds none), a comma-separated list the files themselves."""
     spec = spec.strip()
     if not spec:
         raise ModelFileError("parameter 'models' is empty; give a directory of .json model "
                              "files or a comma-separated list of files (-p models:=DIR)")
     path = Path(spec)
     if "," not in spec and path.is_dir():
-        files = sorted(path.glob("*.json"))
+        pattern = "*.context.json" if method == "context" else f"*.model{model}.json"
+        files = sorted(path.glob(pattern))
+        if not files and method == "pfa":          # PFA files named otherwise
+            files = [f for f in sorted(path.glob("*.json"))
+                     if not f.name.endswith(".context.json")]
         if not files:
-            raise ModelFileError(f"model directory {spec!r} holds no .json model files; "
+            raise ModelFileError(f"model directory {spec!r} holds no {pattern} model files; "
                                  f"train some with 'ros2 run lfo_recognizer train'")
         return files
     return [Path(part.strip()) for part in spec.split(",") if part.strip()]
+
+
+def file_method(path: Path) -> str | None:
+    """'context' or 'pfa' from a model file's ``format`` field (None if unreadable: the
+    loader then gives the one-line error)."""
+    try:
+        head = path.read_text(encoding="utf-8")[:200]
+    except (OSError, UnicodeDecodeError):
+        return None
+    return "context" if '"lfo-context"' in head else "pfa" if '"lfo-pfa"' in head else None
+
+
+def make_stream(p: dict, window: int, warn=print) -> tuple[RiskStream | ContextStream, str]:
+    """The risk stream the parameters ask for, and a description for the log.
+
+    ``method`` picks the files of a directory; files named one by one say what they are (their
+    ``format``). A directory with PFA files only, under the default method, is read as PFAs
+    (with a warning), so directories trained before the context model still work.
+    """
+    method = choice("method", p["method"], METHODS)
+    model = int(choice("model", p["model"], MEMORY_MODELS))
+    spec = p["models"].strip()
+    directory = bool(spec) and "," not in spec and Path(spec).is_dir()
+    if directory and method == "context" and not any(Path(spec).glob("*.context.json")) \
+            and any(Path(spec).glob("*.json")):
+        warn(f"model directory {spec!r} holds no *.context.json files; using its PFA files "
+             f"(method:=pfa, model:={model})")
+        method = "pfa"
+    paths = model_paths(spec, method, model)
+    if not directory:
+        found = {file_method(path) for path in paths} - {None}
+        if len(found) > 1:
+            raise ModelFileError("the model files mix context models and PFAs; pass one kind")
+        method = found.pop() if found else method
+    if method == "context":
+        models = load_context_models(paths)
+        return (ContextStream(models, window=window),
+                f"{len(models)} context models ({' < '.join(models[0].contexts)})")
+    score = choice("score", p["score"], SCORES)
+    pfas = load_models(paths, model=model if directory else None)
+    return (RiskStream(pfas, window=window, score=score),
+            f"{len(pfas)} PFAs of memory model {pfas[0].model}, score {score}")
 
 
 class RecognizeNode(Node):
@@ -192,16 +253,16 @@ class RecognizeNode(Node):
     def __init__(self):
         super().__init__("recognize")
         p = declare_all(self, PARAMETERS)
-        score = choice("score", p["score"], SCORES)
         window = at_least("window", p["window"], 1)
         self.log_every = at_least("log_every", p["log_every"], 0)
         self.obstacle_range = at_least("obstacle_range", p["obstacle_range"], 0.0, strict=True)
         self.stale_after = at_least("stale_after", p["stale_after"], 0.0)
         depth = at_least("qos_depth", p["qos_depth"], 1)
         self.stamped = p["stamped_cmd_vel"]
-        pfas = load_models(model_paths(p["models"]))
-        self.stream = RiskStream(pfas, window=window, score=score)
+        self.stream, described = make_stream(p, window, self.get_logger().warning)
         self.labels = self.stream.labels
+        self.switch = SwitchDetector(self.labels, at_least(
+            "switch_threshold", p["switch_threshold"], 0.0, strict=True))
         self.pairer = ObservationPairer(stamped=self.stamped)
         self.last_observation = self.last_activity = time.monotonic()
         self.newest_scan = self.newest_command = -1  # stamps: activity is a new one
@@ -220,6 +281,7 @@ class RecognizeNode(Node):
         self.labels_pub = self.create_publisher(String, "~/labels", LATCHED)
         self.recognized_pub = self.create_publisher(String, "~/recognized", LATCHED)
         self.stats_pub = self.create_publisher(String, "~/stats", LATCHED)
+        self.switch_pub = self.create_publisher(String, "~/switch", LATCHED)
         qos = QoSProfile(depth=depth, reliability=ReliabilityPolicy.BEST_EFFORT
                          if p["best_effort"] else ReliabilityPolicy.RELIABLE)
         self.scan_sub = self.create_subscription(
@@ -235,8 +297,7 @@ class RecognizeNode(Node):
         self.published_drops: tuple = (0,) * len(DROP_KEYS)
         self.labels_pub.publish(String(data=",".join(self.labels)))
         self.get_logger().info(
-            f"{len(pfas)} PFAs of memory model {self.stream.model} ({', '.join(self.labels)}), "
-            f"score {score}, window {window}, "
+            f"{described} ({', '.join(self.labels)}), window {window}, "
             f"{'TwistStamped by stamp' if self.stamped else 'Twist with latest scan'}")
 
     # ----------------------------------------------------------------- callbacks
@@ -258,7 +319,7 @@ class RecognizeNode(Node):
         if self.gap_handled or quiet <= self.stale_after:
             return
         for obs in self.pairer.flush():
-            self.observe(obs.percept, obs.action)
+            self.observe(obs.percept, obs.action, obs.stamp_ns)
         if not self.stream.steps:
             return                        # no trace to end yet: keep watching
         self.gap_handled = True           # once per gap: later messages pair afresh
@@ -269,6 +330,7 @@ class RecognizeNode(Node):
         self.observed_before_gaps += self.stream.steps
         self.pairer.reset()
         self.stream.reset()
+        self.switch.reset()
 
     def on_stats_timer(self):
         stats = self.stats()
@@ -366,20 +428,25 @@ class RecognizeNode(Node):
         if item[1] > self.newest_scan:          # a re-sent scan (same stamp) is no activity
             self.newest_scan, self.last_activity = item[1], time.monotonic()
         for obs in self.pairer.add_scan(item[2], item[1]):
-            self.observe(obs.percept, obs.action)
+            self.observe(obs.percept, obs.action, obs.stamp_ns)
 
     def feed_command(self, item: tuple[int, int | None, int]):
         if item[0] > self.newest_command:
             self.newest_command, self.last_activity = item[0], time.monotonic()
         for obs in self.pairer.add_command(item[2], item[1]):
-            self.observe(obs.percept, obs.action)
+            self.observe(obs.percept, obs.action, obs.stamp_ns)
 
     # ------------------------------------------------------------------- helpers
-    def observe(self, percept: int, action: int):
+    def observe(self, percept: int, action: int, stamp_ns: int = 0):
         self.last_observation = time.monotonic()
         self.gap_handled = False
         stream = self.stream
         stream.update(percept, action)
+        switch = self.switch.update(stream.last_log_proba)
+        if switch is not None:
+            text = switch.message(f"{stamp_ns // 1_000_000_000}.{stamp_ns % 1_000_000_000:09d}")
+            self.switch_pub.publish(String(data=text))
+            self.get_logger().info(f"switch: {text} (step {stream.steps})")
         risk = stream.risk
         self.risk_pub.publish(self.array_header + risk.tobytes())
         if self.window_pub.get_subscription_count():    # a publish costs more than the PFAs

@@ -4,7 +4,9 @@
 (bag directories, lone .mcap files, or directories holding several bag directories), extracts
 one (x, y) trace per bag with the same pairing and discretising code the live nodes use
 (:mod:`lfo_recognizer.bags` -> :mod:`lfo_recognizer.observations`), fits one PFA per memory
-model and writes ``DIR/NAME.model{N}.json``. Bags from other robots work as long as they hold a
+model and writes ``DIR/NAME.model{N}.json``, and the adaptive context model
+(:mod:`lfo_recognizer.context`, the contexts and hyper-parameters ``experiment`` selected)
+``DIR/NAME.context.json``. Bags from other robots work as long as they hold a
 sensor_msgs/LaserScan topic and a geometry_msgs/Twist or TwistStamped topic (``--scan-topic``,
 ``--cmd-topic``; relative names also match a namespaced topic such as /robot1/scan).
 """
@@ -20,6 +22,7 @@ from pathlib import Path
 
 from lfo_recognizer.bags import BagError, read_traces
 from lfo_recognizer.cli import run_tool
+from lfo_recognizer.context import ContextModel
 from lfo_recognizer.observations import DEFAULT_OBSTACLE_RANGE
 from lfo_recognizer.pfa import PFA
 from lfo_recognizer.traces import MEMORY_MODELS
@@ -95,6 +98,14 @@ def main(argv: Sequence[str] | None = None) -> int:
               f"({pfa.n_observations_} states counted); pairing: {pairing}"
               + (f"; {truncated} bag(s) cut short" if truncated else "")
               + f"; read in {elapsed:.2f} s")
+    context = ContextModel(label=args.label).fit(traces)
+    path = args.out / f"{args.label}.context.json"
+    try:
+        context.save(path)
+    except OSError as exc:
+        raise LfoError(f"cannot write {path} ({exc.strerror})") from None
+    print(f"{path}: context model ({' < '.join(context.contexts)}), {args.label}, {steps} "
+          f"steps from {len(traces)} bag(s)")
     return 0
 
 

@@ -213,3 +213,37 @@ def test_switch_detector_no_false_alarm_on_a_steady_stream():
     detector = SwitchDetector(["A", "B"], threshold=10.0)
     alarms = [detector.update(np.log([0.8, 0.6]) + rng.normal(0, 0.05, 2)) for _ in range(2000)]
     assert not any(alarms) and detector.current_label == "A"
+
+
+def test_recognize_parameters_pick_the_model_files(train, tmp_path):
+    from lfo_recognizer.pfa import PFA
+    from lfo_recognizer.recognition import RiskStream
+    from lfo_recognizer.recognize_node import make_stream
+    for name, traces in list(train.items())[:3]:
+        ContextModel(label=name).fit(traces).save(tmp_path / f"{name}.context.json")
+        for m in (1, 2, 3):
+            PFA(model=m, label=name).fit(traces).save(tmp_path / f"{name}.model{m}.json")
+    params = {"models": str(tmp_path), "method": "context", "model": 1, "score": "policy"}
+    stream, text = make_stream(params, 50)
+    assert isinstance(stream, ContextStream) and "3 context models" in text
+    # the population prior of separately trained files is the sum of the loaded behaviours
+    total = sum(m.counts_.n_steps for m in stream.models)
+    assert all(m.population_counts_.n_steps == total for m in stream.models)
+    stream, text = make_stream({**params, "method": "pfa", "model": 2}, 50)
+    assert isinstance(stream, RiskStream) and stream.model == 2
+    files = ",".join(str(tmp_path / f"{n}.model3.json") for n in list(train)[:3])
+    stream, _ = make_stream({**params, "models": files}, 50)      # the files say what they are
+    assert isinstance(stream, RiskStream) and stream.model == 3
+    mixed = f"{tmp_path / 'WALK.model1.json'},{tmp_path / 'WALK.model3.json'}"
+    with pytest.raises(ModelFileError, match="-p model:=N"):
+        make_stream({**params, "models": mixed}, 50)
+    with pytest.raises(ModelFileError, match="mix context models and PFAs"):
+        make_stream({**params, "models": f"{tmp_path / 'WALK.model1.json'},"
+                                         f"{tmp_path / 'WALK.context.json'}"}, 50)
+    only_pfa = tmp_path / "pfa_only"
+    only_pfa.mkdir()
+    for p in tmp_path.glob("*.model1.json"):
+        (only_pfa / p.name).write_text(p.read_text())
+    warnings = []
+    stream, _ = make_stream({**params, "models": str(only_pfa)}, 50, warnings.append)
+    assert isinstance(stream, RiskStream) and "no *.context.json" in warnings[0]

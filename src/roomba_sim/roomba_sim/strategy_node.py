@@ -10,11 +10,14 @@ from __future__ import annotations
 import numpy as np
 
 from roomba_sim.driver_node import DriverNode
-from roomba_sim.node_params import run_node
+from roomba_sim.node_params import at_least, run_node
 from roomba_sim.strategies import make_strategy
 
 PARAMETERS = {
     "strategy": ("RND_WALK", "one of WALK, RND_WALK, CRASH, RND_CRASH, ZIGZAG, RND_ZIGZAG"),
+    "switch_to": ("", "change to this strategy (fresh internal state) after switch_after "
+                      "steps; '' = never"),
+    "switch_after": (0, "steps with 'strategy' before switching to 'switch_to'"),
 }
 
 
@@ -25,9 +28,22 @@ class StrategyNode(DriverNode):
         super().__init__("strategy", PARAMETERS)
         self.strategy = make_strategy(self.params["strategy"])
         self.strategy.reset(1)
-        self.get_logger().info(f"strategy {self.strategy.name}, seed {self.params['seed']}")
+        self.switch_to = make_strategy(self.params["switch_to"]) if self.params[
+            "switch_to"] else None
+        self.switch_after = at_least("switch_after", self.params["switch_after"], 0)
+        self.chosen = 0
+        self.get_logger().info(
+            f"strategy {self.strategy.name}, seed {self.params['seed']}"
+            + (f", then {self.switch_to.name} after {self.switch_after} steps"
+               if self.switch_to else ""))
 
     def choose(self, percept: int, uniform: float) -> int:
+        if self.switch_to is not None and self.chosen == self.switch_after:
+            self.get_logger().info(f"switching {self.strategy.name} -> {self.switch_to.name} "
+                                   f"at step {self.chosen + 1}")
+            self.strategy, self.switch_to = self.switch_to, None
+            self.strategy.reset(1)
+        self.chosen += 1
         return int(self.strategy.act(np.array([percept]), np.array([uniform]))[0])
 
 
