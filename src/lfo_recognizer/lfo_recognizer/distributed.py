@@ -43,6 +43,7 @@ from typing import Any, Protocol
 import numpy as np
 
 from lfo_recognizer.alphabets import load_alphabet
+from lfo_recognizer.context import ContextCounts, ContextModel
 from lfo_recognizer.observations import DEFAULT_OBSTACLE_RANGE, PairingStats
 from lfo_recognizer.pfa import PFA, trace_counts
 from lfo_recognizer.traces import Trace, concatenate, first_state_index
@@ -131,6 +132,33 @@ class PFAFamily:
                 merged = tail
             carry = _steps(merged, slice(-k, None))
         return counts
+
+
+@dataclass(frozen=True)
+class ContextFamily:
+    """The adaptive context model (:mod:`lfo_recognizer.context`, its default contexts and
+    hyper-parameters, those ``experiment`` selected) as a count family: its finest-level
+    counts add up exactly over traces (:class:`~lfo_recognizer.context.ContextCounts`)."""
+
+    label: str = ""
+    alphabet: Any = None                      # an Alphabet, a preset name or None (grid)
+
+    @property
+    def suffix(self) -> str:
+        return "context"
+
+    def count(self, trace: Trace) -> ContextCounts:
+        return ContextModel(label=self.label).counts_of([trace])
+
+    def build(self, counts: ContextCounts, n_traces: int) -> ContextModel:
+        model = ContextModel.from_counts(counts, label=self.label)
+        alphabet = load_alphabet(self.alphabet)
+        if (alphabet.n_percepts, alphabet.n_actions) != (counts.n_percepts, counts.n_actions):
+            raise LfoError(f"traces have {counts.n_percepts} percepts and {counts.n_actions} "
+                           f"actions but alphabet {alphabet.name!r} has {alphabet.n_percepts} "
+                           f"and {alphabet.n_actions}")
+        model.alphabet_ = alphabet.to_dict()
+        return model
 
 
 def trace_edges(trace: Trace, k: int) -> tuple[Trace, Trace | None]:
