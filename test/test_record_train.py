@@ -77,7 +77,7 @@ def test_sim_strategy_record_then_train(processes, tmp_path):
     result = processes.run("lfo_recognizer", "train", str(bag), "--label", "RND_WALK",
                            "--out", str(models))
     assert result.returncode == 0, result.stderr
-    assert result.stdout.count("300 steps") == 3, result.stdout
+    assert result.stdout.count("300 steps") == 4, result.stdout     # 3 PFAs + context model
     for n in (1, 2, 3):
         pfa = PFA.load(models / f"RND_WALK.model{n}.json")
         assert pfa.model == n and pfa.label == "RND_WALK"

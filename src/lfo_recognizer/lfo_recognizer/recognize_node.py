@@ -278,6 +278,20 @@ def load_recognizer_models(p: dict, warn=print) -> tuple[str, list, str, str]:
     return method, pfas, score, f"{len(pfas)} PFAs of memory model {pfas[0].model}, score {score}"
 
 
+def new_stream(method: str, models: list, window: int, score: str = ""
+               ) -> RiskStream | ContextStream:
+    """A fresh risk stream over ``models`` (what :func:`load_recognizer_models` gave)."""
+    if method == "context":
+        return ContextStream(models, window=window)
+    return RiskStream(models, window=window, score=score)
+
+
+def make_stream(p: dict, window: int, warn=print) -> tuple[RiskStream | ContextStream, str]:
+    """The risk stream the parameters ask for, and its description for the log."""
+    method, models, score, described = load_recognizer_models(p, warn)
+    return new_stream(method, models, window, score), described
+
+
 class RobotStream:
     """One robot's recognition in a :class:`RecognizeNode`: its two subscriptions, pairer,
     risk stream, outputs (``OUTPUTS``, one publisher each) and drop counts.
@@ -587,9 +601,7 @@ class RecognizeNode(Node):
 
     def create_stream(self) -> RiskStream | ContextStream:
         """A new risk stream over the loaded models (one per robot)."""
-        if self.method == "context":
-            return ContextStream(self.models, window=self.window)
-        return RiskStream(self.models, window=self.window, score=self.score)
+        return new_stream(self.method, self.models, self.window, self.score)
 
     def add_robot(self, ns: str | None) -> RobotStream:
         try:
