@@ -35,7 +35,7 @@ from test_live_recognition import RecognizerListener, rclpy_node  # noqa: F401  
 
 from lfo_recognizer.alphabets import load_alphabet
 from lfo_recognizer.bags import BagWriter
-from lfo_recognizer.context import load_context_models
+from lfo_recognizer.pfa import PFA
 from lfo_recognizer.traces import Trace
 
 TRAIN_WORLDS = (1, 2, 3)
@@ -79,8 +79,8 @@ def write_bag(path, run) -> None:
 
 @pytest.fixture(scope="module")
 def diff_models(tmp_path_factory, ros_env):
-    """Per strategy, a Model-2 PFA and a context model, trained by ``train --alphabet
-    diff_drive`` from bags."""
+    """Per strategy a Model-2 PFA (``method:=pfa``, what this test checks exactly) and a context
+    model, trained by ``train --alphabet diff_drive`` from bags."""
     root = tmp_path_factory.mktemp("turtlebot")
     out = root / "models"
     procs = Processes(ros_env, root)
@@ -100,16 +100,14 @@ def diff_models(tmp_path_factory, ros_env):
 
 
 def offline_risks(models_dir, run) -> dict[str, float]:
-    """The risk of every context model on the run, from the core alone (no ROS)."""
+    """The joint risk of every model on the run, from the core alone (no ROS)."""
     alphabet = load_alphabet("diff_drive")
     as_sent = [float(np.float32(v)) for v in (ANGLE_MIN, ANGLE_INCREMENT, RANGE_MIN, RANGE_MAX)]
     x = [alphabet.percept(r, *as_sent) for r in run.ranges]      # LaserScan fields are float32
     y = [alphabet.action(v, 0.0, w) for v, w in run.commands]
     trace = Trace(np.array(x), np.array(y), alphabet.n_percepts, alphabet.n_actions)
-    # recognize's default method: the context models (their population prior is the sum of
-    # the loaded behaviours, as the node loads them)
-    models = load_context_models(sorted(models_dir.glob("*.context.json")))
-    return {m.label: float(m.risk(trace)) for m in models}
+    files = models_dir.glob(f"*.model{MEMORY_MODEL}.json")
+    return {p.stem.split(".")[0]: PFA.load(p).risk(trace) for p in files}
 
 
 def test_turtlebot_scan_and_twist_recognised_live(processes, diff_models,
@@ -127,6 +125,7 @@ def test_turtlebot_scan_and_twist_recognised_live(processes, diff_models,
     try:
         recognizers = {s: processes.start("lfo_recognizer", "recognize", ros_args=[
             "-p", f"models:={diff_models}", "-p", "alphabet:=diff_drive",
+            "-p", "method:=pfa", "-p", f"model:={MEMORY_MODEL}",
             "-p", "stamped_cmd_vel:=false", "-p", "log_every:=50", "-r", f"__ns:={ns}"])
             for s, ns in robots.items()}
         for s, listener in listeners.items():
@@ -153,8 +152,7 @@ def test_turtlebot_scan_and_twist_recognised_live(processes, diff_models,
             for name, value in expected.items():           # the exact same stream
                 assert live[name] == pytest.approx(value, rel=1e-9, abs=1e-12), (s, name)
             margin = sorted(live.values())[1] - live[s]
-            # not a near tie: the runner-up is at least e^5 times less likely over the run
-            assert margin * STEPS > 5.0, (s, live)
+            assert margin > 0.1, (s, live)                 # not a near tie
         for proc in recognizers.values():
             assert processes.interrupt(proc) == 0
             assert f"paired {STEPS}" in processes.output(proc), processes.output(proc)
