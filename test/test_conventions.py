@@ -82,7 +82,8 @@ def test_misspelled_parameters_are_warned_once_with_the_closest_name(ros_env, tm
     warnings = [ln for ln in result.stderr.splitlines() if "unknown parameter" in ln]
     assert len(warnings) == 3, result.stderr
     assert "unknown parameter 'mapp' (did you mean 'map'?)" in result.stderr
-    assert "'zzzz'; this node has map, seed" in result.stderr
+    (zzzz,) = [ln for ln in warnings if "'zzzz'" in ln]     # no close name: all of them
+    assert "'zzzz'; this node has " in zzzz and " map, seed" in zzzz, zzzz
 
 
 def test_params_file_typo_is_warned_under_a_namespace(ros_env, tmp_path):
