@@ -197,8 +197,10 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
-    if args.maps < 1 or args.steps < 2 or args.validation_maps < 1:
-        raise LfoError("--maps and --validation-maps must be at least 1 and --steps at least 2")
+    if args.maps < 1 or args.steps < 2:
+        raise LfoError("--maps must be at least 1 and --steps at least 2")
+    if args.validation_maps < 1:
+        raise LfoError("--validation-maps must be at least 1")
     if args.obstacle_size < 1 or args.obstacles < 0:
         raise LfoError("--obstacle-size must be at least 1 and --obstacles at least 0")
     started = time.perf_counter()

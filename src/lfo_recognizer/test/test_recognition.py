@@ -143,6 +143,15 @@ def test_experiment_cli_json_has_the_tables(tmp_path, capsys):
                     "policy_mean_risk", "policy_confusion"):
             assert np.shape(table[key]) == (6, 6), key
         np.testing.assert_allclose(np.sum(table["confusion"], axis=0), 1.0, atol=1e-5)
+    methods = {m["method"]: m for m in data["methods"]}
+    assert {"pfa-model1-joint", "pfa-model3-policy", "context"} <= set(methods)
+    for m in methods.values():
+        assert m["labels"] == list(STRATEGY_NAMES) and np.shape(m["confusion"]) == (6, 6)
+        np.testing.assert_allclose(m["diagonal"], np.diag(m["confusion"]))
+    validation = data["config"]["validation"]
+    assert validation["disjoint_from_test_maps"] and validation["map_seeds"]
+    assert data["context"]["selection"]["contexts"]
+    assert "Table 3, context model" in printed
 
 
 def test_experiment_cli_bad_input_is_one_line_error(capsys):
