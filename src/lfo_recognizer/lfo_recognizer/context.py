@@ -526,6 +526,26 @@ def union_tables(per_model: Sequence[Sequence[LevelTables]]) -> UnionTables:
 
 
 _POPCOUNT16 = np.array([bin(i).count("1") for i in range(1 << 16)], np.float64)
+_POPCOUNT = _POPCOUNT16.tolist()
+
+
+def _popcount(bits: int) -> int:
+    return _POPCOUNT[bits] if bits < 65536 else bin(bits).count("1")
+
+
+_LEHMER: dict[tuple[int, ...], int] = {}
+
+
+def lehmer_rank(order: Sequence[int]) -> int:
+    """:func:`lehmer_code` of one permutation, in plain Python (memoised)."""
+    key = tuple(order)
+    code = _LEHMER.get(key)
+    if code is None:
+        code = 0
+        for i, v in enumerate(key):
+            code = code * (len(key) - i) + sum(1 for w in key[i + 1:] if w < v)
+        _LEHMER[key] = code
+    return code
 
 
 def popcount(bits: np.ndarray) -> np.ndarray:
@@ -688,7 +708,7 @@ class ContextHistory:
         none = self.n_actions
         self.x1, self.y1, self.d1, self.d2, self.length = self.n_percepts, none, none, none, 0
         self.order = list(range(self.n_actions))      # actions, most recently used first
-        self._recency = int(lehmer_code(np.array(self.order)))
+        self._recency = lehmer_rank(self.order)
 
     def key(self, percept: int) -> int:
         values = {"x": percept, "y1": self.y1, "x1": self.x1, "d1": self.d1, "d2": self.d2,
@@ -710,17 +730,21 @@ class ContextHistory:
         if self.order[0] != action:
             self.order.remove(action)
             self.order.insert(0, action)
-            self._recency = int(lehmer_code(np.array(self.order)))
+            self._recency = lehmer_rank(self.order)
 
 
 class ContextStream:
     """Running risk of one observation stream under several context models (like RiskStream).
 
-    ``update(x, y)`` costs O(levels × models): one dictionary look-up per level for the union
-    of the models' contexts, then the Witten–Bell chain for all models at once. The risks equal
+    ``update(x, y)`` costs O(levels × models): per level one dictionary look-up of the context
+    (the union of the models' contexts) and of its test-stream counts, then the Witten–Bell
+    step for every model, in plain Python floats (a handful of models and levels: numpy's
+    per-call overhead would cost more than the arithmetic). The risks equal
     :meth:`ContextModel.risk` of the trace so far (the window risk is the mean of the last
     ``window`` steps' −log P, each predicted from the whole stream so far). ``last_log_proba``
     holds the last step's log P(y_t | h_t) per model (for :mod:`lfo_recognizer.switching`).
+    For a cloning rollout: ``predict_proba(x)`` is P(· | history, x) per model, then
+    ``update(x, action)``.
     """
 
     def __init__(self, models: Sequence[ContextModel], window: int = 100):
@@ -730,25 +754,21 @@ class ContextStream:
         self.window = max(int(window), 1)
         first = models[0]
         self.history = ContextHistory(first)
-        self.divisors = first.divisors_
+        self.divisors = list(first.divisors_)
         self.n_actions = first.n_actions_
-        self._strength = np.array([m.strength for m in models], np.float64)
-        self._adapt = np.array([m.adapt for m in models], np.float64)
-        self._mix = np.array([m.population for m in models], np.float64)[:, None]
+        self.n_models = len(models)
+        self._strength = [float(m.strength) for m in models]
+        self._adapt = [float(m.adapt) for m in models]
+        self._mix = [float(m.population) for m in models]
         own = union_tables([m.levels_ for m in models])
         self._pop = union_tables([m.population_levels_ for m in models])
-        # all levels' rows in one table: row offset[k] + i is context keys[k][i] of level k
-        self._index = [dict(zip(keys.tolist(), range(keys.size))) for keys in own.keys]
-        offsets = np.cumsum([0] + [keys.size + 1 for keys in own.keys])
-        self._offsets = offsets[:-1].tolist()
-        self._unseen = [offsets[k] + own.keys[k].size for k in range(len(own.keys))]
-        self._counts = np.concatenate(own.counts)              # (rows, M, A)
-        self._totals = np.concatenate(own.totals)              # (rows, M)
-        self._distinct = np.concatenate(own.distinct)
-        self.n_models = len(models)
-        self._zero_a, self._zero_m = np.zeros(self.n_actions), np.zeros(self.n_models)
-        self._uniform = np.full((self.n_models, self.n_actions), 1.0 / self.n_actions)
-        self._prior: dict[int, np.ndarray] = {}
+        # per level: context -> (counts [model][action], totals [model], action bits [model])
+        self._rows = [{int(c): (own.counts[k][i].tolist(), own.totals[k][i].tolist(),
+                                own.action_bits[k][i].tolist())
+                       for i, c in enumerate(keys.tolist())} for k, keys in enumerate(own.keys)]
+        zeros = [0.0] * self.n_models
+        self._unseen = ([[0.0] * self.n_actions for _ in models], zeros, [0] * self.n_models)
+        self._prior: dict[int, list] = {}
         self.reset()
 
     def reset(self) -> None:
@@ -759,68 +779,78 @@ class ContextStream:
         self._total = np.zeros(k)
         self._terms = np.zeros((self.window, k))
         self._window_sum = np.zeros(k)
-        # per level: context -> [test-stream counts per action (A,), actions new to each
-        # model among them (M,)]
-        self._test: list[dict[int, list[np.ndarray]]] = [{} for _ in self.divisors]
+        # per level: context -> [test-stream counts per action, their sum, bit set of actions]
+        self._test: list[dict[int, list]] = [{} for _ in self.divisors]
         self.last_log_proba = np.zeros(k)
 
-    def _prior_proba(self, key: int) -> np.ndarray:
-        """The population chain's P_k(· | c_k) (K, M, A) of a finest context (memoised)."""
+    def _prior_proba(self, key: int) -> list:
+        """The population chain's P_k(· | c_k) of a finest context: [level][model][action]
+        (memoised; the same formula as the batch scorer)."""
         p = self._prior.get(key)
         if p is None:
             level = np.full((self.n_models, self.n_actions), 1.0 / self.n_actions)
+            strength = np.array(self._strength)[:, None]
             levels = []
             for k, divisor in enumerate(self.divisors):
                 row = _rows(self._pop.keys[k], np.array([key // divisor]))[0]
                 n_ca, n_c = self._pop.counts[k][row], self._pop.totals[k][row][:, None]
-                mass = self._strength[:, None] * self._pop.distinct[k][row][:, None]
+                mass = strength * self._pop.distinct[k][row][:, None]
                 denom = n_c + mass
                 empty = denom == 0
                 level = (n_ca + (mass + empty) * level) / (denom + empty)
-                levels.append(level)
-            p = self._prior[key] = np.stack(levels)
+                levels.append(level.tolist())
+            p = self._prior[key] = levels
         return p
 
-    def _proba(self, key: int):
-        """P(· | h_t) (M, A) for the finest context ``key``, and what ``update`` reuses."""
-        contexts = [key // d for d in self.divisors]
-        rows = [self._index[k].get(c, -1) for k, c in enumerate(contexts)]
-        rows = [self._offsets[k] + r if r >= 0 else self._unseen[k] for k, r in enumerate(rows)]
-        tests = [self._test[k].get(c) for k, c in enumerate(contexts)]
-        seen = np.stack([t[0] if t else self._zero_a for t in tests])        # (K, A)
-        extra = np.stack([t[1] if t else self._zero_m for t in tests])       # (K, M)
-        train_ca = self._counts[rows]                                        # (K, M, A)
-        n_ca = train_ca + self._adapt[None, :, None] * seen[:, None, :]
-        n_c = self._totals[rows] + self._adapt * seen.sum(axis=1)[:, None]
-        mass = self._strength * (self._distinct[rows] + extra)
-        denom = n_c + mass
-        known = denom > 0
-        safe = np.where(known, denom, 1.0)
-        alpha = np.where(known[..., None], n_ca / safe[..., None], 0.0)  # p_k = α_k + γ_k p_k-1
-        gamma = np.where(known, mass / safe, 1.0)[..., None]
+    def _action_proba(self, key: int, action: int) -> tuple[list[float], list]:
+        """P(action | h_t) per model for the finest context ``key``, and the level contexts."""
         priors = self._prior_proba(key)
-        p = self._uniform
-        for k in range(len(rows)):
-            p = alpha[k] + gamma[k] * ((1 - self._mix) * p + self._mix * priors[k])
-        return p, contexts, tests, train_ca
+        p = [1.0 / self.n_actions] * self.n_models
+        contexts = []
+        models = range(self.n_models)
+        strength, adapt, mix = self._strength, self._adapt, self._mix
+        for k, divisor in enumerate(self.divisors):
+            c = key // divisor
+            contexts.append(c)
+            counts, totals, bits = self._rows[k].get(c, self._unseen)
+            test = self._test[k].get(c)
+            prior = priors[k]
+            if test is None:
+                n_ca = [counts[m][action] for m in models]
+                n_c = totals
+                u = [_popcount(b) for b in bits]
+            else:
+                seen_a, seen, seen_bits = test[0][action], test[1], test[2]
+                n_ca = [counts[m][action] + adapt[m] * seen_a for m in models]
+                n_c = [totals[m] + adapt[m] * seen for m in models]
+                u = [_popcount(b | seen_bits) for b in bits]
+            for m in models:
+                parent = (1 - mix[m]) * p[m] + mix[m] * prior[m][action]
+                mass = strength[m] * u[m]
+                denom = n_c[m] + mass
+                p[m] = (n_ca[m] + mass * parent) / denom if denom > 0 else parent
+        return p, contexts
 
     def predict_proba(self, percept: int) -> np.ndarray:
         """P(a | history so far, x_t = percept) for every model and action: (M, |Y|).
 
         A cloning rollout samples (or takes the argmax of) a row, then calls ``update``."""
-        return self._proba(self.history.key(percept))[0]
+        key = self.history.key(percept)
+        return np.array([self._action_proba(key, a)[0]
+                         for a in range(self.n_actions)]).T
 
     def update(self, percept: int, action: int) -> None:
         """Add one observation (x_t, y_t)."""
-        p, contexts, tests, train_ca = self._proba(self.history.key(percept))
-        log_p = np.log(p[:, action])
+        p, contexts = self._action_proba(self.history.key(percept), action)
+        log_p = np.log(p)
+        bit = 1 << action
         for k, c in enumerate(contexts):          # the stream so far now includes this step
-            entry = tests[k]
-            if entry is None:
-                entry = self._test[k][c] = [np.zeros(self.n_actions), np.zeros(self.n_models)]
-            if entry[0][action] == 0:
-                entry[1] += train_ca[k, :, action] == 0
-            entry[0][action] += 1
+            test = self._test[k].get(c)
+            if test is None:
+                test = self._test[k][c] = [[0] * self.n_actions, 0, 0]
+            test[0][action] += 1
+            test[1] += 1
+            test[2] |= bit
         self.history.push(percept, action)
         slot = self.steps % self.window
         self._window_sum += log_p - self._terms[slot]
