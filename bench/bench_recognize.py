@@ -99,12 +99,15 @@ def private_domain() -> dict[str, str]:
 
 
 def train_models(model: int = 1) -> Path:
-    """6 PFAs (one per strategy) from the training maps, in a temporary directory."""
+    """6 PFAs (one per strategy) from the training maps, and the 6 context models (as
+    ``train`` writes them, ``NAME.context.json``), in a temporary directory."""
+    from lfo_recognizer.context import ContextModel
     from lfo_recognizer.pfa import PFA
     from lfo_recognizer.recognition import training_traces
     models = Path(tempfile.mkdtemp(prefix="bench_models_"))
     for name, traces in training_traces().items():
         PFA(model=model, label=name).fit(traces).save(models / f"{name}.json")
+        ContextModel(label=name).fit(traces).save(models / f"{name}.context.json")
     return models
 
 
@@ -230,9 +233,9 @@ class Publisher:
         self.rclpy.try_shutdown()
 
 
-def recognize_cmd(models: Path, *params: str) -> list[str]:
+def recognize_cmd(models: Path, *params: str, method: str = "pfa") -> list[str]:
     cmd = [exe("lfo_recognizer", "recognize"), "--ros-args", "-p", f"models:={models}",
-           "-p", "score:=policy"]
+           "-p", "score:=policy", "-p", f"method:={method}"]
     for p in params:
         cmd += ["-p", p]
     return cmd
@@ -274,7 +277,9 @@ class Trials:
     def __init__(self, pub: Publisher, env, models: Path, duration: float):
         self.pub, self.env, self.models, self.duration = pub, env, models, duration
         self.cmds = {"raw": [sys.executable, "-c", RAW_RECEIVER],
-                     "recognize": recognize_cmd(models, "log_every:=0", "stale_after:=0.0")}
+                     "recognize": recognize_cmd(models, "log_every:=0", "stale_after:=0.0"),
+                     "context": recognize_cmd(models, "log_every:=0", "stale_after:=0.0",
+                                              method="context")}
 
     def trial(self, kind: str, rate: float) -> tuple[bool, float, int, int, str]:
         """One receiver process, one burst: (passed, achieved rate, received, offered, note)."""
@@ -301,9 +306,9 @@ class Trials:
         return ok and rc == 0, achieved, got, pairs, note
 
 
-def bisect(trials: Trials, low: float, high: float, steps: int) -> dict[str, float]:
-    """Interleaved bisection of both receivers' zero-loss ceilings (achieved pairs/s)."""
-    kinds = ("raw", "recognize")
+def bisect(trials: Trials, low: float, high: float, steps: int,
+           kinds: tuple[str, ...] = ("raw", "recognize")) -> dict[str, float]:
+    """Interleaved bisection of the receivers' zero-loss ceilings (achieved pairs/s)."""
     lo = dict.fromkeys(kinds, low)
     hi = dict.fromkeys(kinds, high)
     best = dict.fromkeys(kinds, 0.0)
@@ -403,19 +408,28 @@ def main() -> int:
     parser.add_argument("--samples", type=int, default=2000, help="latency samples (2000)")
     parser.add_argument("--warmup", type=int, default=300,
                         help="latency samples discarded first (300)")
+    parser.add_argument("--context", action="store_true",
+                        help="also bisect recognize with method:=context (the default method; "
+                             "'recognize' is method:=pfa) and report context / pfa "
+                             "(target >= 0.8)")
     args = parser.parse_args()
+    kinds = ("raw", "recognize", "context") if args.context else ("raw", "recognize")
     env = private_domain()
     models = train_models()
     pub = Publisher()
     try:
-        ratios = []
+        ratios, context_ratios = [], []
         for sweep in range(args.sweeps):
             print(f"sweep {sweep + 1}: bisection {args.low:.0f}..{args.high:.0f} pairs/s, "
                   f"{args.duration:g} s per trial, raw and recognize interleaved", flush=True)
             best = bisect(Trials(pub, env, models, args.duration), args.low, args.high,
-                          args.steps)
+                          args.steps, kinds)
             ratio = best["recognize"] / best["raw"] if best["raw"] else float("nan")
             ratios.append((best["raw"], best["recognize"], ratio))
+            if args.context:
+                context_ratios.append((best["recognize"], best["context"],
+                                       best["context"] / best["recognize"]
+                                       if best["recognize"] else float("nan")))
         lat = latency(pub, env, models, [float(r) for r in args.latency_rates.split(",")],
                       args.samples, args.warmup)
     finally:
@@ -430,12 +444,23 @@ def main() -> int:
         med = statistics.median(r for _, _, r in ratios)
         print(f"median ratio {med:.2f} (target >= 0.80): "
               f"{'OK' if med >= 0.8 else 'BELOW TARGET'}")
+    missed = bool(ratios) and statistics.median(r for _, _, r in ratios) < 0.8
+    if context_ratios:
+        print()
+        print("| sweep | method:=pfa (obs/s) | method:=context (obs/s) | context / pfa |")
+        print("|---|---|---|---|")
+        for k, (pfa, ctx, ratio) in enumerate(context_ratios, 1):
+            print(f"| {k} | {pfa:.0f} | {ctx:.0f} | {ratio:.2f} |")
+        med = statistics.median(r for _, _, r in context_ratios)
+        print(f"median context / pfa {med:.2f} (target >= 0.80): "
+              f"{'OK' if med >= 0.8 else 'BELOW TARGET'}")
+        missed = missed or med < 0.8
     print()
     print("| offered (pairs/s) | samples | p50 (ms) | p99 (ms) | max (ms) |")
     print("|---|---|---|---|---|")
     for rate, n, p50, p99, mx in lat:
         print(f"| {rate:.0f} | {n} | {p50:.2f} | {p99:.2f} | {mx:.2f} |")
-    return 0
+    return 1 if missed else 0
 
 
 if __name__ == "__main__":
