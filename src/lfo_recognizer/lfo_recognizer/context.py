@@ -16,6 +16,8 @@ decides, the action given the history, and scores a trace T = (x_1, y_1) .. (x_m
 * ``d2``     the action of the run before that one                                 (|Y| + 1)
 * ``run``    the length of y_{t-1}'s run so far, capped at ``run_cap``           (run_cap + 1)
 * ``parity`` that length modulo 2                                                  (3)
+* ``recency`` the actions ordered by their last use (a permutation, Lehmer-coded)  (|Y|!):
+  e.g. which of two opposite moves came last, without knowing which moves are opposite
 
 A model uses an ordered list of features f_1..f_K; level k's context is c_k = (f_1..f_k), so
 the levels form a back-off chain from coarse to fine.
@@ -29,9 +31,11 @@ in context c, n(c) = Σ_a n(c, a) and u(c) the number of distinct actions seen i
 with β = ``strength``. A context that always saw the same action gets P = n / (n + β) for it
 (confident after a few visits), unlike Laplace's (n + |Q|) / (n + |Q||Σ|).
 
-**Population prior.** The base P_0 below level 1 is the prediction of the same chain fitted on
-all behaviours' training data (its own base is uniform), so a context no behaviour-specific
-model has seen costs the same under every model and only contexts with evidence decide.
+**Population prior.** The parent of level k mixes the level below with the same chain fitted on
+all behaviours' training data (the population, whose own base is uniform):
+P_{k-1} is replaced by (1 − μ) P_{k-1} + μ P^pop_k, μ = ``population``, P_0 = uniform. So a
+context no behaviour-specific model has seen costs about the same under every model and only
+contexts with evidence decide.
 
 **Adaptive (online Bayesian) counts.** While a trace is scored, its own past is added:
 n(c, a) = n_train(c, a) + w · n_trace<t(c, a) (w = ``adapt``), and u(c) counts the actions seen
@@ -46,9 +50,12 @@ parameters, the alphabet sizes (``n_percepts``, ``n_actions``, ``alphabet``), an
 level counts of the behaviour and of the population as sparse ``[context, action, count]``
 triples, sealed with a SHA-256 like the PFA files.
 
-For a cloning policy: :meth:`ContextModel.action_proba` gives P(· | h_t, x_t) for the history
-so far, and :class:`ContextHistory` is the per-step state a rollout carries (``features``,
-``push``); ``sample``/``argmax`` act with them.
+For a cloning policy: ``stream = ContextStream([model])`` is the per-step state of one rollout;
+``stream.predict_proba(x)[0]`` is P(· | history so far, x_t = x), ``stream.choose(x, rng)``
+samples an action from it (``rng=None``: the argmax, ties to the lowest code), and
+``stream.update(x, a)`` records the step (with ``adapt`` > 0 the rollout's own steps join the
+counts; fit with ``adapt=0`` for a policy that does not adapt to itself).
+:meth:`ContextModel.predict_proba` gives the same rows along recorded traces.
 """
 
 from __future__ import annotations
@@ -838,6 +845,15 @@ class ContextStream:
         key = self.history.key(percept)
         return np.array([self._action_proba(key, a)[0]
                          for a in range(self.n_actions)]).T
+
+    def choose(self, percept: int, rng: np.random.Generator | None = None,
+               model: int = 0) -> int:
+        """An action for ``percept`` under model ``model``: sampled with ``rng``, else the
+        most probable (ties to the lowest code). Call :meth:`update` with it afterwards."""
+        p = self.predict_proba(percept)[model]
+        if rng is None:
+            return int(np.argmax(p))
+        return int(rng.choice(self.n_actions, p=p / p.sum()))
 
     def update(self, percept: int, action: int) -> None:
         """Add one observation (x_t, y_t)."""

@@ -247,3 +247,17 @@ def test_recognize_parameters_pick_the_model_files(train, tmp_path):
     warnings = []
     stream, _ = make_stream({**params, "models": str(only_pfa)}, 50, warnings.append)
     assert isinstance(stream, RiskStream) and "no *.context.json" in warnings[0]
+
+
+def test_choose_samples_and_takes_the_argmax(models, observed):
+    stream = ContextStream([models[2]])                    # CRASH
+    trace = observed[2]
+    for x, a in zip(trace.percepts[:50].tolist(), trace.actions[:50].tolist()):
+        p = stream.predict_proba(x)[0]
+        assert stream.choose(x) == int(np.argmax(p))
+        assert 0 <= stream.choose(x, np.random.default_rng(0)) < 4
+        stream.update(x, a)
+    rng = np.random.default_rng(1)
+    draws = [stream.choose(int(trace.percepts[50]), rng) for _ in range(2000)]
+    p = stream.predict_proba(int(trace.percepts[50]))[0]
+    np.testing.assert_allclose(np.bincount(draws, minlength=4) / 2000, p, atol=0.05)
