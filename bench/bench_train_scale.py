@@ -11,7 +11,9 @@ Targets (exit 1 when one is missed):
   --workers 2 >= 1.6x the serial throughput at 720 bags (ratio from one run);
   the models of both modes bit-identical;
   peak RSS at 720 bags <= 1.2x the peak RSS at 72 bags (each mode);
-  linear growth: time per bag at 720 within 1.3x of the per-bag slope from 72 to 240.
+  linear growth: CPU time per bag from 240 to 720 within 1.3x of that from 72 to 240 (CPU
+  seconds of train and its workers, getrusage; wall time on a shared machine measures the
+  other jobs as much as this one).
 
 Usage: .venv/bin/python bench/bench_train_scale.py [--full]
 (default sizes 72, 240, 720 serial and 72, 720 with --workers 2, about a minute on an idle
@@ -22,6 +24,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import resource
 import subprocess
 import sys
 import tempfile
@@ -56,6 +59,7 @@ def run_train(n_bags: int, out: Path, workers: int | None) -> dict:
     cmd = [sys.executable, "-m", "lfo_recognizer.train", *bags, "--label", "ALL",
            "--out", str(out), "--quiet"] + ([] if workers is None else ["--workers",
                                                                          str(workers)])
+    before = resource.getrusage(resource.RUSAGE_CHILDREN)
     started = time.perf_counter()
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     peak = {"driver": 0, "tree": 0}
@@ -73,12 +77,14 @@ def run_train(n_bags: int, out: Path, workers: int | None) -> dict:
     sampler.start()
     stdout, stderr = proc.communicate(timeout=900)
     seconds = time.perf_counter() - started
+    after = resource.getrusage(resource.RUSAGE_CHILDREN)     # train and its reaped workers
+    cpu = after.ru_utime - before.ru_utime + after.ru_stime - before.ru_stime
     done.set()
     sampler.join()
     if proc.returncode != 0:
         raise SystemExit(f"train failed ({proc.returncode}): {stderr.strip()[-500:]}")
     inside = float(stdout.strip().splitlines()[-1].rsplit("read in ", 1)[1].split(" s")[0])
-    return {"bags": n_bags, "workers": workers, "seconds": seconds, "inside": inside,
+    return {"bags": n_bags, "workers": workers, "seconds": seconds, "inside": inside, "cpu": cpu,
             "driver_mb": peak["driver"] / 2**20, "tree_mb": peak["tree"] / 2**20,
             "files": {p.name: p.read_bytes() for p in sorted(out.glob("*.json"))}}
 
@@ -116,12 +122,12 @@ def main() -> int:
     print(f"train over N bag paths (the {len(BAGS)} shipped bags repeated), all three memory "
           f"models; {os.cpu_count()} cores; load average before {load_before[0]:.1f}, "
           f"after {load_after[0]:.1f} (1 min)")
-    print(f"{'mode':>10} {'bags':>5} {'wall s':>7} {'in train s':>10} {'s/bag':>7} "
-          f"{'msg/s':>9} {'peak RSS MB (driver / tree)':>28}")
+    print(f"{'mode':>10} {'bags':>5} {'wall s':>7} {'in train s':>10} {'CPU s':>6} "
+          f"{'CPU ms/bag':>10} {'msg/s':>9} {'peak RSS MB (driver / tree)':>28}")
     for (mode, n), r in sorted(runs.items(), key=lambda kv: (kv[0][1], kv[0][0])):
         label = mode if mode == "serial" else f"workers {args.workers}"
-        print(f"{label:>10} {n:>5} {r['seconds']:7.2f} {r['inside']:10.2f} "
-              f"{r['seconds'] / n:7.4f} {messages(n) / r['seconds']:9.0f} "
+        print(f"{label:>10} {n:>5} {r['seconds']:7.2f} {r['inside']:10.2f} {r['cpu']:6.1f} "
+              f"{r['cpu'] / n * 1000:10.1f} {messages(n) / r['seconds']:9.0f} "
               f"{r['driver_mb']:13.0f} / {r['tree_mb']:6.0f}")
 
     failures = []
@@ -146,12 +152,13 @@ def main() -> int:
               f"{runs[mode, big]['tree_mb']:.0f} MB at {big}: {growth:.2f}x (target <= 1.2x)")
         if growth > 1.2:
             failures.append(f"{mode} RSS grows {growth:.2f}x from {small} to {big} bags")
+    # growth judged on CPU seconds: on a shared machine the wall time measures the other jobs
     sizes = sorted(serial_sizes)
-    t = {n: runs["serial", n]["inside"] for n in sizes}
+    t = {n: runs["serial", n]["cpu"] for n in sizes}
     slope = (t[sizes[1]] - t[sizes[0]]) / (sizes[1] - sizes[0])
     marginal = (t[sizes[-1]] - t[sizes[-2]]) / (sizes[-1] - sizes[-2])
-    print("serial time inside train: " + ", ".join(f"{n} bags {t[n]:.2f} s" for n in sizes)
-          + f"; s/bag {sizes[0]}->{sizes[1]} {slope * 1000:.1f} ms, {sizes[-2]}->{sizes[-1]} "
+    print("serial CPU s: " + ", ".join(f"{n} bags {t[n]:.2f} s" for n in sizes)
+          + f"; per bag {sizes[0]}->{sizes[1]} {slope * 1000:.1f} ms, {sizes[-2]}->{sizes[-1]} "
           f"{marginal * 1000:.1f} ms ({marginal / slope:.2f}x; linear: <= 1.3x)")
     if marginal > 1.3 * slope:
         failures.append(f"time grows faster than linearly ({marginal / slope:.2f}x per bag)")

@@ -48,7 +48,8 @@ from lfo_recognizer.pfa import PFA, trace_counts
 from lfo_recognizer.traces import Trace, concatenate, first_state_index
 from roomba_sim.errors import LfoError
 
-#: Bags in flight per worker thread (bounds the driver's memory, keeps workers busy).
+#: Tasks (chunks of bags) in flight per worker thread: bounds the driver's memory, keeps the
+#: workers busy.
 WINDOW_PER_THREAD = 4
 
 
@@ -282,7 +283,15 @@ def dask_client(workers: int | None = None, scheduler: str | None = None):
         importlib.import_module("rclpy.serialization")
     importlib.import_module("lfo_recognizer.bags")
     scratch = tempfile.mkdtemp(prefix="lfo-dask-")
-    with dask.config.set({"distributed.worker.multiprocessing-method": "fork"}):
+    # Our tasks are uniform and short-lived: no statistical profiler (it samples every 10 ms),
+    # slower health ticks and no work stealing cut the cluster's idle CPU about 4x (3 % to
+    # under 1 % of a core per worker), which on 2 shared cores is taken from the bags.
+    quiet = {"distributed.worker.multiprocessing-method": "fork",
+             "distributed.worker.profile.enabled": False,
+             "distributed.admin.tick.interval": "1s",
+             "distributed.admin.system-monitor.interval": "2s",
+             "distributed.scheduler.work-stealing": False}
+    with dask.config.set(quiet):
         cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
                                dashboard_address=None, silence_logs=logging.ERROR,
                                local_directory=scratch)
