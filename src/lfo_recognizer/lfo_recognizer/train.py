@@ -4,7 +4,9 @@
 (bag directories, lone .mcap files, or directories holding several bag directories), extracts
 one (x, y) trace per bag with the same pairing and discretising code the live nodes use
 (:mod:`lfo_recognizer.bags` -> :mod:`lfo_recognizer.observations`), fits one PFA per memory
-model and writes ``DIR/NAME.model{N}.json``. Bags from other robots work as long as they hold a
+model and writes ``DIR/NAME.model{N}.json``, and the adaptive context model
+(:mod:`lfo_recognizer.context`, the contexts and hyper-parameters ``experiment`` selected)
+``DIR/NAME.context.json``. Bags from other robots work as long as they hold a
 sensor_msgs/LaserScan topic and a geometry_msgs/Twist or TwistStamped topic (``--scan-topic``,
 ``--cmd-topic``; relative names also match a namespaced topic such as /robot1/scan). The
 alphabet (``--alphabet``: ``grid``, ``diff_drive`` or a YAML/JSON file, see
@@ -22,14 +24,14 @@ import re
 import sys
 import time
 from collections.abc import Sequence
-from pathlib import Path
 
 from tqdm import tqdm
 
+from lfo_recognizer import cli
 from lfo_recognizer.alphabets import load_alphabet
 from lfo_recognizer.bags import BagError
-from lfo_recognizer.cli import run_tool
-from lfo_recognizer.distributed import BagSettings, PFAFamily, train_counts
+from lfo_recognizer.cli import output_dir, positive_float, run_tool
+from lfo_recognizer.distributed import BagSettings, ContextFamily, PFAFamily, train_counts
 from lfo_recognizer.observations import DEFAULT_OBSTACLE_RANGE
 from lfo_recognizer.traces import MEMORY_MODELS
 from roomba_sim.errors import LfoError
@@ -46,14 +48,14 @@ EXAMPLE = """examples:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
+    parser = cli.ArgumentParser(
         prog="train", description=__doc__.split("\n")[0], epilog=EXAMPLE,
         formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("bags", nargs="+", metavar="BAG_OR_DIR",
                         help="bag directories, .mcap files or directories of bags")
     parser.add_argument("--label", required=True,
                         help="behaviour name stored in the models and used in file names")
-    parser.add_argument("--out", required=True, type=Path, metavar="DIR",
+    parser.add_argument("--out", required=True, type=output_dir, metavar="DIR",
                         help="directory for NAME.model{N}.json (created if missing)")
     parser.add_argument("--model", type=int, choices=MEMORY_MODELS, action="append",
                         help="memory model to fit (repeatable; default: 1, 2 and 3)")
@@ -61,7 +63,7 @@ def build_parser() -> argparse.ArgumentParser:
                         help="sensor_msgs/LaserScan topic (default: scan)")
     parser.add_argument("--cmd-topic", default="cmd_vel",
                         help="geometry_msgs/Twist or TwistStamped topic (default: cmd_vel)")
-    parser.add_argument("--obstacle-range", type=float, default=DEFAULT_OBSTACLE_RANGE,
+    parser.add_argument("--obstacle-range", type=positive_float, default=DEFAULT_OBSTACLE_RANGE,
                         help="a sector reading at most this many metres is an obstacle "
                              "(default: %(default)s)")
     parser.add_argument("--alphabet", default="grid", metavar="NAME_OR_FILE",
@@ -101,9 +103,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         if not args.quiet:
             tqdm.write(f"  {line}", file=sys.stderr)
 
-    families = [PFAFamily(model, args.label, args.concatenate, alphabet)
-                for model in sorted(set(args.model or MEMORY_MODELS))]
-    result = train_counts(args.bags, families,
+    pfa_families = [PFAFamily(model, args.label, args.concatenate, alphabet)
+                    for model in sorted(set(args.model or MEMORY_MODELS))]
+    result = train_counts(args.bags, [*pfa_families, ContextFamily(args.label, alphabet)],
                           BagSettings(args.scan_topic, args.cmd_topic, args.obstacle_range,
                                       alphabet),
                           workers=args.workers, scheduler=args.scheduler,
@@ -126,7 +128,7 @@ def main(argv: Sequence[str] | None = None) -> int:
               "late": p.late, "invalid": p.invalid}
     truncated = result.truncated
     pairing = ", ".join(f"{k} {v}" for k, v in totals.items())
-    for family in families:
+    for family in pfa_families:
         pfa = result.models[family.suffix]
         path = args.out / f"{args.label}.{family.suffix}.json"
         try:
@@ -139,6 +141,14 @@ def main(argv: Sequence[str] | None = None) -> int:
               + (f"; {truncated} bag(s) cut short" if truncated else "")
               + (f"; {len(result.skipped)} bad bag(s) skipped" if result.skipped else "")
               + f"; read in {elapsed:.2f} s")
+    context = result.models["context"]
+    path = args.out / f"{args.label}.context.json"
+    try:
+        context.save(path)
+    except OSError as exc:
+        raise LfoError(f"cannot write {path} ({exc.strerror})") from None
+    print(f"{path}: context model ({' < '.join(context.contexts)}), {args.label}, alphabet "
+          f"{alphabet.name}, {steps} steps from {result.bags} bag(s)")
     return 0
 
 
