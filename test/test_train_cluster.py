@@ -79,7 +79,8 @@ def test_train_and_fit_through_a_scheduler_are_bit_identical(processes, cluster,
     assert remote.returncode == 0, remote.stderr
     assert "12000 steps from 8 bag(s)" in remote.stdout
     assert model_bytes(tmp_path / "remote") == model_bytes(tmp_path / "serial")
-    assert len(model_bytes(tmp_path / "serial")) == 3
+    assert sorted(model_bytes(tmp_path / "serial")) == [  # the PFAs and the context model
+        "ALL.context.json", "ALL.model1.json", "ALL.model2.json", "ALL.model3.json"]
     for where in ([], ["--scheduler", cluster]):
         out = tmp_path / f"knn{len(where)}.json"
         fit = processes.run("lfo_cloner", "fit", *map(str, BAGS[:4]), "--learner", "KNN",

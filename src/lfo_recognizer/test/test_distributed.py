@@ -15,6 +15,7 @@ import pytest
 from lfo_recognizer.distributed import (
     BagFailedError,
     BagSettings,
+    ContextFamily,
     CountTables,
     PFAFamily,
     chunk_size,
@@ -57,6 +58,21 @@ def test_concatenate_joins_the_bags_exactly(model, lengths):
                          [trace_edges(t, family.edge_steps) for t in traces])
     built = family.build(counts, len(traces))
     assert built.to_dict() == PFA(model, concatenate=True, label="X").fit(traces).to_dict()
+
+
+def test_summed_context_counts_give_the_fitted_context_model():
+    """The second family: the context model's counts add up over traces (and bags) exactly."""
+    from lfo_recognizer.alphabets import load_alphabet
+    from lfo_recognizer.context import ContextModel
+
+    traces = random_traces(5, [0, 1, 2, 30, 400, 3])
+    family = ContextFamily(label="X", alphabet="grid")
+    parts = [family.count(t) for t in traces]
+    built = family.build(sum(parts[1:], parts[0]), len(traces))
+    fitted = ContextModel(label="X").fit(traces)
+    fitted.alphabet_ = load_alphabet("grid").to_dict()
+    assert built.to_dict() == fitted.to_dict()
+    assert pickle.loads(pickle.dumps(parts[4])).n_steps == parts[4].n_steps
 
 
 def test_count_tables_travel_as_their_non_zero_cells():
@@ -116,7 +132,7 @@ def test_a_bad_bag_is_named_or_skipped(tmp_path):
 def test_local_cluster_is_bit_identical_with_bounded_chunks(tmp_path):
     """Two worker processes; every bag twice, so there are more chunks than the window."""
     paths = sorted(BAGS.iterdir()) * 2
-    families = [PFAFamily(m, "ALL") for m in (1, 2, 3)]
+    families = [PFAFamily(m, "ALL") for m in (1, 2, 3)] + [ContextFamily("ALL")]
     seen = []
     result = train_counts(paths, families, workers=2, on_bag=seen.append)
     assert result.bags == len(paths) == len(seen)
