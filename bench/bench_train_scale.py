@@ -2,8 +2,9 @@
 """Training at scale: `train` over many bag paths, serial against --workers 2 (Dask).
 
 The shipped 36 bags are repeated to N bag paths; each run is one `train ... --quiet` process
-(all three memory models), timed from start to exit (interpreter start, Dask cluster start and
-stop included: what a user waits for), its process tree's peak RSS sampled every 20 ms
+(PFA models 1-3 and the context model), timed from start to exit (interpreter start, Dask
+cluster start and stop included: what a user waits for), its process tree's peak RSS sampled
+every 20 ms
 (driver + Dask nannies and workers). Reported: messages/s (scans + commands read) of each
 mode at 720 bags, time per size (72 -> 720 bags, should grow linearly), peak RSS.
 
@@ -83,7 +84,8 @@ def run_train(n_bags: int, out: Path, workers: int | None) -> dict:
     sampler.join()
     if proc.returncode != 0:
         raise SystemExit(f"train failed ({proc.returncode}): {stderr.strip()[-500:]}")
-    inside = float(stdout.strip().splitlines()[-1].rsplit("read in ", 1)[1].split(" s")[0])
+    line = next(ln for ln in stdout.splitlines() if "; read in " in ln)
+    inside = float(line.rsplit("read in ", 1)[1].split(" s")[0])
     return {"bags": n_bags, "workers": workers, "seconds": seconds, "inside": inside, "cpu": cpu,
             "driver_mb": peak["driver"] / 2**20, "tree_mb": peak["tree"] / 2**20,
             "files": {p.name: p.read_bytes() for p in sorted(out.glob("*.json"))}}
@@ -119,9 +121,9 @@ def main() -> int:
                 runs["workers", n] = run_train(n, Path(tmp) / f"w{n}", args.workers)
     load_after = os.getloadavg()
 
-    print(f"train over N bag paths (the {len(BAGS)} shipped bags repeated), all three memory "
-          f"models; {os.cpu_count()} cores; load average before {load_before[0]:.1f}, "
-          f"after {load_after[0]:.1f} (1 min)")
+    print(f"train over N bag paths (the {len(BAGS)} shipped bags repeated), PFA models 1-3 "
+          f"and the context model; {os.cpu_count()} cores; load average before "
+          f"{load_before[0]:.1f}, after {load_after[0]:.1f} (1 min)")
     print(f"{'mode':>10} {'bags':>5} {'wall s':>7} {'in train s':>10} {'CPU s':>6} "
           f"{'CPU ms/bag':>10} {'msg/s':>9} {'peak RSS MB (driver / tree)':>28}")
     for (mode, n), r in sorted(runs.items(), key=lambda kv: (kv[0][1], kv[0][0])):
