@@ -221,8 +221,13 @@ class ContextCounts:
 
 
 def trace_counts(trace, contexts: Sequence[str] = DEFAULT_CONTEXTS, n_percepts: int | None = None,
-                 n_actions: int | None = None, run_cap: int = DEFAULT_RUN_CAP) -> ContextCounts:
-    """The map step: one trace's count table (alphabet sizes from the trace by default)."""
+                 n_actions: int | None = None, run_cap: int = DEFAULT_RUN_CAP,
+                 cache: bool = True) -> ContextCounts:
+    """The map step: one trace's count table (alphabet sizes from the trace by default).
+
+    ``cache=False`` keeps the trace's features out of the feature cache: training over many
+    bags sees each trace once, and the cache would hold up to 8192 of them.
+    """
     trace = as_traces(trace)[0]
     n_percepts = n_percepts or getattr(trace, "n_percepts", 16)
     n_actions = n_actions or getattr(trace, "n_actions", 4)
@@ -231,7 +236,9 @@ def trace_counts(trace, contexts: Sequence[str] = DEFAULT_CONTEXTS, n_percepts: 
     counts = ContextCounts(contexts, n_percepts, n_actions, run_cap, {}, 1)
     if len(trace) == 0:
         return counts
-    feats = cached_features(trace, n_percepts, n_actions, run_cap)
+    feats = (cached_features(trace, n_percepts, n_actions, run_cap) if cache else
+             {k: v[0] for k, v in trace_features(trace.percepts, trace.actions, n_percepts,
+                                                 n_actions, run_cap).items()})
     key = context_keys(feats, contexts, sizes) * n_actions + trace.actions
     unique, number = np.unique(key, return_counts=True)
     ctx, act = np.divmod(unique, n_actions)

@@ -44,6 +44,7 @@ import numpy as np
 
 from lfo_recognizer.alphabets import load_alphabet
 from lfo_recognizer.context import ContextCounts, ContextModel
+from lfo_recognizer.context import trace_counts as context_trace_counts
 from lfo_recognizer.observations import DEFAULT_OBSTACLE_RANGE, PairingStats
 from lfo_recognizer.pfa import PFA, trace_counts
 from lfo_recognizer.traces import Trace, concatenate, first_state_index
@@ -149,7 +150,9 @@ class ContextFamily:
         return "context"
 
     def count(self, trace: Trace) -> ContextCounts:
-        return ContextModel(label=self.label).counts_of([trace])
+        model = ContextModel(label=self.label)       # its default contexts and run cap
+        return context_trace_counts(trace, model.contexts, trace.n_percepts, trace.n_actions,
+                                    model.run_cap, cache=False)   # each bag is seen once
 
     def build(self, counts: ContextCounts, n_traces: int) -> ContextModel:
         model = ContextModel.from_counts(counts, label=self.label)
