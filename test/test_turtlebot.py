@@ -79,7 +79,8 @@ def write_bag(path, run) -> None:
 
 @pytest.fixture(scope="module")
 def diff_models(tmp_path_factory, ros_env):
-    """One Model-2 PFA per strategy, trained by ``train --alphabet diff_drive`` from bags."""
+    """Per strategy a Model-2 PFA (``method:=pfa``, what this test checks exactly) and a context
+    model, trained by ``train --alphabet diff_drive`` from bags."""
     root = tmp_path_factory.mktemp("turtlebot")
     out = root / "models"
     procs = Processes(ros_env, root)
@@ -105,7 +106,8 @@ def offline_risks(models_dir, run) -> dict[str, float]:
     x = [alphabet.percept(r, *as_sent) for r in run.ranges]      # LaserScan fields are float32
     y = [alphabet.action(v, 0.0, w) for v, w in run.commands]
     trace = Trace(np.array(x), np.array(y), alphabet.n_percepts, alphabet.n_actions)
-    return {p.stem.split(".")[0]: PFA.load(p).risk(trace) for p in models_dir.glob("*.json")}
+    files = models_dir.glob(f"*.model{MEMORY_MODEL}.json")
+    return {p.stem.split(".")[0]: PFA.load(p).risk(trace) for p in files}
 
 
 def test_turtlebot_scan_and_twist_recognised_live(processes, diff_models,
@@ -123,6 +125,7 @@ def test_turtlebot_scan_and_twist_recognised_live(processes, diff_models,
     try:
         recognizers = {s: processes.start("lfo_recognizer", "recognize", ros_args=[
             "-p", f"models:={diff_models}", "-p", "alphabet:=diff_drive",
+            "-p", "method:=pfa", "-p", f"model:={MEMORY_MODEL}",
             "-p", "stamped_cmd_vel:=false", "-p", "log_every:=50", "-r", f"__ns:={ns}"])
             for s, ns in robots.items()}
         for s, listener in listeners.items():
