@@ -44,12 +44,14 @@ import numpy as np
 
 from lfo_recognizer.alphabets import load_alphabet
 from lfo_recognizer.context import ContextCounts, ContextModel
+from lfo_recognizer.context import trace_counts as context_trace_counts
 from lfo_recognizer.observations import DEFAULT_OBSTACLE_RANGE, PairingStats
 from lfo_recognizer.pfa import PFA, trace_counts
 from lfo_recognizer.traces import Trace, concatenate, first_state_index
 from roomba_sim.errors import LfoError
 
-#: Bags in flight per worker thread (bounds the driver's memory, keeps workers busy).
+#: Tasks (chunks of bags) in flight per worker thread: bounds the driver's memory, keeps the
+#: workers busy.
 WINDOW_PER_THREAD = 4
 
 
@@ -148,7 +150,9 @@ class ContextFamily:
         return "context"
 
     def count(self, trace: Trace) -> ContextCounts:
-        return ContextModel(label=self.label).counts_of([trace])
+        model = ContextModel(label=self.label)       # its default contexts and run cap
+        return context_trace_counts(trace, model.contexts, trace.n_percepts, trace.n_actions,
+                                    model.run_cap, cache=False)   # each bag is seen once
 
     def build(self, counts: ContextCounts, n_traces: int) -> ContextModel:
         model = ContextModel.from_counts(counts, label=self.label)
@@ -310,7 +314,15 @@ def dask_client(workers: int | None = None, scheduler: str | None = None):
         importlib.import_module("rclpy.serialization")
     importlib.import_module("lfo_recognizer.bags")
     scratch = tempfile.mkdtemp(prefix="lfo-dask-")
-    with dask.config.set({"distributed.worker.multiprocessing-method": "fork"}):
+    # Our tasks are uniform and short-lived: no statistical profiler (it samples every 10 ms),
+    # slower health ticks and no work stealing cut the cluster's idle CPU about 4x (3 % to
+    # under 1 % of a core per worker), which on 2 shared cores is taken from the bags.
+    quiet = {"distributed.worker.multiprocessing-method": "fork",
+             "distributed.worker.profile.enabled": False,
+             "distributed.admin.tick.interval": "1s",
+             "distributed.admin.system-monitor.interval": "2s",
+             "distributed.scheduler.work-stealing": False}
+    with dask.config.set(quiet):
         cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
                                dashboard_address=None, silence_logs=logging.ERROR,
                                local_directory=scratch)
