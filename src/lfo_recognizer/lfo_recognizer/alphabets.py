@@ -181,16 +181,20 @@ class Alphabet:
         if self._grid_threshold is not None:       # the grid layout: the one grid discretiser
             return discretize_ranges(ranges, angle_min, angle_increment, range_min, range_max,
                                      self._grid_threshold)
-        n = len(ranges)
-        key = (n, angle_min, angle_increment)
+        membership = self.membership(len(ranges), angle_min, angle_increment)
+        return self.percept_from_minima(sector_minima(ranges, membership, range_min, range_max))
+
+    def membership(self, n_beams: int, angle_min: float, angle_increment: float) -> np.ndarray:
+        """(n_beams, n_sectors) beam-in-sector mask of a scan layout (memoised)."""
+        key = (n_beams, angle_min, angle_increment)
         membership = self._membership.get(key)
         if membership is None:
-            membership = sector_membership(n, angle_min, angle_increment, self._centres,
+            membership = sector_membership(n_beams, angle_min, angle_increment, self._centres,
                                            self._half_widths, EDGE_TOLERANCE)
             if len(self._membership) >= _MEMBERSHIP_CACHE:
                 self._membership.clear()
             self._membership[key] = membership
-        return self.percept_from_minima(sector_minima(ranges, membership, range_min, range_max))
+        return membership
 
     def percept_from_minima(self, minima: Sequence[float]) -> int:
         """The percept of the nearest reading of every sector (metres, +inf = nothing)."""
@@ -380,6 +384,22 @@ def model_alphabet(data, source: str = "model") -> Alphabet | None:
     if data is None:
         return None
     return alphabet_from_dict(data, source=f"{source}'s alphabet")
+
+
+def stored_alphabet(spec, n_percepts: int, n_actions: int) -> dict | None:
+    """The spec an estimator fitted on traces of these sizes stores as ``alphabet_``.
+
+    ``spec`` (an Alphabet, preset name, file or dict) must have the traces' sizes; None gives
+    the grid's spec for traces of the grid's sizes and None (sizes only) otherwise.
+    """
+    if spec is None:
+        return GRID.to_dict() if (n_percepts, n_actions) == (16, 4) else None
+    alphabet = load_alphabet(spec)
+    if (alphabet.n_percepts, alphabet.n_actions) != (n_percepts, n_actions):
+        raise AlphabetError(f"traces have {n_percepts} percepts and {n_actions} actions but "
+                            f"alphabet {alphabet.name!r} has {alphabet.n_percepts} and "
+                            f"{alphabet.n_actions}; extract them with that alphabet")
+    return alphabet.to_dict()
 
 
 def check_alphabet(stored: dict | None, alphabet: Alphabet, source: str,

@@ -60,6 +60,7 @@ from pathlib import Path
 
 import numpy as np
 
+from lfo_recognizer.alphabets import stored_alphabet
 from lfo_recognizer.model_files import FileKind, write_json
 from lfo_recognizer.pfa import ModelFileError, NotFittedError
 from lfo_recognizer.traces import Trace, as_traces
@@ -291,12 +292,15 @@ class ContextModel:
         ((1 − μ) P_{k-1} + μ P_pop,k); 0 = no population prior.
     run_cap : cap of the ``run`` feature.
     label : the behaviour's name, stored in the model file.
+    alphabet : the traces' alphabet (an Alphabet, a preset name or file), stored in the model
+        file as ``alphabet_`` (None: the grid's when the traces have its sizes), as the PFA's.
     """
 
     def __init__(self, contexts: Sequence[str] = DEFAULT_CONTEXTS,
                  strength: float = DEFAULT_STRENGTH, adapt: float = DEFAULT_ADAPT,
                  population: float = DEFAULT_POPULATION, run_cap: int = DEFAULT_RUN_CAP,
-                 label: str = ""):
+                 label: str = "", alphabet=None):
+        self.alphabet = alphabet
         self.contexts = tuple(contexts)
         self.strength = strength
         self.adapt = adapt
@@ -342,6 +346,7 @@ class ContextModel:
         if not self.strength > 0 or not self.adapt >= 0 or not 0 <= self.population <= 1:
             raise ContextError(f"strength must be > 0, adapt >= 0 and population in [0, 1] "
                                f"(got {self.strength}, {self.adapt}, {self.population})")
+        self.alphabet_ = stored_alphabet(self.alphabet, own.n_percepts, own.n_actions)
         self.counts_ = own
         self.population_counts_ = population
         self.n_percepts_ = own.n_percepts
@@ -479,8 +484,10 @@ def check_compatible(models: Sequence[ContextModel]) -> None:
     first = models[0]
     for m in models:
         m._check_fitted()
-        if (m.contexts, m.n_percepts_, m.n_actions_, m.run_cap) != (
-                first.contexts, first.n_percepts_, first.n_actions_, first.run_cap):
+        if (m.contexts, m.n_percepts_, m.n_actions_, m.run_cap,
+                getattr(m, "alphabet_", None)) != (
+                first.contexts, first.n_percepts_, first.n_actions_, first.run_cap,
+                getattr(first, "alphabet_", None)):
             raise ModelFileError(f"context models {first.label!r} and {m.label!r} use different "
                                  f"contexts or alphabets; retrain them together")
 

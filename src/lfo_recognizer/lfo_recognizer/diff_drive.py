@@ -36,7 +36,6 @@ from roomba_sim.diff_drive import (
     random_world,
 )
 from roomba_sim.diff_strategies import SENSE_RANGE, STRATEGY_NAMES
-from roomba_sim.sensors import sector_membership
 
 DEFAULT_STEPS = 3000
 DEFAULT_TEST_WORLDS = 100
@@ -60,16 +59,14 @@ class BatchObserver:
     """``observe(ranges, v, w) -> (x, y)`` for many robots: the alphabet's symbols.
 
     Percepts: the alphabet's sectors over this lidar's layout (its own
-    :func:`~roomba_sim.sensors.sector_membership`), each sector's nearest reading against its
+    :meth:`Alphabet.membership`), each sector's nearest reading against its
     thresholds, as :meth:`Alphabet.percept` computes for one scan (``test_diff_drive.py``
     checks they agree). Actions: :meth:`Alphabet.action` itself, robot by robot.
     """
 
     def __init__(self, alphabet: Alphabet):
         self.alphabet = alphabet
-        centres = np.radians([s.centre_deg for s in alphabet.sectors])
-        half = np.radians([s.width_deg for s in alphabet.sectors]) / 2
-        self.membership = sector_membership(N_BEAMS, ANGLE_MIN, ANGLE_INCREMENT, centres, half)
+        self.membership = alphabet.membership(N_BEAMS, ANGLE_MIN, ANGLE_INCREMENT)
         levels = [s.levels for s in alphabet.sectors]
         self.radix = np.cumprod([1] + levels[:-1]).astype(np.int64)
         width = max(len(s.thresholds) for s in alphabet.sectors)

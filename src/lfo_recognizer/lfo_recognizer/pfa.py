@@ -28,7 +28,7 @@ from pathlib import Path
 
 import numpy as np
 
-from lfo_recognizer.alphabets import Alphabet, load_alphabet, model_alphabet
+from lfo_recognizer.alphabets import Alphabet, model_alphabet, stored_alphabet
 from lfo_recognizer.model_files import FileKind, digest, write_json
 from lfo_recognizer.traces import (
     GRID_ACTIONS,
@@ -118,16 +118,7 @@ class PFA:
         return pfa._set_counts(counts, n_traces, n_percepts, n_actions)
 
     def _set_alphabet(self, n_x: int, n_y: int) -> None:
-        if self.alphabet is not None:
-            alphabet = load_alphabet(self.alphabet)
-            if (alphabet.n_percepts, alphabet.n_actions) != (n_x, n_y):
-                raise LfoError(f"traces have {n_x} percepts and {n_y} actions but alphabet "
-                               f"{alphabet.name!r} has {alphabet.n_percepts} and "
-                               f"{alphabet.n_actions}; extract them with that alphabet")
-            self.alphabet_ = alphabet.to_dict()
-        else:
-            grid = (n_x, n_y) == (GRID_PERCEPTS, GRID_ACTIONS)
-            self.alphabet_ = load_alphabet("grid").to_dict() if grid else None
+        self.alphabet_ = stored_alphabet(self.alphabet, n_x, n_y)
 
     def _set_counts(self, counts: dict[str, np.ndarray], n_traces: int, n_x: int,
                     n_y: int) -> PFA:

@@ -334,3 +334,36 @@ def test_risk_stream_on_the_diff_drive_alphabet(model):
     for x, y in zip(trace.percepts, trace.actions):
         stream.update(int(x), int(y))
     assert np.allclose(stream.risk, [p.risk(trace) for p in pfas], rtol=1e-12)
+
+
+def test_batch_observer_is_the_alphabet():
+    # the continuous experiment's vectorised percepts == Alphabet.percept, scan by scan,
+    # including beams on sector edges and scans sent as float32 (a LaserScan's fields)
+    from lfo_recognizer.diff_drive import BatchObserver
+    from roomba_sim.diff_drive import ANGLE_INCREMENT, ANGLE_MIN, N_BEAMS, RANGE_MAX
+    rng = np.random.default_rng(5)
+    ranges = rng.choice([0.3, 0.55, 0.7, 0.95, 1.5, np.inf], size=(200, N_BEAMS))
+    observed = BatchObserver(DIFF).percepts(ranges)
+    single = [DIFF.percept(r, ANGLE_MIN, ANGLE_INCREMENT, 0.0, RANGE_MAX) for r in ranges]
+    as_sent = [float(np.float32(v)) for v in (ANGLE_MIN, ANGLE_INCREMENT, 0.0, RANGE_MAX)]
+    sent = [DIFF.percept(r.astype(np.float32), *as_sent) for r in ranges]
+    assert observed.tolist() == single == sent
+
+
+def test_context_models_carry_the_alphabet(tmp_path):
+    from lfo_recognizer.context import ContextModel, check_compatible
+    model = ContextModel(label="A", alphabet=DIFF).fit(diff_traces(6))
+    assert model.alphabet_ == DIFF.to_dict()
+    loaded = ContextModel.load(model.save(tmp_path / "a.context.json"))
+    assert loaded.alphabet_ == DIFF.to_dict()
+    check_alphabet(loaded.alphabet_, DIFF, "a", (loaded.n_percepts_, loaded.n_actions_))
+    with pytest.raises(AlphabetError, match="trained with alphabet 'diff_drive'"):
+        check_alphabet(loaded.alphabet_, GRID, "a", (loaded.n_percepts_, loaded.n_actions_))
+    other = ContextModel(label="B").fit(diff_traces(7))           # sizes only, no alphabet
+    assert other.alphabet_ is None
+    with pytest.raises(ModelFileError, match="different contexts or alphabets"):
+        check_compatible([loaded, other])
+    with pytest.raises(AlphabetError, match="alphabet 'grid' has 16"):
+        ContextModel(alphabet="grid").fit(diff_traces(6))
+    grid_model = ContextModel().fit(Trace(np.zeros(50, int), np.zeros(50, int)))
+    assert grid_model.alphabet_ == GRID.to_dict()
