@@ -175,3 +175,42 @@ def test_a_grid_alphabet_cannot_read_the_turtlebot(diff_models):
     assert set(actions) <= {3, None} and actions.count(None) > 10        # RIGHT or dropped
     diff = load_alphabet("diff_drive")
     assert {diff.action(v, 0.0, w) for v, w in run.commands} == {1, 3}   # forward, turn_left
+
+
+def test_clone_drives_a_turtlebot(processes, diff_models, rclpy_node):  # noqa: F811
+    """``clone`` with a diff_drive model answers each 360-beam scan with the (v, ω) of the
+    action the same policy draws offline with the same seed."""
+    from lfo_cloner.policies import load_policy
+    node = rclpy_node
+    qos = QoSProfile(depth=200, reliability=ReliabilityPolicy.RELIABLE)
+    model = diff_models / f"WALL.model{MEMORY_MODEL}.json"
+    run = simulate("WALL", TEST_WORLD, 40, seed=TEST_WORLD)
+    scan_pub = node.create_publisher(LaserScan, "/tb_clone/scan", qos)
+    commands: list[Twist] = []
+    sub = node.create_subscription(Twist, "/tb_clone/cmd_vel", commands.append, qos)
+    try:
+        clone = processes.start("lfo_cloner", "clone", ros_args=[
+            "-p", f"model:={model}", "-p", "alphabet:=diff_drive", "-p", "stamped_cmd_vel:=false",
+            "-p", "seed:=3", "-r", "__ns:=/tb_clone"])
+        wait_for(lambda: scan_pub.get_subscription_count() and sub.get_publisher_count(),
+                 what="clone to match scan and cmd_vel")
+        for t, ranges in enumerate(run.ranges):
+            scan_pub.publish(scan_message(ranges, node.get_clock().now().to_msg()))
+            wait_for(lambda n=t + 1: len(commands) >= n, timeout=10, interval=0.002,
+                     what=f"the clone's command {t + 1}")
+        alphabet = load_alphabet("diff_drive")
+        as_sent = [float(np.float32(v)) for v in (ANGLE_MIN, ANGLE_INCREMENT, RANGE_MIN,
+                                                  RANGE_MAX)]
+        policy = load_policy(model).policy()
+        policy.reset(1)
+        rng = np.random.default_rng(3)
+        expected = [alphabet.command(int(policy.act(
+            np.array([alphabet.percept(r, *as_sent)]), np.array([rng.random()]))[0]))
+            for r in run.ranges]
+        got = [(c.linear.x, c.linear.y, c.angular.z) for c in commands]
+        assert got == expected
+        assert len({alphabet.action(*c) for c in got}) >= 2          # not one constant command
+        assert processes.interrupt(clone) == 0
+    finally:
+        node.destroy_subscription(sub)
+        node.destroy_publisher(scan_pub)
