@@ -1,8 +1,9 @@
 """A newcomer's first hour (issue 10): every executable answers ``--help`` without touching
 anything, misspelled parameters are warned about with the closest name, start-up-only
 parameters refuse ``ros2 param set``, bad arguments are one line and exit 2 before any work,
-Ctrl-C during start-up is exit 130 without a traceback, nodes under a namespace log with it,
-and a lockstep recording made the documented way holds every step even under CPU load."""
+Ctrl-C during start-up is exit 130 (0 for a node) without a traceback, nodes under a
+namespace log with it, and a lockstep recording made the documented way holds every step
+even under CPU load."""
 
 from __future__ import annotations
 
@@ -168,10 +169,10 @@ def test_choices_are_case_insensitive(ros_env, tmp_path):
 ])
 def test_ctrl_c_in_the_first_second_is_quiet(ros_env, tmp_path, package, name, args):
     """SIGINT while Python imports rclpy/numpy/matplotlib, builds the node or starts the
-    work: exit 130 (0 for a node that already runs) and no traceback. The console-script
-    wrapper's own start-up (about 0.1 s idle, before :mod:`roomba_sim.launcher` runs) is out
-    of the project's reach: a traceback wholly inside it is tolerated, one that reaches our
-    code is not."""
+    work: exit 130 for a tool (0 if it had finished), 0 for a node, and no traceback. The
+    console-script wrapper's own start-up (about 0.1 s idle, before
+    :mod:`roomba_sim.launcher` runs) is out of the project's reach: a traceback wholly inside
+    it is tolerated, one that reaches our code is not."""
     from conftest import ROOT
     for i, delay in enumerate((0.3, 0.6, 0.9)):
         work = tmp_path / str(i)
@@ -188,7 +189,8 @@ def test_ctrl_c_in_the_first_second_is_quiet(ros_env, tmp_path, package, name, a
         assert "Traceback" not in err and "KeyboardInterrupt" not in err, (delay, err)
         # -SIGINT: the signal came while Python was finalising (handlers reset), which a
         # shell reports as 130 too; no traceback either way
-        assert proc.returncode in (0, 130, -signal.SIGINT), (delay, proc.returncode, err)
+        expected = (0,) if (package, name) in NODES else (0, 130)
+        assert proc.returncode in (*expected, -signal.SIGINT), (delay, proc.returncode, err)
 
 
 # ---------------------------------------------------------------------- namespaced logs
@@ -259,3 +261,23 @@ def test_lockstep_recording_under_cpu_load_holds_every_step(processes, tmp_path)
     from lfo_recognizer.bags import read_traces
     traces, _ = read_traces([bag])
     assert len(traces[0]) == STEPS
+
+
+# ------------------------------------------------------------------ a fresh first build
+def test_first_build_prints_no_colcon_warnings(tmp_path):
+    """`make` in a fresh copy (no install/ yet) builds without colcon's AMENT_PREFIX_PATH
+    warnings about install directories that do not exist yet."""
+    import shutil
+
+    from conftest import ROOT
+    shutil.copytree(ROOT / "src", tmp_path / "src",
+                    ignore=shutil.ignore_patterns("__pycache__", "*.egg-info"))
+    for name in ("Makefile", "requirements.txt"):
+        shutil.copy2(ROOT / name, tmp_path / name)         # keeps the mtime: no venv rebuild
+    (tmp_path / ".venv").symlink_to((ROOT / ".venv").resolve())
+    env = {k: v for k, v in os.environ.items() if not k.startswith(("AMENT", "COLCON"))}
+    result = subprocess.run(["make", "all"], cwd=tmp_path, env=env, capture_output=True,
+                            text=True, timeout=600)
+    assert result.returncode == 0, result.stdout + result.stderr
+    assert (tmp_path / "install" / "roomba_sim").is_dir()
+    assert "WARNING" not in result.stdout + result.stderr, result.stdout + result.stderr
