@@ -347,7 +347,9 @@ class ContextModel:
         if not self.strength > 0 or not self.adapt >= 0 or not 0 <= self.population <= 1:
             raise ContextError(f"strength must be > 0, adapt >= 0 and population in [0, 1] "
                                f"(got {self.strength}, {self.adapt}, {self.population})")
-        self.alphabet_ = stored_alphabet(self.alphabet, own.n_percepts, own.n_actions)
+        if self.alphabet is not None or getattr(self, "alphabet_", None) is None:
+            # (a loaded model keeps its file's alphabet when its population is rebuilt)
+            self.alphabet_ = stored_alphabet(self.alphabet, own.n_percepts, own.n_actions)
         self.counts_ = own
         self.population_counts_ = population
         self.n_percepts_ = own.n_percepts

@@ -356,6 +356,11 @@ def test_context_models_carry_the_alphabet(tmp_path):
     assert model.alphabet_ == DIFF.to_dict()
     loaded = ContextModel.load(model.save(tmp_path / "a.context.json"))
     assert loaded.alphabet_ == DIFF.to_dict()
+    from lfo_recognizer.context import load_context_models
+    second = ContextModel(label="B", alphabet=DIFF).fit(diff_traces(8))
+    reloaded = load_context_models([tmp_path / "a.context.json",
+                                    second.save(tmp_path / "b.context.json")])
+    assert [m.alphabet_ for m in reloaded] == [DIFF.to_dict()] * 2   # population rebuilt
     check_alphabet(loaded.alphabet_, DIFF, "a", (loaded.n_percepts_, loaded.n_actions_))
     with pytest.raises(AlphabetError, match="trained with alphabet 'diff_drive'"):
         check_alphabet(loaded.alphabet_, GRID, "a", (loaded.n_percepts_, loaded.n_actions_))
