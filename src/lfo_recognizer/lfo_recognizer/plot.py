@@ -19,6 +19,7 @@ from pathlib import Path
 import numpy as np
 
 from lfo_recognizer import cli
+from lfo_recognizer.alphabets import check_alphabet, load_alphabet
 from lfo_recognizer.bags import BagError, BagReader, extract_observations, get_message
 from lfo_recognizer.cli import any_case, output_file, positive_float, run_tool
 from lfo_recognizer.observations import DEFAULT_OBSTACLE_RANGE
@@ -147,8 +148,9 @@ def plot_run(grid_or_none, positions, risk_history, labels: Sequence[str], path,
 
 def read_run(bag, scan_topic: str = "scan", cmd_topic: str = "cmd_vel",
              map_topic: str = "map", odom_topic: str = "odom",
-             obstacle_range: float = DEFAULT_OBSTACLE_RANGE):
-    """(MapImage or None, (n, 2) odom positions, observations, stats) of one bag."""
+             obstacle_range: float = DEFAULT_OBSTACLE_RANGE, alphabet=None):
+    """(MapImage or None, (n, 2) odom positions, observations, stats) of one bag, its scans
+    and commands read through ``alphabet`` (default ``grid``)."""
     from rclpy.serialization import deserialize_message
     reader = BagReader(bag)
     names = {}
@@ -170,7 +172,8 @@ def read_run(bag, scan_topic: str = "scan", cmd_topic: str = "cmd_vel",
             else:
                 p = deserialize_message(msg.data, odom_cls).pose.pose.position
                 positions.append((p.x, p.y))
-    observations, stats = extract_observations(reader, scan_topic, cmd_topic, obstacle_range)
+    observations, stats = extract_observations(reader, scan_topic, cmd_topic, obstacle_range,
+                                               alphabet)
     return image, np.array(positions, dtype=float).reshape(-1, 2), observations, stats
 
 
@@ -218,6 +221,9 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--map-topic", default="map")
     parser.add_argument("--odom-topic", default="odom")
     parser.add_argument("--obstacle-range", type=positive_float, default=DEFAULT_OBSTACLE_RANGE)
+    parser.add_argument("--alphabet", default="grid", metavar="NAME_OR_FILE",
+                        help="observation alphabet of the models: grid, diff_drive or a "
+                             "YAML/JSON file (default: grid)")
     parser.add_argument("--score", type=any_case(SCORES), choices=SCORES, default="joint",
                         help="joint: Eq. 5; policy: actions only (default: joint)")
     return parser
@@ -225,6 +231,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
+    alphabet = load_alphabet(args.alphabet, args.obstacle_range)
     pfas = []
     if args.models:
         try:
@@ -233,9 +240,12 @@ def main(argv: Sequence[str] | None = None) -> int:
             if "mix memory models" in str(exc) and args.model is None:
                 raise ModelFileError(f"{exc} (add --model 1, 2 or 3)") from None
             raise
+    for pfa in pfas:
+        check_alphabet(pfa.alphabet_, alphabet, f"model {pfa.label or '?'!r}",
+                       (pfa.n_percepts_, pfa.n_actions_), "--alphabet ")
     image, positions, observations, stats = read_run(
         args.bag, args.scan_topic, args.cmd_topic, args.map_topic, args.odom_topic,
-        args.obstacle_range)
+        args.obstacle_range, alphabet)
     risks = risk_history(pfas, observations, score=args.score) if pfas else np.zeros((0, 0))
     out = args.out or Path(str(args.bag).rstrip("/")).with_suffix(".png")
     try:

@@ -372,3 +372,10 @@ def test_context_models_carry_the_alphabet(tmp_path):
         ContextModel(alphabet="grid").fit(diff_traces(6))
     grid_model = ContextModel().fit(Trace(np.zeros(50, int), np.zeros(50, int)))
     assert grid_model.alphabet_ == GRID.to_dict()
+
+
+def test_plot_refuses_a_model_of_another_alphabet(tmp_path):
+    from lfo_recognizer import plot
+    path = PFA(model=1, label="TB", alphabet=DIFF).fit(diff_traces(9)).save(tmp_path / "tb.json")
+    with pytest.raises(AlphabetError, match="pass --alphabet diff_drive"):
+        plot.main([str(tmp_path / "some_bag"), "--models", str(path)])
