@@ -81,7 +81,8 @@ def write_bag(path, run) -> None:
 
 @pytest.fixture(scope="module")
 def diff_models(tmp_path_factory, ros_env):
-    """One Model-2 PFA per strategy, trained by ``train --alphabet diff_drive`` from bags."""
+    """Per strategy a Model-2 PFA (``method:=pfa``, what this test checks exactly) and a context
+    model, trained by ``train --alphabet diff_drive`` from bags."""
     root = tmp_path_factory.mktemp("turtlebot")
     out = root / "models"
     procs = Processes(ros_env, root)
