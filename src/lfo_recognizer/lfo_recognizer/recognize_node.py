@@ -519,8 +519,9 @@ class RecognizeNode(Node):
         try:
             robot = self.robots[ns] = RobotStream(self, ns)
         except (InvalidTopicNameException, InvalidNamespaceException) as exc:
+            reason = str(exc).splitlines()[0].rstrip(":")
             raise ParameterError(f"parameter 'robots': {ns!r} is not a valid namespace "
-                                 f"({exc})") from None
+                                 f"({reason})") from None
         return robot
 
     # ----------------------------------------------------------------- callbacks

@@ -141,3 +141,30 @@ def test_pairer_any_message_sequence(stamped, events):
         assert stamps == sorted(stamps) and len(set(stamps)) == len(stamps)
     scans = sum(1 for e in events if e[0])
     assert len(out) <= scans
+
+
+@SETTINGS
+@given(st.floats(0.01, 5.0), st.integers(1, 20),
+       st.lists(st.tuples(st.booleans(), st.integers(0, 15), st.integers(0, 50),
+                          st.floats(0.0, 1.0)), max_size=200))
+def test_pairer_with_timeout_and_bound(timeout, max_pending, events):
+    """Whatever arrives, whenever: output in stamp order, each stamp once, never more than
+    ``max_pending`` entries held, and every message accounted for."""
+    clock = [0.0]
+    pairer = ObservationPairer(stamped=True, pair_timeout=timeout, max_pending=max_pending,
+                               clock=lambda: clock[0])
+    out = []
+    for is_scan, value, stamp, delay in events:
+        clock[0] += delay
+        out += (pairer.add_scan(value, stamp) if is_scan
+                else pairer.add_command(value % 4, stamp))
+        assert pairer.pending <= max_pending
+        if delay > 0.5:
+            out += pairer.expire()
+    out += pairer.flush()
+    stamps = [o.stamp_ns for o in out]
+    assert stamps == sorted(stamps) and len(set(stamps)) == len(stamps)
+    s = pairer.stats
+    assert s.paired == len(out)
+    assert (2 * s.paired + s.unpaired_scans + s.unpaired_commands + s.duplicate_scans
+            + s.duplicate_commands + s.late) == len(events)
