@@ -30,7 +30,7 @@ session and ended (SIGINT, then SIGKILL) whatever happens.
 
 Usage (after ``make``): ``python bench/bench_fleet.py`` (10 robots x 300 steps, both layouts,
 about a minute on 2 cores); ``--full`` is the issue's figure: 10 robots x 1500 steps, both
-layouts, without and with ``--stress 2`` (about 4 minutes). Options: ``[--robots N]
+layouts, without and with ``--stress 2`` (about 5 minutes). Options: ``[--robots N]
 [--steps N] [--layout one|ten|both] [--stress K ...] [--strategies ...] [--json PATH]
 [--logs DIR]``. Prints Markdown tables; exits 1 unless, in every run, every robot observed
 every step, was recognised correctly and every process exited 0.

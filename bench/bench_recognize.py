@@ -28,9 +28,13 @@ Method (every trial is its own receiver process, so trials can never be merged):
    ``--warmup`` samples are discarded, p50/p99 of cmd_vel publish -> risk receipt are
    reported (an upper bound of recognize's publish -> publish: it includes one more hop).
 
-Usage: ``python bench/bench_recognize.py [--duration 2] [--steps 6] [--sweeps 1]``
-(after ``make``; about two minutes). Other DDS traffic on the machine makes single trials
-noisy: compare the ratio, not the absolute rates, and repeat (``--sweeps``).
+Usage: ``python bench/bench_recognize.py [--duration 2] [--steps 6] [--sweeps 1]
+[--baseline DIR]`` (after ``make``; about two minutes). Other DDS traffic on the machine makes
+single trials noisy: compare the ratio, not the absolute rates, and repeat (``--sweeps``).
+``--baseline DIR`` bisects a third receiver in the same interleaving: the ``recognize`` of the
+``lfo_recognizer`` package in DIR (e.g. ``git archive main src/lfo_recognizer/lfo_recognizer
+| tar -x -C /tmp/main`` and ``--baseline /tmp/main/src/lfo_recognizer``), so a change is
+compared with the code before it in one run. Exits 1 if the median ratio is below 0.8.
 """
 
 from __future__ import annotations

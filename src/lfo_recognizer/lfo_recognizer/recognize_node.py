@@ -460,6 +460,8 @@ class RobotStream:
             stats["invalid"] = self.invalid
         if self.lost:
             stats["lost"] = self.lost
+        if self.pairer.pending:            # held for a partner (at most pair_timeout)
+            stats["pending"] = self.pairer.pending
         return ", ".join(f"{k} {v}" for k, v in stats.items()) or "nothing yet"
 
     def summary(self) -> str:
