@@ -10,8 +10,11 @@ import pytest
 from scipy.optimize import check_grad, minimize
 
 from lfo_cloner.learners import (
+    ALL_LEARNER_NAMES,
+    LEARNER_CLASSES,
     LEARNER_NAMES,
     IRpropMinus,
+    Learner,
     LearnerFileError,
     NotFittedError,
     RPropMLP,
@@ -76,7 +79,7 @@ def test_accuracy_groups_and_shape_errors():
     assert predictive_accuracy(tables, x, y, 1).tolist() == [0.0, 1.0]
     assert predictive_accuracy(tables, x, y, 1, groups=np.array([1, 1])).tolist() == [1.0, 1.0]
     with pytest.raises(LfoError):
-        predictive_accuracy(np.ones((256, 4)) / 4, x, y, 1)
+        predictive_accuracy(np.ones((250, 4)) / 4, x, y, 2)   # 250 is no |X|² (any |X|)
 
 
 # ------------------------------------------------------------------------------ Eq. 8
@@ -133,8 +136,24 @@ def test_winner_distribution_shares_ties():
 
 
 # ------------------------------------------------------------------------------ learners
+def test_one_registry_holds_every_learner():
+    """Adding a learner touches LEARNER_CLASSES only: every Learner subclass of the module
+    is registered under its name, and the name lists are derived from the registry."""
+    import inspect
+
+    import lfo_cloner.learners as module
+    classes = {cls for _, cls in inspect.getmembers(module, inspect.isclass)
+               if issubclass(cls, Learner) and cls is not Learner
+               and cls.__module__ == module.__name__}
+    assert classes == set(LEARNER_CLASSES.values())
+    assert all(LEARNER_CLASSES[cls.name] is cls for cls in classes)
+    assert LEARNER_NAMES == ("PFA", "DT", "PNN", "KNN", "RProp", "NB")   # the paper's order
+    assert set(ALL_LEARNER_NAMES) == set(LEARNER_CLASSES)
+    assert all(make_learner(name.lower()).name == name for name in ALL_LEARNER_NAMES)
+
+
 @pytest.mark.parametrize("model", [1, 2, 3])
-@pytest.mark.parametrize("name", LEARNER_NAMES + ("PFA-X",))
+@pytest.mark.parametrize("name", ALL_LEARNER_NAMES)
 def test_every_learner_gives_a_full_table(train, name, model):
     learner = make_learner(name, model).fit(train["RND_CRASH"])
     table = learner.action_table()
@@ -207,7 +226,7 @@ def test_table_policy_first_step_and_stuck():
     result = rollout([random_map(1)], table, 3, 50, [0])
     assert (result.actions == 0).all() and stuck_agents(result).all()
     with pytest.raises(LfoError):
-        TablePolicy(table, 2)
+        TablePolicy(table[:1000], 2)       # 1000 states: no |X|² for any |X|
     # first step of Model 2: vote of the 16 rows (x_prev, x_1); here 10 say DOWN, 6 say RIGHT
     table = np.eye(4)[np.zeros(256, int)]
     x1 = 5
@@ -289,7 +308,7 @@ def test_rprop_weighted_rows_equal_repeated_rows():
 
 
 # ------------------------------------------------------------------------------ files
-@pytest.mark.parametrize("name", LEARNER_NAMES + ("PFA-X",))
+@pytest.mark.parametrize("name", ALL_LEARNER_NAMES)
 @pytest.mark.parametrize("model", [1, 3])
 def test_learner_json_round_trip(train, tmp_path, name, model):
     learner = make_learner(name, model).fit(train["ZIGZAG"])
@@ -328,3 +347,37 @@ def test_corrupt_learner_files(train, tmp_path):
         load_learner(tmp_path / "forged.json")
     for error in (LearnerFileError,):
         assert issubclass(error, LfoError)
+
+
+# ------------------------------------------------------------------------------ experiment
+def test_argmax_column_is_the_accuracy_of_the_argmax_of_the_counts():
+    """Table 4's ``PFA (argmax)``: Eq. 6 of the most probable action, i.e. of argmax #(q, a)."""
+    from lfo_cloner.experiment import accuracy_columns, format_tables, run_experiment
+    from lfo_recognizer.pfa import PFA
+    from lfo_recognizer.recognition import test_maps, test_traces
+
+    seed, n_maps, steps = 11, 3, 200
+    results = run_experiment((1, 2, 3), seed, n_maps, steps, learners=["PFA", "DT"])
+    test = test_traces(test_maps(seed, n_maps), steps, seed)
+    train = training_traces(steps, seed)
+    for model, tables in results.items():
+        for s, strategy in enumerate(STRATEGY_NAMES):
+            counts = PFA(model).fit(train[strategy]).state_action_counts_
+            table = np.zeros(counts.shape)
+            for q, row in enumerate(counts):        # first maximum: lowest action code
+                table[q, next(a for a in range(4) if row[a] == row.max())] = 1.0
+            rows = slice(s * n_maps, (s + 1) * n_maps)
+            expected = predictive_accuracy(table, test.percepts[rows], test.actions[rows],
+                                           model).mean()
+            assert tables.argmax_accuracy[s, 0] == pytest.approx(expected, abs=1e-12)
+            ties = (counts == counts.max(axis=1, keepdims=True)) / (
+                counts == counts.max(axis=1, keepdims=True)).sum(axis=1, keepdims=True)
+            shared = predictive_accuracy(ties, test.percepts[rows], test.actions[rows],
+                                         model).mean()
+            assert tables.tied_accuracy[s, 0] == pytest.approx(shared, abs=1e-12)
+        # a deterministic learner's argmax is itself
+        assert np.array_equal(tables.argmax_accuracy[:, 1], tables.accuracy[:, 1])
+        names, ours, _ = accuracy_columns(tables)
+        assert names == ["PFA", "DT", "PFA (argmax)"]
+        assert np.array_equal(ours[:, 2], tables.argmax_accuracy[:, 0])
+    assert "PFA (argmax)" in format_tables(results)

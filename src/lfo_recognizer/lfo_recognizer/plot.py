@@ -18,8 +18,9 @@ from pathlib import Path
 
 import numpy as np
 
+from lfo_recognizer import cli
 from lfo_recognizer.bags import BagError, BagReader, extract_observations, get_message
-from lfo_recognizer.cli import run_tool
+from lfo_recognizer.cli import any_case, output_file, positive_float, run_tool
 from lfo_recognizer.observations import DEFAULT_OBSTACLE_RANGE
 from lfo_recognizer.pfa import SCORES, ModelFileError, load_models
 from roomba_sim.errors import LfoError
@@ -61,16 +62,20 @@ class MapImage:
 
 def plot_run(grid_or_none, positions, risk_history, labels: Sequence[str], path,
              title: str | None = None, truth: str | None = None,
-             risk_label: str = "running risk R (Eq. 5)") -> Path:
+             risk_label: str = "running risk R (Eq. 5)", risk_unit: str = "nats") -> Path:
     """Write a PNG: map + trajectory (left), running risk per PFA over the steps (right).
 
     grid_or_none: a :class:`MapImage`, a roomba_sim ``Grid``, or None (blank, odometry extent).
     positions: (n, 2) robot positions (x, y) in the map frame (metres). risk_history: (steps,
-    k) running risks, one column per label (inf/NaN before the first state are not drawn).
+    k) running risks, one column per label (inf/NaN before the first state are not drawn), in
+    ``risk_unit`` (``RiskStream`` computes natural logs: nats). The trajectory is coloured by
+    time (so the direction of travel shows); the risk legend is ranked, lowest (most likely)
+    first; both legends sit outside the data.
     """
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+    from matplotlib.collections import LineCollection
 
     pos = np.asarray(positions, dtype=float).reshape(-1, 2)
     risks = np.asarray(risk_history, dtype=float)
@@ -79,7 +84,7 @@ def plot_run(grid_or_none, positions, risk_history, labels: Sequence[str], path,
     image = grid_or_none
     if image is not None and not isinstance(image, MapImage):
         image = MapImage.from_grid(image)
-    fig, (ax_map, ax_risk) = plt.subplots(1, 2, figsize=(13, 5.5),
+    fig, (ax_map, ax_risk) = plt.subplots(1, 2, figsize=(15, 5.8),
                                           gridspec_kw={"width_ratios": [1.25, 1]})
     if image is not None:
         shown = np.where(image.occupied, 0.15, 1.0)
@@ -92,26 +97,36 @@ def plot_run(grid_or_none, positions, risk_history, labels: Sequence[str], path,
         ax_map.set_xlim(lo[0], hi[0])
         ax_map.set_ylim(lo[1], hi[1])
     if len(pos):
-        ax_map.plot(pos[:, 0], pos[:, 1], "-", color="tab:blue", lw=1, alpha=0.7)
-        ax_map.plot(*pos[0], "o", color="tab:green", ms=7, label="start")
-        ax_map.plot(*pos[-1], "s", color="tab:red", ms=7, label="end")
-        ax_map.legend(loc="upper right", fontsize=8)
+        if len(pos) > 1:
+            segments = np.stack([pos[:-1], pos[1:]], axis=1)
+            line = LineCollection(segments, cmap="viridis", linewidths=1.4, alpha=0.9)
+            line.set_array(np.arange(1, len(pos)))
+            ax_map.add_collection(line)
+            bar = fig.colorbar(line, ax=ax_map, fraction=0.035, pad=0.02)
+            bar.set_label("step (trajectory colour: early → late)")
+        ax_map.plot(*pos[0], "o", color="tab:green", ms=7, label="start", mec="black")
+        ax_map.plot(*pos[-1], "s", color="tab:red", ms=7, label="end", mec="black")
+        ax_map.legend(loc="upper center", bbox_to_anchor=(0.5, -0.1), ncol=2, fontsize=8,
+                      frameon=False)
     ax_map.set_aspect("equal")
     ax_map.set_xlabel("x [m]")
     ax_map.set_ylabel("y [m]")
-    ax_map.set_title(f"map and trajectory ({len(pos)} poses)")
+    ax_map.set_title(f"map and trajectory ({len(pos)} poses, 1 m cells)")
     if risks.size and len(labels):
         steps = np.arange(1, len(risks) + 1)
         final = risks[-1]
         best = int(np.nanargmin(np.where(np.isfinite(final), final, np.nan))) if np.isfinite(
             final).any() else None
-        for j, label in enumerate(labels):
+        ranked = sorted(range(len(labels)),
+                        key=lambda j: final[j] if np.isfinite(final[j]) else np.inf)
+        for j in ranked:                  # legend order: lowest final risk (most likely) first
             col = np.where(np.isfinite(risks[:, j]), risks[:, j], np.nan)
-            ax_risk.plot(steps, col, lw=2.2 if j == best else 1.1,
-                         label=f"{label} ({final[j]:.3f})")
-        ax_risk.set_xlabel("step")
-        ax_risk.set_ylabel(risk_label)
-        ax_risk.legend(fontsize=8, loc="upper right")
+            ax_risk.plot(steps, col, lw=2.2 if j == best else 1.1, color=f"C{j % 10}",
+                         label=f"{labels[j]} ({final[j]:.3f} {risk_unit})")
+        ax_risk.set_xlabel("step (paired observations)")
+        ax_risk.set_ylabel(f"{risk_label} [{risk_unit} per step]\nlower = more likely")
+        ax_risk.legend(fontsize=8, loc="upper left", bbox_to_anchor=(1.01, 1.0),
+                       title="final risk, ranked", title_fontsize=8)
         verdict = f"recognised {labels[best]}" if best is not None else "no state yet"
         if truth:
             verdict += f" (truth {truth})"
@@ -188,7 +203,7 @@ def model_files(paths: Sequence[Path], model: int | None) -> list[Path]:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
+    parser = cli.ArgumentParser(
         prog="plot", description=__doc__.split("\n")[0], epilog=EXAMPLE,
         formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("bag", type=Path, help="bag directory or .mcap file")
@@ -196,13 +211,14 @@ def build_parser() -> argparse.ArgumentParser:
                         help="model files, or directories of them, of one memory model")
     parser.add_argument("--model", type=int, choices=(1, 2, 3),
                         help="in directories, take only NAME.model{N}.json")
-    parser.add_argument("--out", type=Path, help="PNG to write (default: <bag>.png)")
+    parser.add_argument("--out", type=output_file([".png", ".pdf", ".svg"]),
+                        help="picture to write: .png, .pdf or .svg (default: <bag>.png)")
     parser.add_argument("--scan-topic", default="scan")
     parser.add_argument("--cmd-topic", default="cmd_vel")
     parser.add_argument("--map-topic", default="map")
     parser.add_argument("--odom-topic", default="odom")
-    parser.add_argument("--obstacle-range", type=float, default=DEFAULT_OBSTACLE_RANGE)
-    parser.add_argument("--score", choices=SCORES, default="joint",
+    parser.add_argument("--obstacle-range", type=positive_float, default=DEFAULT_OBSTACLE_RANGE)
+    parser.add_argument("--score", type=any_case(SCORES), choices=SCORES, default="joint",
                         help="joint: Eq. 5; policy: actions only (default: joint)")
     return parser
 

@@ -28,9 +28,43 @@ def derive_seeds(seed: int, count: int, stream: int) -> list[int]:
 
 
 def test_maps(seed: int = DEFAULT_SEED, n_maps: int = DEFAULT_TEST_MAPS,
-              obstacles: int = DEFAULT_OBSTACLES) -> list[Grid]:
-    """The random test maps of §3.4 (shared with the cloning experiment)."""
-    return [random_map(s, obstacles) for s in derive_seeds(seed, n_maps, stream=0)]
+              obstacles: int = DEFAULT_OBSTACLES, obstacle_size: int = 1,
+              stream: int = 0) -> list[Grid]:
+    """The random test maps of §3.4 (shared with the cloning experiment).
+
+    ``obstacle_size`` K > 1 gives K×K square obstacles (:func:`block_map`); ``stream`` picks
+    another seed stream (the validation maps use :data:`VALIDATION_STREAMS`).
+    """
+    return [block_map(s, obstacles, obstacle_size)
+            for s in derive_seeds(seed, n_maps, stream=stream)]
+
+
+#: seed streams (maps, agents) of the validation set; 0 and 2 are the test set's
+VALIDATION_STREAMS = (3, 4)
+
+
+def block_map(seed: int, obstacles: int = DEFAULT_OBSTACLES, size: int = 1) -> Grid:
+    """A random map with ``obstacles`` K×K square obstacles (K = ``size``; 1 = random_map).
+
+    Squares are placed at uniformly random interior positions (they may overlap); the start
+    cell (1, 1) and its two neighbours stay free.
+    """
+    if size < 1:
+        raise LfoError(f"obstacle size {size} must be at least 1")
+    if size == 1:
+        return random_map(seed, obstacles)
+    rng = np.random.default_rng(seed)
+    base = random_map(seed, 0)
+    occupied = base.occupied.copy()
+    height, width = occupied.shape
+    if height - 2 < size or width - 2 < size:
+        raise LfoError(f"obstacle size {size} does not fit in a {height}x{width} map")
+    rows = rng.integers(1, height - size, size=obstacles)
+    cols = rng.integers(1, width - size, size=obstacles)
+    for r, c in zip(rows.tolist(), cols.tolist()):
+        occupied[r:r + size, c:c + size] = True
+    occupied[1, 1] = occupied[1, 2] = occupied[2, 1] = False
+    return Grid(occupied=occupied, name=f"blocks{size}_{seed}")
 
 
 def training_traces(steps: int = DEFAULT_STEPS, seed: int = DEFAULT_SEED,
@@ -90,12 +124,17 @@ class RiskStream:
     sub-trace (its first state scored by ι). With ``score="policy"`` it is
     −(1/n) Σ log P(y_t | q_t) over the n steps that have a state. ``reset()`` starts a new trace
     (e.g. after a gap), so steps on both sides of a gap are never joined by a transition.
+    ``last_log_proba`` is the term the last step added, per PFA (for switch detection).
     """
 
     def __init__(self, pfas: Sequence[PFA], window: int = 100, score: str = "joint"):
         if score not in SCORES:
             raise LfoError(f"unknown score {score!r}; choose one of {', '.join(SCORES)}")
         self.model = check_model(pfas[0].model)
+        sizes = {(p.n_percepts_, p.n_actions_) for p in pfas}
+        if len(sizes) > 1 or len({p.model for p in pfas}) > 1:
+            raise LfoError("PFAs of one risk stream need one memory model and one alphabet")
+        self.n_percepts, self.n_actions = sizes.pop()
         self.labels = [p.label for p in pfas]
         self.window = max(int(window), 1)
         # a window of W observations holds W states (Model 1) or W - 1 (Models 2 and 3)
@@ -116,11 +155,12 @@ class RiskStream:
         self._terms = np.zeros((self._capacity, k))                # the term step t added
         self._window_sum = np.zeros(k)
         self._scored = 0                                           # steps that have a state
+        self.last_log_proba = np.zeros(k)
 
     def update(self, percept: int, action: int) -> None:
         """Add one observation (x_t, y_t)."""
         prev_x, prev_y, prev_q = self._prev if self._prev else (None, None, None)
-        q = state_of(prev_x, prev_y, percept, self.model)
+        q = state_of(prev_x, prev_y, percept, self.model, self.n_percepts, self.n_actions)
         self.steps += 1
         if q is not None:
             if self.score == "policy":
@@ -135,6 +175,7 @@ class RiskStream:
             self._initial[slot] = self._log_iota[q]
             self._total += term
             self._scored += 1
+        self.last_log_proba = term if q is not None else np.zeros(len(self.labels))
         self._prev = (percept, action, q)
 
     @property

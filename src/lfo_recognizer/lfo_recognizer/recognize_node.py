@@ -1,11 +1,14 @@
 """``ros2 run lfo_recognizer recognize``: live behaviour recognition by minimum risk.
 
-Loads one PFA per behaviour (``models``: a directory of ``*.json`` model files or a
-comma-separated list of files, all of one memory model), subscribes ``scan``
+Loads one model per behaviour (``models``: a directory or a comma-separated list of files):
+with ``method:=context`` (the default) the adaptive context models ``NAME.context.json``
+(:mod:`lfo_recognizer.context`), with ``method:=pfa`` the paper's PFAs ``NAME.model{N}.json``
+of memory model ``model:=N`` (``score:=joint|policy``). It subscribes ``scan``
 (sensor_msgs/LaserScan) and ``cmd_vel`` (geometry_msgs/TwistStamped, or Twist with
 ``stamped_cmd_vel:=false``), pairs them with :class:`lfo_recognizer.observations.
-ObservationPairer` and discretises with ``discretize_ranges`` (the very code ``train`` uses on
-bags), and for every paired observation updates a :class:`~lfo_recognizer.recognition.
+ObservationPairer` and discretises with the ``alphabet`` (``grid``, ``diff_drive`` or a
+YAML/JSON file; the very code ``train`` uses on bags; a model trained with another alphabet is
+refused), and for every paired observation updates a :class:`~lfo_recognizer.recognition.
 RiskStream` (O(number of PFAs)) and publishes:
 
 * ``~/risk`` (std_msgs/Float64MultiArray): the whole-run risk, one value per PFA;
@@ -15,6 +18,9 @@ RiskStream` (O(number of PFAs)) and publishes:
   in the order of the risk arrays;
 * ``~/recognized`` (std_msgs/String, reliable + transient_local): the label of the smallest
   whole-run risk, published when it changes (and with every log line);
+* ``~/switch`` (std_msgs/String, reliable + transient_local): ``"FROM->TO at STAMP"`` when the
+  CUSUM rule of :mod:`lfo_recognizer.switching` detects a change of behaviour
+  (``switch_threshold`` nats; STAMP is the observation's stamp in seconds);
 * ``~/stats`` (std_msgs/String, reliable + transient_local): compact JSON of what could not be
   used, ``{"paired": n, "unpaired_scans": n, "unpaired_commands": n, "duplicates": n,
   "late": n, "invalid": n, "lost": n}`` (``lost``: messages the middleware reported lost
@@ -63,26 +69,35 @@ from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import LaserScan
 from std_msgs.msg import Float64MultiArray, String
 
+from lfo_recognizer.alphabets import check_alphabet, load_alphabet
+from lfo_recognizer.context import ContextStream, load_context_models
 from lfo_recognizer.observations import (
     DEFAULT_OBSTACLE_RANGE,
     ObservationError,
     ObservationPairer,
-    discretize_ranges,
     stamp_to_ns,
-    velocity_to_action,
 )
 from lfo_recognizer.pfa import SCORES, ModelFileError, load_models
 from lfo_recognizer.recognition import RiskStream
+from lfo_recognizer.switching import DEFAULT_THRESHOLD, SwitchDetector
+from lfo_recognizer.traces import MEMORY_MODELS
 from roomba_sim.node_params import ParameterError, at_least, choice, declare_all, run_node
 
 LATCHED = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
                      durability=DurabilityPolicy.TRANSIENT_LOCAL)
+METHODS = ("context", "pfa")
 PARAMETERS = {
-    "models": ("", "directory of *.json model files, or comma-separated model files"),
+    "models": ("", "directory of model files (NAME.context.json, NAME.model{N}.json), or "
+                   "comma-separated model files"),
+    "method": ("context", "context (adaptive context model) or pfa (the paper's PFA)"),
+    "model": (1, "pfa: memory model N (1, 2 or 3): from a directory, the *.model{N}.json files"),
+    "switch_threshold": (DEFAULT_THRESHOLD, "nats of evidence for a ~/switch (CUSUM)"),
     "window": (100, "steps of the sliding-window risk"),
     "log_every": (100, "log a line (and publish ~/stats) every this many observations "
                        "(0 = never)"),
-    "score": ("joint", "joint (Eq. 5, P(alpha, pi)) or policy (actions given states)"),
+    "score": ("joint", "pfa: joint (Eq. 5, P(alpha, pi)) or policy (actions given states)"),
+    "alphabet": ("grid", "observation alphabet: grid, diff_drive or a YAML/JSON file; must be "
+                         "the models'"),
     "obstacle_range": (DEFAULT_OBSTACLE_RANGE, "a sector reading at most this (m) is an "
                                                "obstacle"),
     "stamped_cmd_vel": (True, "true: TwistStamped paired by stamp; false: Twist paired with "
@@ -114,6 +129,7 @@ OUTPUTS = {
     "labels": (String, LATCHED),
     "recognized": (String, LATCHED),
     "stats": (String, LATCHED),
+    "switch": (String, LATCHED),
 }
 SCAN_TYPE_NAME = "sensor_msgs/msg/LaserScan"
 COMMAND_TYPE_NAMES = {TwistStamped: "geometry_msgs/msg/TwistStamped",
@@ -127,7 +143,7 @@ _ORDER = {b"\x00\x01": "<", b"\x00\x00": ">"}
 _U32 = {o: struct.Struct(o + "I") for o in "<>"}
 _STAMP = {o: struct.Struct(o + "iI") for o in "<>"}
 _SCAN_FIELDS = {o: struct.Struct(o + "7fI") for o in "<>"}   # angle_min .. range_max, len
-_XY = {o: struct.Struct(o + "dd") for o in "<>"}
+_TWIST = {o: struct.Struct(o + "6d") for o in "<>"}     # linear x, y, z, angular x, y, z
 
 
 class RawFormatError(ValueError):
@@ -176,18 +192,18 @@ def read_scan(buf: bytes) -> tuple[int, bytes, tuple]:
     return stamp, key, (ranges, angle_min, angle_increment, range_min, range_max)
 
 
-def read_twist_stamped(buf: bytes) -> tuple[int, float, float]:
-    """(stamp ns, linear.x, linear.y) of a serialized geometry_msgs/TwistStamped."""
+def read_twist_stamped(buf: bytes) -> tuple[int, float, float, float]:
+    """(stamp ns, linear.x, linear.y, angular.z) of a serialized geometry_msgs/TwistStamped."""
     order = _order(buf)
     stamp, offset = _header(buf, order)
-    x, y = _XY[order].unpack_from(buf, _align(offset, 8))
-    return stamp, x, y
+    x, y, _, _, _, wz = _TWIST[order].unpack_from(buf, _align(offset, 8))
+    return stamp, x, y, wz
 
 
-def read_twist(buf: bytes) -> tuple[None, float, float]:
-    """(None, linear.x, linear.y) of a serialized geometry_msgs/Twist."""
-    x, y = _XY[_order(buf)].unpack_from(buf, 4)
-    return None, x, y
+def read_twist(buf: bytes) -> tuple[None, float, float, float]:
+    """(None, linear.x, linear.y, angular.z) of a serialized geometry_msgs/Twist."""
+    x, y, _, _, _, wz = _TWIST[_order(buf)].unpack_from(buf, 4)
+    return None, x, y, wz
 
 
 def float64_array_header(count: int, order: str = "<" if sys.byteorder == "little" else ">"
@@ -199,20 +215,67 @@ def float64_array_header(count: int, order: str = "<" if sys.byteorder == "littl
     return encapsulation + struct.pack(order + "III", 0, 0, count) + b"\x00" * 4
 
 
-def model_paths(spec: str) -> list[Path]:
-    """The model files named by the ``models`` parameter."""
+def model_paths(spec: str, method: str = "pfa", model: int = 1) -> list[Path]:
+    """The model files named by the ``models`` parameter: a directory gives those of
+    ``method`` (``*.context.json``; for pfa ``*.model{N}.json`` of memory model ``model``, or
+    any other ``*.json`` if it holds none), a comma-separated list the files themselves."""
     spec = spec.strip()
     if not spec:
         raise ModelFileError("parameter 'models' is empty; give a directory of .json model "
                              "files or a comma-separated list of files (-p models:=DIR)")
     path = Path(spec)
     if "," not in spec and path.is_dir():
-        files = sorted(path.glob("*.json"))
+        pattern = "*.context.json" if method == "context" else f"*.model{model}.json"
+        files = sorted(path.glob(pattern))
+        if not files and method == "pfa":          # PFA files named otherwise
+            files = [f for f in sorted(path.glob("*.json"))
+                     if not f.name.endswith(".context.json")]
         if not files:
-            raise ModelFileError(f"model directory {spec!r} holds no .json model files; "
+            raise ModelFileError(f"model directory {spec!r} holds no {pattern} model files; "
                                  f"train some with 'ros2 run lfo_recognizer train'")
         return files
     return [Path(part.strip()) for part in spec.split(",") if part.strip()]
+
+
+def file_method(path: Path) -> str | None:
+    """'context' or 'pfa' from a model file's ``format`` field (None if unreadable: the
+    loader then gives the one-line error)."""
+    try:
+        head = path.read_text(encoding="utf-8")[:200]
+    except (OSError, UnicodeDecodeError):
+        return None
+    return "context" if '"lfo-context"' in head else "pfa" if '"lfo-pfa"' in head else None
+
+
+def load_recognizer_models(p: dict, warn=print) -> tuple[str, list, str, str]:
+    """(method, models, PFA score, description for the log) that the parameters ask for.
+
+    ``method`` picks the files of a directory; files named one by one say what they are (their
+    ``format``). A directory with PFA files only, under the default method, is read as PFAs
+    (with a warning), so directories trained before the context model still work.
+    """
+    method = choice("method", p["method"], METHODS)
+    model = int(choice("model", p["model"], MEMORY_MODELS))
+    spec = p["models"].strip()
+    directory = bool(spec) and "," not in spec and Path(spec).is_dir()
+    if directory and method == "context" and not any(Path(spec).glob("*.context.json")) \
+            and any(Path(spec).glob("*.json")):
+        warn(f"model directory {spec!r} holds no *.context.json files; using its PFA files "
+             f"(method:=pfa, model:={model})")
+        method = "pfa"
+    paths = model_paths(spec, method, model)
+    if not directory:
+        found = {file_method(path) for path in paths} - {None}
+        if len(found) > 1:
+            raise ModelFileError("the model files mix context models and PFAs; pass one kind")
+        method = found.pop() if found else method
+    if method == "context":
+        models = load_context_models(paths)
+        return method, models, "", (f"{len(models)} context models "
+                                f"({' < '.join(models[0].contexts)})")
+    score = choice("score", p["score"], SCORES)
+    pfas = load_models(paths, model=model if directory else None)
+    return method, pfas, score, f"{len(pfas)} PFAs of memory model {pfas[0].model}, score {score}"
 
 
 class RobotStream:
@@ -228,6 +291,7 @@ class RobotStream:
         self.node = node
         self.ns = ns
         self.stream = node.create_stream()
+        self.switch = SwitchDetector(node.labels, node.switch_threshold)
         self.pairer = ObservationPairer(stamped=node.stamped, pair_timeout=node.pair_timeout,
                                         max_pending=node.max_pending)
         self.last_observation = self.last_activity = time.monotonic()
@@ -277,7 +341,7 @@ class RobotStream:
         still held behind a missing message are scored first; then the trace ends, so
         nothing joins the two sides."""
         for obs in self.pairer.expire(now):
-            self.observe(obs.percept, obs.action)
+            self.observe(obs.percept, obs.action, obs.stamp_ns)
         if not self.matched and self.scan_sub.get_publisher_count() and \
                 self.cmd_sub.get_publisher_count():
             self.matched = True
@@ -288,7 +352,7 @@ class RobotStream:
         if stale_after <= 0 or self.gap_handled or quiet <= stale_after:
             return
         for obs in self.pairer.flush():
-            self.observe(obs.percept, obs.action)
+            self.observe(obs.percept, obs.action, obs.stamp_ns)
         if not self.stream.steps:
             return                        # no trace to end yet: keep watching
         self.gap_handled = True           # once per gap: later messages pair afresh
@@ -299,6 +363,7 @@ class RobotStream:
         self.observed_before_gaps += self.stream.steps
         self.pairer.reset()
         self.stream.reset()
+        self.switch.reset()
 
     def on_stats_timer(self):
         stats = self.stats()
@@ -359,7 +424,7 @@ class RobotStream:
             stamp, key, args = read_scan(buf)
             percept = node.percepts.get(key)
             if percept is None:
-                percept = discretize_ranges(*args, obstacle_range=node.obstacle_range)
+                percept = node.alphabet.percept(*args)
                 if len(node.percepts) >= PERCEPT_CACHE:
                     node.percepts.clear()
                 node.percepts[key] = percept
@@ -370,9 +435,7 @@ class RobotStream:
             scan = deserialize_message(buf, LaserScan)
             stamp = stamp_to_ns(scan.header.stamp)
             try:
-                percept = discretize_ranges(scan.ranges, scan.angle_min, scan.angle_increment,
-                                            scan.range_min, scan.range_max,
-                                            node.obstacle_range)
+                percept = node.alphabet.percept_of_scan(scan)
             except ObservationError as exc:
                 self.reject(exc)
                 return None
@@ -382,14 +445,14 @@ class RobotStream:
         """(merge key, stamp ns or None, action) of a serialized command; None if rejected."""
         node = self.node
         try:
-            stamp, x, y = node.read_command(buf)
+            stamp, x, y, wz = node.read_command(buf)
         except (RawFormatError, struct.error):
             msg = deserialize_message(buf, node.cmd_type)
             stamp = stamp_to_ns(msg.header.stamp) if node.stamped else None
             twist = msg.twist if node.stamped else msg
-            x, y = twist.linear.x, twist.linear.y
+            x, y, wz = twist.linear.x, twist.linear.y, twist.angular.z
         try:
-            action = velocity_to_action(x, y)
+            action = node.alphabet.action(x, y, wz)
         except ObservationError as exc:
             self.reject(exc)
             return None
@@ -400,21 +463,26 @@ class RobotStream:
         if item[1] > self.newest_scan:          # a re-sent scan (same stamp) is no activity
             self.newest_scan, self.last_activity = item[1], now
         for obs in self.pairer.add_scan(item[2], item[1], now):
-            self.observe(obs.percept, obs.action)
+            self.observe(obs.percept, obs.action, obs.stamp_ns)
 
     def feed_command(self, item: tuple[int, int | None, int]):
         now = time.monotonic()
         if item[0] > self.newest_command:
             self.newest_command, self.last_activity = item[0], now
         for obs in self.pairer.add_command(item[2], item[1], now):
-            self.observe(obs.percept, obs.action)
+            self.observe(obs.percept, obs.action, obs.stamp_ns)
 
     # ------------------------------------------------------------------- output
-    def observe(self, percept: int, action: int):
+    def observe(self, percept: int, action: int, stamp_ns: int = 0):
         self.last_observation = time.monotonic()
         self.gap_handled = False
         stream = self.stream
         stream.update(percept, action)
+        switch = self.switch.update(stream.last_log_proba)
+        if switch is not None:
+            text = switch.message(f"{stamp_ns // 1_000_000_000}.{stamp_ns % 1_000_000_000:09d}")
+            self.outputs["switch"].publish(String(data=text))
+            self.node.get_logger().info(f"{self.tag}switch: {text} (step {stream.steps})")
         risk = stream.risk
         header = self.node.array_header
         self.risk_pub.publish(header + risk.tobytes())
@@ -475,7 +543,6 @@ class RecognizeNode(Node):
     def __init__(self):
         super().__init__("recognize")
         p = declare_all(self, PARAMETERS)
-        score = choice("score", p["score"], SCORES)
         window = at_least("window", p["window"], 1)
         self.log_every = at_least("log_every", p["log_every"], 0)
         self.obstacle_range = at_least("obstacle_range", p["obstacle_range"], 0.0, strict=True)
@@ -485,8 +552,15 @@ class RecognizeNode(Node):
         self.depth = at_least("qos_depth", p["qos_depth"], 1)
         self.stamped = p["stamped_cmd_vel"]
         robots = robot_namespaces(p["robots"], self.get_namespace())
-        pfas = load_models(model_paths(p["models"]))
-        self.pfas, self.window, self.score = pfas, window, score
+        self.alphabet = load_alphabet(p["alphabet"], self.obstacle_range)
+        self.method, self.models, self.score, described = load_recognizer_models(
+            p, self.get_logger().warning)
+        for model in self.models:
+            check_alphabet(getattr(model, "alphabet_", None), self.alphabet,
+                           f"model {model.label or '?'!r}", (model.n_percepts_, model.n_actions_))
+        self.window = window
+        self.switch_threshold = at_least("switch_threshold", p["switch_threshold"], 0.0,
+                                         strict=True)
         model_stream = self.create_stream()
         self.labels = model_stream.labels
         self.percepts: dict[bytes, int] = {}       # shared by every robot (one discretiser)
@@ -506,16 +580,18 @@ class RecognizeNode(Node):
         if self.discover:
             self.discovery_timer = self.create_timer(DISCOVERY_PERIOD, self.on_discovery)
         self.get_logger().info(
-            f"{len(pfas)} PFAs of memory model {model_stream.model} ({', '.join(self.labels)}), "
-            f"score {score}, window {window}, "
+            f"{described} ({', '.join(self.labels)}), "
+            f"alphabet {self.alphabet.name}, window {window}, "
             f"{'TwistStamped by stamp' if self.stamped else 'Twist with latest scan'}"
             + ("" if robots is None else
                ", robots: every */scan + */cmd_vel pair found" if self.discover else
                f", robots: {', '.join(ns or '/' for ns in robots)}"))
 
-    def create_stream(self) -> RiskStream:
+    def create_stream(self) -> RiskStream | ContextStream:
         """A new risk stream over the loaded models (one per robot)."""
-        return RiskStream(self.pfas, window=self.window, score=self.score)
+        if self.method == "context":
+            return ContextStream(self.models, window=self.window)
+        return RiskStream(self.models, window=self.window, score=self.score)
 
     def add_robot(self, ns: str | None) -> RobotStream:
         try:
@@ -574,7 +650,7 @@ def robot_namespaces(spec: str, node_namespace: str) -> list[str] | str | None:
 
 def summarize(node: RecognizeNode) -> None:
     # not the node's logger: its rosout publisher is gone once a signal shut us down
-    logger = rclpy.logging.get_logger("recognize.summary")
+    logger = rclpy.logging.get_logger(f"{node.get_logger().name}.summary")
     if not node.robots:
         logger.info("no robot found")
     for robot in node.robots.values():
@@ -582,7 +658,7 @@ def summarize(node: RecognizeNode) -> None:
 
 
 def main(args=None) -> int:
-    return run_node("recognize", RecognizeNode, args, finish=summarize)
+    return run_node("recognize", RecognizeNode, args, finish=summarize, parameters=PARAMETERS)
 
 
 if __name__ == "__main__":
