@@ -542,6 +542,8 @@ class RobotStream:
             stats["invalid"] = self.invalid
         if self.lost:
             stats["lost"] = self.lost
+        if self.pairer.pending:            # held for a partner (at most pair_timeout)
+            stats["pending"] = self.pairer.pending
         return ", ".join(f"{k} {v}" for k, v in stats.items()) or "nothing yet"
 
     def summary(self) -> str:
@@ -607,8 +609,9 @@ class RecognizeNode(Node):
         try:
             robot = self.robots[ns] = RobotStream(self, ns)
         except (InvalidTopicNameException, InvalidNamespaceException) as exc:
+            reason = str(exc).splitlines()[0].rstrip(":")
             raise ParameterError(f"parameter 'robots': {ns!r} is not a valid namespace "
-                                 f"({exc})") from None
+                                 f"({reason})") from None
         return robot
 
     # ----------------------------------------------------------------- callbacks
