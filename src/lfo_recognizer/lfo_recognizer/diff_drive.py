@@ -140,12 +140,16 @@ def traces_by_strategy(runs: ContinuousResult, alphabet: Alphabet) -> dict[str, 
             for s, name in enumerate(STRATEGY_NAMES)}
 
 
-def running_log_probability(pfa: PFA, percepts: np.ndarray, actions: np.ndarray) -> np.ndarray:
+def running_log_probability(pfa: PFA, percepts: np.ndarray, actions: np.ndarray,
+                            score: str = "joint") -> np.ndarray:
     """(n, m) log P of every prefix x_1..t of n traces (Eq. 5's numerator, t = 1..m; 0 for
-    the prefix before Models 2-3 have a state)."""
+    the prefix before Models 2-3 have a state); ``score="policy"``: Σ log P(y_t | q_t)."""
     off = first_state_index(pfa.model)
     q = memory_states(percepts, actions, pfa.model, pfa.n_percepts_, pfa.n_actions_)
     terms = np.zeros(percepts.shape)
+    if score == "policy":
+        terms[:, off:] = np.log(pfa.action_proba_[q, actions[:, off:]])
+        return np.cumsum(terms, axis=1)
     terms[:, off] = pfa.initial_log_prob_[q[:, 0]]
     terms[:, off + 1:] = pfa.transition_log_prob_[q[:, :-1], actions[:, off:-1],
                                                   percepts[:, off + 1:]]
@@ -160,13 +164,167 @@ class Decisions:
     steps: np.ndarray      # (n,) 1-based step of the decision
 
 
-def decisions(pfas: Sequence[PFA], percepts: np.ndarray, actions: np.ndarray) -> Decisions:
+def decisions(pfas: Sequence[PFA], percepts: np.ndarray, actions: np.ndarray,
+              score: str = "joint") -> Decisions:
     """Running minimum-risk labels of every trace and when each settles."""
     m = percepts.shape[1]
     # risk R = -log P / t: the argmin over PFAs of -log P / t is the argmax of log P
-    log_p = np.stack([running_log_probability(p, percepts, actions) for p in pfas])
+    log_p = np.stack([running_log_probability(p, percepts, actions, score) for p in pfas])
     winner = log_p.argmax(axis=0)                                    # (n, m)
     changed = winner[:, 1:] != winner[:, :-1]
     last_change = np.where(changed.any(axis=1),
                            m - 1 - np.argmax(changed[:, ::-1], axis=1), 0)
     return Decisions(labels=winner[:, -1], steps=last_change + 1)
+
+
+@dataclass
+class MethodResult:
+    """One recognition method on the test set."""
+
+    name: str
+    mean_risk: np.ndarray          # (method's model m, true strategy n), bits
+    confusion: np.ndarray          # (recognised m, true n)
+    decision_steps: np.ndarray     # (n_strategies, n_worlds), m + 1 when finally wrong
+
+    def to_json(self) -> dict:
+        correct = self.decision_steps
+        return {"name": self.name, "mean_risk": self.mean_risk.round(6).tolist(),
+                "confusion": self.confusion.round(6).tolist(),
+                "recognition_rate": np.diag(self.confusion).round(6).tolist(),
+                "decision_steps_median": float(np.median(correct)),
+                "decision_steps_median_per_strategy":
+                    np.median(correct, axis=1).tolist()}
+
+
+def evaluate_pfas(name: str, pfas: Sequence[PFA], test: ContinuousResult,
+                  n_worlds: int, score: str = "joint") -> MethodResult:
+    """Table 2/3 analogues and steps to decision of one set of PFAs (one per strategy)."""
+    from lfo_recognizer.recognition import recognition_tables
+
+    tables = recognition_tables(pfas, test, n_worlds, score)
+    d = decisions(pfas, test.percepts, test.actions, score)
+    k = len(pfas)
+    truth = np.repeat(np.arange(k), n_worlds)
+    m = test.percepts.shape[1]
+    steps = np.where(d.labels == truth, d.steps, m + 1).reshape(k, n_worlds)
+    return MethodResult(name, tables.mean_risk, tables.confusion, steps)
+
+
+def run_recognition(models: Sequence[int] = (1, 2, 3), seed: int = DEFAULT_SEED,
+                    n_worlds: int = DEFAULT_TEST_WORLDS, steps: int = DEFAULT_STEPS,
+                    obstacles: int = DEFAULT_OBSTACLES,
+                    alphabet: Alphabet | str = "diff_drive") -> tuple[list[MethodResult], dict]:
+    """Train on the six training worlds, test on ``n_worlds`` held-out ones."""
+    import time
+
+    alphabet = load_alphabet(alphabet)
+    started = time.perf_counter()
+    train = traces_by_strategy(training_runs(steps, seed, alphabet), alphabet)
+    t_train = time.perf_counter()
+    test = test_runs(n_worlds, steps, seed, obstacles, alphabet)
+    t_test = time.perf_counter()
+    methods = []
+    for model in models:
+        pfas = [PFA(model=model, label=name, alphabet=alphabet).fit(train[name])
+                for name in STRATEGY_NAMES]
+        methods.append(evaluate_pfas(f"PFA Model {model}", pfas, test, n_worlds))
+        methods.append(evaluate_pfas(f"PFA Model {model}, policy score", pfas, test, n_worlds,
+                                     "policy"))
+    info = {"simulate_training_s": round(t_train - started, 2),
+            "simulate_test_s": round(t_test - t_train, 2),
+            "score_s": round(time.perf_counter() - t_test, 2),
+            "collisions_per_run": (test.collisions.reshape(len(STRATEGY_NAMES), -1)
+                                   .mean(axis=1).round(2).tolist()),
+            "alphabet": alphabet.to_dict()}
+    return methods, info
+
+
+def format_results(methods: Sequence[MethodResult], config: dict) -> str:
+    """Markdown: per method the recognition rates, steps to decision and the confusion."""
+    from lfo_recognizer.cli import markdown_table
+
+    names = list(STRATEGY_NAMES)
+    out = [f"# Behaviour recognition on the diff-drive world: seed {config['seed']}, "
+           f"{config['worlds']} held-out worlds, {config['steps']} steps, alphabet "
+           f"{config['alphabet']}\n"]
+    rows = [[m.name] + [f"{v:.2f}" for v in np.diag(m.confusion)]
+            + [f"{np.diag(m.confusion).mean():.3f}", f"{np.median(m.decision_steps):.0f}"]
+            for m in methods]
+    out.append("### Recognition rate per true strategy (diagonal of the confusion), mean, "
+               "median steps to decision\n")
+    out.append(markdown_table(["method"] + names + ["mean", "median steps"], rows) + "\n")
+    for m in methods:
+        out.append(f"### {m.name}: confusion (recognised row, true column)\n")
+        out.append(markdown_table(["recognised \\ true"] + names,
+                                  [[names[i]] + [f"{v:.2f}" for v in m.confusion[i]]
+                                   for i in range(len(names))]) + "\n")
+    return "\n".join(out)
+
+
+def results_to_json(methods: Sequence[MethodResult], config: dict, info: dict) -> dict:
+    return {"experiment": "recognition on the continuous diff-drive world (issue 9)",
+            "config": config, "strategies": list(STRATEGY_NAMES), "timing": info,
+            "methods": [m.to_json() for m in methods]}
+
+
+def plot_confusions(methods: Sequence[MethodResult], directory) -> list:
+    """One PNG of every method's confusion matrix."""
+    from pathlib import Path
+
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    directory = Path(directory)
+    directory.mkdir(parents=True, exist_ok=True)
+    cols = 2
+    rows = (len(methods) + 1) // cols
+    fig, axes = plt.subplots(rows, cols, figsize=(12, 5 * rows), constrained_layout=True,
+                             squeeze=False)
+    for ax, m in zip(axes.ravel(), methods):
+        ax.imshow(m.confusion, vmin=0, vmax=1, cmap="viridis")
+        ax.set_xticks(range(6), STRATEGY_NAMES, rotation=45, ha="right")
+        ax.set_yticks(range(6), STRATEGY_NAMES)
+        ax.set_xlabel("true strategy")
+        ax.set_ylabel("recognised as")
+        ax.set_title(m.name)
+        for (i, j), value in np.ndenumerate(m.confusion):
+            ax.text(j, i, f"{value:.2f}", ha="center", va="center",
+                    color="white" if value < 0.5 else "black", fontsize=8)
+    for ax in axes.ravel()[len(methods):]:
+        ax.axis("off")
+    path = directory / "diff_drive_confusion.png"
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
+    return [path]
+
+
+def main(args) -> int:
+    """``experiment --world diff_drive`` (the parsed arguments of experiment.py)."""
+    import json
+    import sys
+
+    from roomba_sim.errors import LfoError
+
+    steps = args.steps or DEFAULT_STEPS
+    obstacles = DEFAULT_OBSTACLES if args.obstacles is None else args.obstacles
+    alphabet = load_alphabet(args.alphabet or "diff_drive")
+    methods, info = run_recognition(args.models, args.seed, args.maps, steps, obstacles,
+                                    alphabet)
+    config = {"seed": args.seed, "worlds": args.maps, "steps": steps, "obstacles": obstacles,
+              "alphabet": alphabet.name,
+              "training": "6 training worlds (seeds 101-106) x steps per strategy"}
+    print(format_results(methods, config))
+    print(f"_simulated in {info['simulate_training_s'] + info['simulate_test_s']:.1f} s, "
+          f"scored in {info['score_s']:.1f} s_")
+    if args.json:
+        try:
+            args.json.write_text(json.dumps(results_to_json(methods, config, info), indent=1)
+                                 + "\n")
+        except OSError as exc:
+            raise LfoError(f"cannot write {args.json} ({exc.strerror}); choose a writable "
+                           f"path") from None
+    if args.plots:
+        for path in plot_confusions(methods, args.plots):
+            print(f"wrote {path}", file=sys.stderr)
+    return 0

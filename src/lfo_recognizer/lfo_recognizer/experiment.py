@@ -147,14 +147,21 @@ def plot_confusions(tables: dict[int, RecognitionTables], directory: Path) -> li
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="experiment", description=__doc__.split("\n")[0],
-        epilog="example: ros2 run lfo_recognizer experiment --json out.json --plots plots/",
+        epilog="example: ros2 run lfo_recognizer experiment --json out.json --plots plots/; "
+               "ros2 run lfo_recognizer experiment --world diff_drive --maps 10",
         formatter_class=argparse.ArgumentDefaultsHelpFormatter)
     parser.add_argument("--models", type=int, nargs="+", default=[1, 2, 3], choices=[1, 2, 3],
                         help="memory models to run")
     parser.add_argument("--seed", type=int, default=DEFAULT_SEED, help="master random seed")
-    parser.add_argument("--maps", type=int, default=DEFAULT_TEST_MAPS, help="random test maps")
-    parser.add_argument("--steps", type=int, default=DEFAULT_STEPS, help="steps per trace")
-    parser.add_argument("--obstacles", type=int, default=DEFAULT_OBSTACLES,
+    parser.add_argument("--world", choices=["grid", "diff_drive"], default="grid",
+                        help="grid (the paper's) or diff_drive (continuous, docs/diff_drive.md)")
+    parser.add_argument("--alphabet", metavar="PRESET|FILE",
+                        help="diff_drive: observation alphabet (default: the diff_drive preset)")
+    parser.add_argument("--maps", type=int, default=DEFAULT_TEST_MAPS,
+                        help="random test maps (worlds)")
+    parser.add_argument("--steps", type=int, help=f"steps per trace (default {DEFAULT_STEPS}; "
+                                                  "diff_drive 3000)")
+    parser.add_argument("--obstacles", type=int,
                         help="obstacles per random map")
     parser.add_argument("--concatenate", action="store_true",
                         help="merge each strategy's six training traces into one (paper §3.3)")
@@ -166,8 +173,13 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
-    if args.maps < 1 or args.steps < 2:
+    if args.maps < 1 or (args.steps is not None and args.steps < 2):
         raise LfoError("--maps must be at least 1 and --steps at least 2")
+    if args.world == "diff_drive":
+        from lfo_recognizer import diff_drive
+        return diff_drive.main(args)
+    args.steps = DEFAULT_STEPS if args.steps is None else args.steps
+    args.obstacles = DEFAULT_OBSTACLES if args.obstacles is None else args.obstacles
     started = time.perf_counter()
     tables = run_experiment(args.models, args.seed, args.maps, args.steps, args.obstacles,
                             args.concatenate, progress=not args.quiet)

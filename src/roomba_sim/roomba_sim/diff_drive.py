@@ -269,8 +269,9 @@ class BatchEngine:
             first = np.flatnonzero(np.r_[True, robots[1:] != robots[:-1]])  # pairs by robot
             owners = robots[first]
             t[owners] = np.minimum(t[owners], np.minimum.reduceat(t_near, first, axis=0))
-        t = np.where(t < self.sense_range, t, RANGE_MAX)
-        return quantize(t)
+        q = quantize(t)
+        q[q >= self.sense_range] = RANGE_MAX
+        return q
 
 
 _FAR = np.array([1e6, 1e6, 1e6 + 1, 1e6 + 1])      # padding rectangle: never near, never hit
