@@ -142,11 +142,13 @@ def wrap_to_pi(theta: np.ndarray) -> np.ndarray:
 
 
 def occupancy(world: World, resolution: float = 0.1) -> np.ndarray:
-    """(rows, cols) bool raster of the room (row 0 at y = 0), True where a rectangle covers a
-    cell centre; for the ``map`` topic and plots."""
-    cols, rows = round(ROOM_WIDTH / resolution), round(ROOM_HEIGHT / resolution)
-    xs = (np.arange(cols) + 0.5) * resolution
-    ys = (np.arange(rows) + 0.5) * resolution
+    """(rows, cols) bool raster of the room and its walls, ``[-0.2, 30.2] × [-0.2, 20.2]``
+    (row 0 at y = -0.2), True where a rectangle covers a cell centre; for ``map`` and plots."""
+    t = WALL_THICKNESS
+    cols = round((ROOM_WIDTH + 2 * t) / resolution)
+    rows = round((ROOM_HEIGHT + 2 * t) / resolution)
+    xs = (np.arange(cols) + 0.5) * resolution - t
+    ys = (np.arange(rows) + 0.5) * resolution - t
     occ = np.zeros((rows, cols), dtype=bool)
     for x0, y0, x1, y1 in world.rects:
         occ[np.ix_((ys >= y0) & (ys <= y1), (xs >= x0) & (xs <= x1))] = True

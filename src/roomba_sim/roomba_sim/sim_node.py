@@ -2,10 +2,11 @@
 differential-drive world of :mod:`roomba_sim.diff_drive`, run by IR-SIM) as a ROS 2 node.
 
 ``world:=diff_drive``: ``scan`` has 360 beams, 1° apart from -π (REP 117: ``+inf`` = no return
-within 8 m), ``odom`` the continuous pose, ``map`` a 0.1 m OccupancyGrid of the 30 × 20 m room
-(origin (0, 0)), ``cmd_vel`` is read as (``linear.x``, ``angular.z``) and a lockstep command
-drives one 0.1 s step; ``seed``/``obstacles`` pick the room; ``backend:=numpy`` runs the
-vectorised engine instead of IR-SIM (the same runs, faster); no ``obstacles`` topic.
+within 8 m), ``odom`` the continuous pose, ``map`` a 0.1 m OccupancyGrid of the 30 × 20 m
+room and its walls (origin (-0.2, -0.2)), ``cmd_vel`` is read as (``linear.x``,
+``angular.z``) and a lockstep command drives one 0.1 s step; ``seed``/``obstacles`` pick the
+room; ``backend:=numpy`` runs the vectorised engine instead of IR-SIM (the same runs,
+faster); no ``obstacles`` topic.
 Collisions (the step's translation undone) are counted and logged.
 
 Publishes ``scan`` (sensor_msgs/LaserScan: 4 beams at 0, π/2, π, 3π/2 = right, up, left,

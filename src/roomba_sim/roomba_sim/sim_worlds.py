@@ -113,4 +113,5 @@ class DiffDriveSimWorld:
         return float(p[0]), float(p[1]), float(p[2])
 
     def occupancy(self) -> tuple[np.ndarray, float, tuple[float, float]]:
-        return dd.occupancy(self.world, 0.1), 0.1, (0.0, 0.0)
+        t = dd.WALL_THICKNESS
+        return dd.occupancy(self.world, 0.1), 0.1, (-t, -t)

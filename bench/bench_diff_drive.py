@@ -1,0 +1,112 @@
+#!/usr/bin/env python3
+"""Continuous sim in lockstep with the strategy node over DDS vs the raw IR-SIM step rate.
+
+Same run both ways: one world (``--seed``), one strategy and seed, ``--steps`` steps.
+
+* raw: :class:`roomba_sim.irsim_world.IrSimWorld` stepped in this process by the strategy
+  (IR-SIM kinematics + lidar + collision handling, no ROS), steps per second;
+* DDS: ``sim --ros-args -p world:=diff_drive`` (IR-SIM backend, lockstep) and ``strategy
+  --ros-args -p world:=diff_drive`` as separate processes on a private ROS_DOMAIN_ID; the sim
+  logs its steps per second from its first scan to ``max_steps``.
+
+Both runs must end in the same pose (the node pipeline reproduces the in-process run).
+Exits 1 when DDS / raw < ``--bar`` (default 0.6) or the poses differ.
+
+Usage (after `make`): .venv/bin/python bench/bench_diff_drive.py [--steps 1500] [--bar 0.6]
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import re
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def exe(package: str, name: str) -> str:
+    for path in (ROOT / "install" / package / "lib" / package / name,
+                 ROOT / "install" / "lib" / package / name):
+        if path.exists():
+            return str(path)
+    sys.exit(f"bench_diff_drive: {package}/{name} is not built; run `make` first")
+
+
+def raw_rate(world_seed: int, strategy: str, seed: int, steps: int) -> tuple[float, np.ndarray]:
+    """Steps per second of IR-SIM driven in-process by the strategy; the final pose."""
+    from roomba_sim.diff_drive import random_world
+    from roomba_sim.diff_strategies import make_strategy
+    from roomba_sim.irsim_world import IrSimWorld
+
+    sim = IrSimWorld(random_world(world_seed), seed=world_seed)
+    policy = make_strategy(strategy)
+    policy.reset(1)
+    rng = np.random.default_rng(seed)
+    started = time.perf_counter()
+    for _ in range(steps):                   # the sim applies max_steps commands
+        v, w = policy.act(sim.ranges()[None, :], np.array([rng.random()]))
+        sim.step(float(v[0]), float(w[0]))
+    elapsed = time.perf_counter() - started
+    pose = sim.pose
+    sim.close()
+    return steps / elapsed, pose
+
+
+def dds_rate(world_seed: int, strategy: str, seed: int, steps: int,
+             domain: int) -> tuple[float, np.ndarray]:
+    """Steps per second of sim + strategy nodes in lockstep (the sim's own figure)."""
+    env = {**os.environ, "ROS_DOMAIN_ID": str(domain),
+           "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST", "PYTHONUNBUFFERED": "1"}
+    strat = subprocess.Popen([exe("roomba_sim", "strategy"), "--ros-args",
+                              "-p", "world:=diff_drive", "-p", f"strategy:={strategy}",
+                              "-p", f"seed:={seed}"], env=env, stdout=subprocess.DEVNULL,
+                             stderr=subprocess.DEVNULL, start_new_session=True)
+    try:
+        sim = subprocess.run([exe("roomba_sim", "sim"), "--ros-args", "-p", "world:=diff_drive",
+                              "-p", f"seed:={world_seed}", "-p", f"max_steps:={steps}",
+                              "-p", "wait_subscribers:=1", "-p", "mode:=lockstep"],
+                             env=env, capture_output=True, text=True, timeout=120)
+    finally:
+        if strat.poll() is None:
+            os.killpg(strat.pid, signal.SIGINT)
+        strat.wait(timeout=20)
+    out = sim.stdout + sim.stderr
+    m = re.search(r"reached at \(([-\d.]+), ([-\d.]+), ([-\d.]+)\) in ([\d.]+) s "
+                  r"\((\d+) steps/s\)", out)
+    if sim.returncode != 0 or m is None:
+        sys.exit(f"bench_diff_drive: the sim failed (exit {sim.returncode}):\n{out[-2000:]}")
+    elapsed = float(m.group(4))
+    return (steps - 1) / elapsed, np.array([float(m.group(i)) for i in (1, 2, 3)])
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0],
+                                     epilog="example: .venv/bin/python bench/bench_diff_drive.py")
+    parser.add_argument("--steps", type=int, default=1500)
+    parser.add_argument("--world-seed", type=int, default=3)
+    parser.add_argument("--strategy", default="RND_CRASH")
+    parser.add_argument("--seed", type=int, default=7, help="the strategy's seed")
+    parser.add_argument("--bar", type=float, default=0.6, help="minimum DDS / raw ratio")
+    parser.add_argument("--domain", type=int, default=157, help="ROS_DOMAIN_ID of the DDS run")
+    args = parser.parse_args()
+
+    raw, raw_pose = raw_rate(args.world_seed, args.strategy, args.seed, args.steps)
+    dds, dds_pose = dds_rate(args.world_seed, args.strategy, args.seed, args.steps, args.domain)
+    ratio = dds / raw
+    same = np.allclose(raw_pose, dds_pose, atol=0.006)        # the sim logs 2 decimals
+    print(f"{args.strategy} on world {args.world_seed}, {args.steps} steps: raw IR-SIM "
+          f"{raw:.0f} steps/s, sim + strategy over DDS (lockstep) {dds:.0f} steps/s: "
+          f"{ratio:.2f}x (bar {args.bar}x); final pose raw {np.round(raw_pose, 2).tolist()}, "
+          f"DDS {dds_pose.tolist()} ({'same' if same else 'DIFFERENT'})")
+    return 0 if ratio >= args.bar and same else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())
