@@ -12,7 +12,7 @@ option, see compact()), and every bag's commands are checked to equal the batch 
 training on the experiment's training runs.
 
 Usage (after `make`): .venv/bin/python tools/make_diff_drive_bags.py [--out bags/diff_drive]
-    [--steps 3000] [--jobs 2]
+    [--steps 3000] [--jobs 2] [--check-only]
 """
 
 from __future__ import annotations
@@ -69,16 +69,19 @@ def compact(bag: Path) -> None:
 
 
 def bag_commands(bag: Path) -> np.ndarray:
-    """(steps, 2) (linear.x, angular.z) of the bag's cmd_vel, in order."""
+    """(steps, 2) (linear.x, angular.z) of the bag's cmd_vel, in order, one per stamp."""
     from geometry_msgs.msg import TwistStamped
     from rclpy.serialization import deserialize_message
 
     from lfo_recognizer.bags import BagReader
 
-    out = []
+    out, seen = [], set()
     for m in BagReader(bag).messages(["/cmd_vel"]):
         msg = deserialize_message(m.data, TwistStamped)
-        out.append((msg.twist.linear.x, msg.twist.angular.z))
+        stamp = (msg.header.stamp.sec, msg.header.stamp.nanosec)
+        if stamp not in seen:              # a re-sent scan is answered again, same stamp
+            seen.add(stamp)
+            out.append((msg.twist.linear.x, msg.twist.angular.z))
     return np.array(out).reshape(-1, 2)
 
 
@@ -88,12 +91,16 @@ def main() -> int:
     parser.add_argument("--steps", type=int, default=3000)
     parser.add_argument("--jobs", type=int, default=2, help="sessions run at once")
     parser.add_argument("--domain", type=int, default=151, help="first ROS_DOMAIN_ID")
+    parser.add_argument("--only", metavar="NAMES", help="re-record only these bags "
+                        "(comma-separated, e.g. ZIGZAG_world105), then check all")
+    parser.add_argument("--check-only", action="store_true",
+                        help="only check the existing bags against the batch engine")
     args = parser.parse_args()
 
     from lfo_recognizer.diff_drive import diff_drive_training_seeds, observe_commands
     from roomba_sim.diff_batch import simulate_continuous
     from roomba_sim.diff_drive import TRAINING_SEEDS, random_world
-    from roomba_sim.diff_strategies import STRATEGY_NAMES
+    from roomba_sim.diff_strategies import SENSE_RANGE, STRATEGY_NAMES
 
     args.out.mkdir(parents=True, exist_ok=True)
     log_dir = ROOT / "log" / "make_bags"
@@ -114,12 +121,17 @@ def main() -> int:
         print(f"[{time.monotonic() - started:6.1f} s] {bag.name} (seed {seed})", flush=True)
         return bag
 
-    with ThreadPoolExecutor(max_workers=max(args.jobs, 1)) as pool:
-        bags = list(pool.map(run, enumerate(jobs)))
+    bags = [args.out / f"{strategy}_world{world}" for strategy, world, _ in jobs]
+    if not args.check_only:
+        only = set(args.only.split(",")) if args.only else {b.name for b in bags}
+        todo = [(i, job) for i, job in enumerate(jobs) if bags[i].name in only]
+        with ThreadPoolExecutor(max_workers=max(args.jobs, 1)) as pool:
+            list(pool.map(run, todo))
 
     reference = simulate_continuous([random_world(w) for _, w, _ in jobs],
                                     [s for s, _, _ in jobs], args.steps,
-                                    [seed for _, _, seed in jobs], observe_commands)
+                                    [seed for _, _, seed in jobs], observe_commands,
+                                    sense_range=SENSE_RANGE)
     mismatches = 0
     for i, bag in enumerate(bags):
         got = bag_commands(bag)
