@@ -170,7 +170,8 @@ def test_open_border(where):
 def test_missing_file_and_unknown_name(tmp_path):
     with pytest.raises(MapError) as exc:
         load_map(tmp_path / "nowhere.txt")
-    assert "no map" in _check_one_line(exc)
+    message = _check_one_line(exc)        # a path: it names the file, not the map names first
+    assert "nowhere.txt' does not exist; check the path" in message
     with pytest.raises(MapError) as exc:
         load_map("offices")
     message = _check_one_line(exc)
