@@ -16,6 +16,8 @@ decides, the action given the history, and scores a trace T = (x_1, y_1) .. (x_m
 * ``d2``     the action of the run before that one                                 (|Y| + 1)
 * ``run``    the length of y_{t-1}'s run so far, capped at ``run_cap``           (run_cap + 1)
 * ``parity`` that length modulo 2                                                  (3)
+* ``recency`` the actions ordered by their last use (a permutation, Lehmer-coded)  (|Y|!):
+  e.g. which of two opposite moves came last, without knowing which moves are opposite
 
 A model uses an ordered list of features f_1..f_K; level k's context is c_k = (f_1..f_k), so
 the levels form a back-off chain from coarse to fine.
@@ -29,9 +31,11 @@ in context c, n(c) = Σ_a n(c, a) and u(c) the number of distinct actions seen i
 with β = ``strength``. A context that always saw the same action gets P = n / (n + β) for it
 (confident after a few visits), unlike Laplace's (n + |Q|) / (n + |Q||Σ|).
 
-**Population prior.** The base P_0 below level 1 is the prediction of the same chain fitted on
-all behaviours' training data (its own base is uniform), so a context no behaviour-specific
-model has seen costs the same under every model and only contexts with evidence decide.
+**Population prior.** The parent of level k mixes the level below with the same chain fitted on
+all behaviours' training data (the population, whose own base is uniform):
+P_{k-1} is replaced by (1 − μ) P_{k-1} + μ P^pop_k, μ = ``population``, P_0 = uniform. So a
+context no behaviour-specific model has seen costs about the same under every model and only
+contexts with evidence decide.
 
 **Adaptive (online Bayesian) counts.** While a trace is scored, its own past is added:
 n(c, a) = n_train(c, a) + w · n_trace<t(c, a) (w = ``adapt``), and u(c) counts the actions seen
@@ -46,9 +50,12 @@ parameters, the alphabet sizes (``n_percepts``, ``n_actions``, ``alphabet``), an
 level counts of the behaviour and of the population as sparse ``[context, action, count]``
 triples, sealed with a SHA-256 like the PFA files.
 
-For a cloning policy: :meth:`ContextModel.action_proba` gives P(· | h_t, x_t) for the history
-so far, and :class:`ContextHistory` is the per-step state a rollout carries (``features``,
-``push``); ``sample``/``argmax`` act with them.
+For a cloning policy: ``stream = ContextStream([model])`` is the per-step state of one rollout;
+``stream.predict_proba(x)[0]`` is P(· | history so far, x_t = x), ``stream.choose(x, rng)``
+samples an action from it (``rng=None``: the argmax, ties to the lowest code), and
+``stream.update(x, a)`` records the step (with ``adapt`` > 0 the rollout's own steps join the
+counts; fit with ``adapt=0`` for a policy that does not adapt to itself).
+:meth:`ContextModel.predict_proba` gives the same rows along recorded traces.
 """
 
 from __future__ import annotations
@@ -60,6 +67,7 @@ from pathlib import Path
 
 import numpy as np
 
+from lfo_recognizer.alphabets import stored_alphabet
 from lfo_recognizer.model_files import FileKind, write_json
 from lfo_recognizer.pfa import ModelFileError, NotFittedError
 from lfo_recognizer.traces import Trace, as_traces
@@ -221,8 +229,13 @@ class ContextCounts:
 
 
 def trace_counts(trace, contexts: Sequence[str] = DEFAULT_CONTEXTS, n_percepts: int | None = None,
-                 n_actions: int | None = None, run_cap: int = DEFAULT_RUN_CAP) -> ContextCounts:
-    """The map step: one trace's count table (alphabet sizes from the trace by default)."""
+                 n_actions: int | None = None, run_cap: int = DEFAULT_RUN_CAP,
+                 cache: bool = True) -> ContextCounts:
+    """The map step: one trace's count table (alphabet sizes from the trace by default).
+
+    ``cache=False`` keeps the trace's features out of the feature cache: training over many
+    bags sees each trace once, and the cache would hold up to 8192 of them.
+    """
     trace = as_traces(trace)[0]
     n_percepts = n_percepts or getattr(trace, "n_percepts", 16)
     n_actions = n_actions or getattr(trace, "n_actions", 4)
@@ -231,7 +244,9 @@ def trace_counts(trace, contexts: Sequence[str] = DEFAULT_CONTEXTS, n_percepts: 
     counts = ContextCounts(contexts, n_percepts, n_actions, run_cap, {}, 1)
     if len(trace) == 0:
         return counts
-    feats = cached_features(trace, n_percepts, n_actions, run_cap)
+    feats = (cached_features(trace, n_percepts, n_actions, run_cap) if cache else
+             {k: v[0] for k, v in trace_features(trace.percepts, trace.actions, n_percepts,
+                                                 n_actions, run_cap).items()})
     key = context_keys(feats, contexts, sizes) * n_actions + trace.actions
     unique, number = np.unique(key, return_counts=True)
     ctx, act = np.divmod(unique, n_actions)
@@ -291,12 +306,15 @@ class ContextModel:
         ((1 − μ) P_{k-1} + μ P_pop,k); 0 = no population prior.
     run_cap : cap of the ``run`` feature.
     label : the behaviour's name, stored in the model file.
+    alphabet : the traces' alphabet (an Alphabet, a preset name or file), stored in the model
+        file as ``alphabet_`` (None: the grid's when the traces have its sizes), as the PFA's.
     """
 
     def __init__(self, contexts: Sequence[str] = DEFAULT_CONTEXTS,
                  strength: float = DEFAULT_STRENGTH, adapt: float = DEFAULT_ADAPT,
                  population: float = DEFAULT_POPULATION, run_cap: int = DEFAULT_RUN_CAP,
-                 label: str = ""):
+                 label: str = "", alphabet=None):
+        self.alphabet = alphabet
         self.contexts = tuple(contexts)
         self.strength = strength
         self.adapt = adapt
@@ -315,24 +333,25 @@ class ContextModel:
         return sum_counts([trace_counts(t, self.contexts, n_x, n_y, self.run_cap)
                            for t in traces])
 
-    def fit(self, traces, y=None, population=None) -> ContextModel:
-        """Count ``traces``; ``population``: all behaviours' traces (or their ContextCounts)
-        for the prior (default: the behaviour's own traces)."""
+    def fit(self, traces, y=None, background=None) -> ContextModel:
+        """Count ``traces``; ``background``: all behaviours' traces (or their ContextCounts),
+        the population the prior is fitted on (default: the behaviour's own traces)."""
         own = self.counts_of(traces)
-        if population is None:
+        if background is None:
             pop = own
-        elif isinstance(population, ContextCounts):
-            pop = population
+        elif isinstance(background, ContextCounts):
+            pop = background
         else:
-            pop = self.counts_of(population)
+            pop = self.counts_of(background)
         return self.set_counts(own, pop)
 
     @classmethod
-    def from_counts(cls, counts: ContextCounts, population: ContextCounts | None = None,
+    def from_counts(cls, counts: ContextCounts, background: ContextCounts | None = None,
                     **params) -> ContextModel:
-        """A fitted model from summed count tables (the reduce side of map/reduce)."""
+        """A fitted model from summed count tables (the reduce side of map/reduce):
+        ``counts`` of the behaviour, ``background`` of all behaviours."""
         model = cls(contexts=counts.contexts, run_cap=counts.run_cap, **params)
-        return model.set_counts(counts, population or counts)
+        return model.set_counts(counts, background or counts)
 
     def set_counts(self, own: ContextCounts, population: ContextCounts) -> ContextModel:
         if own.spec != population.spec or own.contexts != self.contexts \
@@ -342,6 +361,9 @@ class ContextModel:
         if not self.strength > 0 or not self.adapt >= 0 or not 0 <= self.population <= 1:
             raise ContextError(f"strength must be > 0, adapt >= 0 and population in [0, 1] "
                                f"(got {self.strength}, {self.adapt}, {self.population})")
+        if self.alphabet is not None or getattr(self, "alphabet_", None) is None:
+            # (a loaded model keeps its file's alphabet when its population is rebuilt)
+            self.alphabet_ = stored_alphabet(self.alphabet, own.n_percepts, own.n_actions)
         self.counts_ = own
         self.population_counts_ = population
         self.n_percepts_ = own.n_percepts
@@ -466,12 +488,19 @@ def is_context_file(data) -> bool:
 
 
 def load_context_models(paths) -> list[ContextModel]:
-    """Load several context model files; they must share contexts and alphabet."""
+    """Load several context model files; they must share contexts and alphabet.
+
+    ``train`` fits one behaviour at a time, so the population prior is rebuilt here from the
+    loaded behaviours together: the sum of their counts (what ``experiment`` uses too).
+    """
     models = [ContextModel.load(p) for p in paths]
     if not models:
         raise ModelFileError("no context model files given; pass NAME.context.json files "
                              "written by 'ros2 run lfo_recognizer train'")
     check_compatible(models)
+    population = sum_counts([m.counts_ for m in models])
+    for m in models:
+        m.set_counts(m.counts_, population)
     return models
 
 
@@ -479,8 +508,10 @@ def check_compatible(models: Sequence[ContextModel]) -> None:
     first = models[0]
     for m in models:
         m._check_fitted()
-        if (m.contexts, m.n_percepts_, m.n_actions_, m.run_cap) != (
-                first.contexts, first.n_percepts_, first.n_actions_, first.run_cap):
+        if (m.contexts, m.n_percepts_, m.n_actions_, m.run_cap,
+                getattr(m, "alphabet_", None)) != (
+                first.contexts, first.n_percepts_, first.n_actions_, first.run_cap,
+                getattr(first, "alphabet_", None)):
             raise ModelFileError(f"context models {first.label!r} and {m.label!r} use different "
                                  f"contexts or alphabets; retrain them together")
 
@@ -518,6 +549,26 @@ def union_tables(per_model: Sequence[Sequence[LevelTables]]) -> UnionTables:
 
 
 _POPCOUNT16 = np.array([bin(i).count("1") for i in range(1 << 16)], np.float64)
+_POPCOUNT = _POPCOUNT16.tolist()
+
+
+def _popcount(bits: int) -> int:
+    return _POPCOUNT[bits] if bits < 65536 else bin(bits).count("1")
+
+
+_LEHMER: dict[tuple[int, ...], int] = {}
+
+
+def lehmer_rank(order: Sequence[int]) -> int:
+    """:func:`lehmer_code` of one permutation, in plain Python (memoised)."""
+    key = tuple(order)
+    code = _LEHMER.get(key)
+    if code is None:
+        code = 0
+        for i, v in enumerate(key):
+            code = code * (len(key) - i) + sum(1 for w in key[i + 1:] if w < v)
+        _LEHMER[key] = code
+    return code
 
 
 def popcount(bits: np.ndarray) -> np.ndarray:
@@ -680,7 +731,7 @@ class ContextHistory:
         none = self.n_actions
         self.x1, self.y1, self.d1, self.d2, self.length = self.n_percepts, none, none, none, 0
         self.order = list(range(self.n_actions))      # actions, most recently used first
-        self._recency = int(lehmer_code(np.array(self.order)))
+        self._recency = lehmer_rank(self.order)
 
     def key(self, percept: int) -> int:
         values = {"x": percept, "y1": self.y1, "x1": self.x1, "d1": self.d1, "d2": self.d2,
@@ -702,17 +753,21 @@ class ContextHistory:
         if self.order[0] != action:
             self.order.remove(action)
             self.order.insert(0, action)
-            self._recency = int(lehmer_code(np.array(self.order)))
+            self._recency = lehmer_rank(self.order)
 
 
 class ContextStream:
     """Running risk of one observation stream under several context models (like RiskStream).
 
-    ``update(x, y)`` costs O(levels × models): one dictionary look-up per level for the union
-    of the models' contexts, then the Witten–Bell chain for all models at once. The risks equal
+    ``update(x, y)`` costs O(levels × models): per level one dictionary look-up of the context
+    (the union of the models' contexts) and of its test-stream counts, then the Witten–Bell
+    step for every model, in plain Python floats (a handful of models and levels: numpy's
+    per-call overhead would cost more than the arithmetic). The risks equal
     :meth:`ContextModel.risk` of the trace so far (the window risk is the mean of the last
     ``window`` steps' −log P, each predicted from the whole stream so far). ``last_log_proba``
     holds the last step's log P(y_t | h_t) per model (for :mod:`lfo_recognizer.switching`).
+    For a cloning rollout: ``predict_proba(x)`` is P(· | history, x) per model, then
+    ``update(x, action)``.
     """
 
     def __init__(self, models: Sequence[ContextModel], window: int = 100):
@@ -722,25 +777,21 @@ class ContextStream:
         self.window = max(int(window), 1)
         first = models[0]
         self.history = ContextHistory(first)
-        self.divisors = first.divisors_
+        self.divisors = list(first.divisors_)
         self.n_actions = first.n_actions_
-        self._strength = np.array([m.strength for m in models], np.float64)
-        self._adapt = np.array([m.adapt for m in models], np.float64)
-        self._mix = np.array([m.population for m in models], np.float64)[:, None]
+        self.n_models = len(models)
+        self._strength = [float(m.strength) for m in models]
+        self._adapt = [float(m.adapt) for m in models]
+        self._mix = [float(m.population) for m in models]
         own = union_tables([m.levels_ for m in models])
         self._pop = union_tables([m.population_levels_ for m in models])
-        # all levels' rows in one table: row offset[k] + i is context keys[k][i] of level k
-        self._index = [dict(zip(keys.tolist(), range(keys.size))) for keys in own.keys]
-        offsets = np.cumsum([0] + [keys.size + 1 for keys in own.keys])
-        self._offsets = offsets[:-1].tolist()
-        self._unseen = [offsets[k] + own.keys[k].size for k in range(len(own.keys))]
-        self._counts = np.concatenate(own.counts)              # (rows, M, A)
-        self._totals = np.concatenate(own.totals)              # (rows, M)
-        self._distinct = np.concatenate(own.distinct)
-        self.n_models = len(models)
-        self._zero_a, self._zero_m = np.zeros(self.n_actions), np.zeros(self.n_models)
-        self._uniform = np.full((self.n_models, self.n_actions), 1.0 / self.n_actions)
-        self._prior: dict[int, np.ndarray] = {}
+        # per level: context -> (counts [model][action], totals [model], action bits [model])
+        self._rows = [{int(c): (own.counts[k][i].tolist(), own.totals[k][i].tolist(),
+                                own.action_bits[k][i].tolist())
+                       for i, c in enumerate(keys.tolist())} for k, keys in enumerate(own.keys)]
+        zeros = [0.0] * self.n_models
+        self._unseen = ([[0.0] * self.n_actions for _ in models], zeros, [0] * self.n_models)
+        self._prior: dict[int, list] = {}
         self.reset()
 
     def reset(self) -> None:
@@ -751,68 +802,87 @@ class ContextStream:
         self._total = np.zeros(k)
         self._terms = np.zeros((self.window, k))
         self._window_sum = np.zeros(k)
-        # per level: context -> [test-stream counts per action (A,), actions new to each
-        # model among them (M,)]
-        self._test: list[dict[int, list[np.ndarray]]] = [{} for _ in self.divisors]
+        # per level: context -> [test-stream counts per action, their sum, bit set of actions]
+        self._test: list[dict[int, list]] = [{} for _ in self.divisors]
         self.last_log_proba = np.zeros(k)
 
-    def _prior_proba(self, key: int) -> np.ndarray:
-        """The population chain's P_k(· | c_k) (K, M, A) of a finest context (memoised)."""
+    def _prior_proba(self, key: int) -> list:
+        """The population chain's P_k(· | c_k) of a finest context: [level][model][action]
+        (memoised; the same formula as the batch scorer)."""
         p = self._prior.get(key)
         if p is None:
             level = np.full((self.n_models, self.n_actions), 1.0 / self.n_actions)
+            strength = np.array(self._strength)[:, None]
             levels = []
             for k, divisor in enumerate(self.divisors):
                 row = _rows(self._pop.keys[k], np.array([key // divisor]))[0]
                 n_ca, n_c = self._pop.counts[k][row], self._pop.totals[k][row][:, None]
-                mass = self._strength[:, None] * self._pop.distinct[k][row][:, None]
+                mass = strength * self._pop.distinct[k][row][:, None]
                 denom = n_c + mass
                 empty = denom == 0
                 level = (n_ca + (mass + empty) * level) / (denom + empty)
-                levels.append(level)
-            p = self._prior[key] = np.stack(levels)
+                levels.append(level.tolist())
+            p = self._prior[key] = levels
         return p
 
-    def _proba(self, key: int):
-        """P(· | h_t) (M, A) for the finest context ``key``, and what ``update`` reuses."""
-        contexts = [key // d for d in self.divisors]
-        rows = [self._index[k].get(c, -1) for k, c in enumerate(contexts)]
-        rows = [self._offsets[k] + r if r >= 0 else self._unseen[k] for k, r in enumerate(rows)]
-        tests = [self._test[k].get(c) for k, c in enumerate(contexts)]
-        seen = np.stack([t[0] if t else self._zero_a for t in tests])        # (K, A)
-        extra = np.stack([t[1] if t else self._zero_m for t in tests])       # (K, M)
-        train_ca = self._counts[rows]                                        # (K, M, A)
-        n_ca = train_ca + self._adapt[None, :, None] * seen[:, None, :]
-        n_c = self._totals[rows] + self._adapt * seen.sum(axis=1)[:, None]
-        mass = self._strength * (self._distinct[rows] + extra)
-        denom = n_c + mass
-        known = denom > 0
-        safe = np.where(known, denom, 1.0)
-        alpha = np.where(known[..., None], n_ca / safe[..., None], 0.0)  # p_k = α_k + γ_k p_k-1
-        gamma = np.where(known, mass / safe, 1.0)[..., None]
+    def _action_proba(self, key: int, action: int) -> tuple[list[float], list]:
+        """P(action | h_t) per model for the finest context ``key``, and the level contexts."""
         priors = self._prior_proba(key)
-        p = self._uniform
-        for k in range(len(rows)):
-            p = alpha[k] + gamma[k] * ((1 - self._mix) * p + self._mix * priors[k])
-        return p, contexts, tests, train_ca
+        p = [1.0 / self.n_actions] * self.n_models
+        contexts = []
+        models = range(self.n_models)
+        strength, adapt, mix = self._strength, self._adapt, self._mix
+        for k, divisor in enumerate(self.divisors):
+            c = key // divisor
+            contexts.append(c)
+            counts, totals, bits = self._rows[k].get(c, self._unseen)
+            test = self._test[k].get(c)
+            prior = priors[k]
+            if test is None:
+                n_ca = [counts[m][action] for m in models]
+                n_c = totals
+                u = [_popcount(b) for b in bits]
+            else:
+                seen_a, seen, seen_bits = test[0][action], test[1], test[2]
+                n_ca = [counts[m][action] + adapt[m] * seen_a for m in models]
+                n_c = [totals[m] + adapt[m] * seen for m in models]
+                u = [_popcount(b | seen_bits) for b in bits]
+            for m in models:
+                parent = (1 - mix[m]) * p[m] + mix[m] * prior[m][action]
+                mass = strength[m] * u[m]
+                denom = n_c[m] + mass
+                p[m] = (n_ca[m] + mass * parent) / denom if denom > 0 else parent
+        return p, contexts
 
     def predict_proba(self, percept: int) -> np.ndarray:
         """P(a | history so far, x_t = percept) for every model and action: (M, |Y|).
 
         A cloning rollout samples (or takes the argmax of) a row, then calls ``update``."""
-        return self._proba(self.history.key(percept))[0]
+        key = self.history.key(percept)
+        return np.array([self._action_proba(key, a)[0]
+                         for a in range(self.n_actions)]).T
+
+    def choose(self, percept: int, rng: np.random.Generator | None = None,
+               model: int = 0) -> int:
+        """An action for ``percept`` under model ``model``: sampled with ``rng``, else the
+        most probable (ties to the lowest code). Call :meth:`update` with it afterwards."""
+        p = self.predict_proba(percept)[model]
+        if rng is None:
+            return int(np.argmax(p))
+        return int(rng.choice(self.n_actions, p=p / p.sum()))
 
     def update(self, percept: int, action: int) -> None:
         """Add one observation (x_t, y_t)."""
-        p, contexts, tests, train_ca = self._proba(self.history.key(percept))
-        log_p = np.log(p[:, action])
+        p, contexts = self._action_proba(self.history.key(percept), action)
+        log_p = np.log(p)
+        bit = 1 << action
         for k, c in enumerate(contexts):          # the stream so far now includes this step
-            entry = tests[k]
-            if entry is None:
-                entry = self._test[k][c] = [np.zeros(self.n_actions), np.zeros(self.n_models)]
-            if entry[0][action] == 0:
-                entry[1] += train_ca[k, :, action] == 0
-            entry[0][action] += 1
+            test = self._test[k].get(c)
+            if test is None:
+                test = self._test[k][c] = [[0] * self.n_actions, 0, 0]
+            test[0][action] += 1
+            test[1] += 1
+            test[2] |= bit
         self.history.push(percept, action)
         slot = self.steps % self.window
         self._window_sum += log_p - self._terms[slot]

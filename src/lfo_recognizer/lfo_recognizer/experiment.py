@@ -173,17 +173,25 @@ def plot_confusions(tables: dict[int, RecognitionTables], directory: Path) -> li
 def build_parser() -> argparse.ArgumentParser:
     parser = cli.ArgumentParser(
         prog="experiment", description=__doc__.split("\n")[0],
-        epilog="example: ros2 run lfo_recognizer experiment --json out.json --plots plots/",
+        epilog="example: ros2 run lfo_recognizer experiment --json out.json --plots plots/; "
+               "ros2 run lfo_recognizer experiment --world diff_drive --maps 10",
         formatter_class=argparse.ArgumentDefaultsHelpFormatter)
     parser.add_argument("--models", type=int, nargs="+", default=[1, 2, 3], choices=[1, 2, 3],
                         help="memory models to run")
     parser.add_argument("--seed", type=natural, default=DEFAULT_SEED, help="master random seed")
-    parser.add_argument("--maps", type=natural, default=DEFAULT_TEST_MAPS, help="random test maps")
-    parser.add_argument("--steps", type=natural, default=DEFAULT_STEPS, help="steps per trace")
-    parser.add_argument("--obstacles", type=natural, default=DEFAULT_OBSTACLES,
-                        help="obstacles per random test map")
+    parser.add_argument("--world", choices=["grid", "diff_drive"], default="grid",
+                        help="grid (the paper's) or diff_drive (continuous, docs/diff_drive.md)")
+    parser.add_argument("--alphabet", metavar="PRESET|FILE",
+                        help="diff_drive: observation alphabet (default: the diff_drive preset)")
+    parser.add_argument("--maps", type=natural, default=DEFAULT_TEST_MAPS,
+                        help="random test maps (worlds)")
+    parser.add_argument("--steps", type=natural, help=f"steps per trace (default {DEFAULT_STEPS}; "
+                                                      "diff_drive 3000)")
+    parser.add_argument("--obstacles", type=natural,
+                        help=f"obstacles per random test map (default {DEFAULT_OBSTACLES}; "
+                             f"diff_drive: see docs/diff_drive.md)")
     parser.add_argument("--obstacle-size", type=int, default=1, metavar="K",
-                        help="test obstacles are K x K squares")
+                        help="grid: test obstacles are K x K squares")
     parser.add_argument("--validation-maps", type=natural, default=DEFAULT_VALIDATION_MAPS,
                         help="validation maps (default distribution, own seeds) on which the "
                              "context model's contexts and hyper-parameters are chosen")
@@ -199,10 +207,17 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
-    if args.maps < 1 or args.steps < 2 or args.validation_maps < 1:
-        raise LfoError("--maps and --validation-maps must be at least 1 and --steps at least 2")
-    if args.obstacle_size < 1 or args.obstacles < 0:
-        raise LfoError("--obstacle-size must be at least 1 and --obstacles at least 0")
+    for flag, value, minimum in (("--maps", args.maps, 1), ("--validation-maps",
+                                 args.validation_maps, 1), ("--steps", args.steps, 2),
+                                 ("--obstacle-size", args.obstacle_size, 1),
+                                 ("--obstacles", args.obstacles, 0)):
+        if value is not None and value < minimum:
+            raise LfoError(f"{flag} must be at least {minimum}, not {value}")
+    if args.world == "diff_drive":
+        from lfo_recognizer import diff_drive
+        return diff_drive.main(args)
+    args.steps = DEFAULT_STEPS if args.steps is None else args.steps
+    args.obstacles = DEFAULT_OBSTACLES if args.obstacles is None else args.obstacles
     started = time.perf_counter()
     tables = run_experiment(args.models, args.seed, args.maps, args.steps, args.obstacles,
                             args.concatenate, progress=not args.quiet,

@@ -124,12 +124,17 @@ class RiskStream:
     sub-trace (its first state scored by ι). With ``score="policy"`` it is
     −(1/n) Σ log P(y_t | q_t) over the n steps that have a state. ``reset()`` starts a new trace
     (e.g. after a gap), so steps on both sides of a gap are never joined by a transition.
+    ``last_log_proba`` is the term the last step added, per PFA (for switch detection).
     """
 
     def __init__(self, pfas: Sequence[PFA], window: int = 100, score: str = "joint"):
         if score not in SCORES:
             raise LfoError(f"unknown score {score!r}; choose one of {', '.join(SCORES)}")
         self.model = check_model(pfas[0].model)
+        sizes = {(p.n_percepts_, p.n_actions_) for p in pfas}
+        if len(sizes) > 1 or len({p.model for p in pfas}) > 1:
+            raise LfoError("PFAs of one risk stream need one memory model and one alphabet")
+        self.n_percepts, self.n_actions = sizes.pop()
         self.labels = [p.label for p in pfas]
         self.window = max(int(window), 1)
         # a window of W observations holds W states (Model 1) or W - 1 (Models 2 and 3)
@@ -150,11 +155,12 @@ class RiskStream:
         self._terms = np.zeros((self._capacity, k))                # the term step t added
         self._window_sum = np.zeros(k)
         self._scored = 0                                           # steps that have a state
+        self.last_log_proba = np.zeros(k)
 
     def update(self, percept: int, action: int) -> None:
         """Add one observation (x_t, y_t)."""
         prev_x, prev_y, prev_q = self._prev if self._prev else (None, None, None)
-        q = state_of(prev_x, prev_y, percept, self.model)
+        q = state_of(prev_x, prev_y, percept, self.model, self.n_percepts, self.n_actions)
         self.steps += 1
         if q is not None:
             if self.score == "policy":
@@ -169,6 +175,7 @@ class RiskStream:
             self._initial[slot] = self._log_iota[q]
             self._total += term
             self._scored += 1
+        self.last_log_proba = term if q is not None else np.zeros(len(self.labels))
         self._prev = (percept, action, q)
 
     @property

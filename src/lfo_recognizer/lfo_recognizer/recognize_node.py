@@ -1,7 +1,9 @@
 """``ros2 run lfo_recognizer recognize``: live behaviour recognition by minimum risk.
 
-Loads one PFA per behaviour (``models``: a directory of ``*.json`` model files or a
-comma-separated list of files, all of one memory model), subscribes ``scan``
+Loads one model per behaviour (``models``: a directory or a comma-separated list of files):
+with ``method:=context`` (the default) the adaptive context models ``NAME.context.json``
+(:mod:`lfo_recognizer.context`), with ``method:=pfa`` the paper's PFAs ``NAME.model{N}.json``
+of memory model ``model:=N`` (``score:=joint|policy``). It subscribes ``scan``
 (sensor_msgs/LaserScan) and ``cmd_vel`` (geometry_msgs/TwistStamped, or Twist with
 ``stamped_cmd_vel:=false``), pairs them with :class:`lfo_recognizer.observations.
 ObservationPairer` and discretises with the ``alphabet`` (``grid``, ``diff_drive`` or a
@@ -16,6 +18,9 @@ RiskStream` (O(number of PFAs)) and publishes:
   in the order of the risk arrays;
 * ``~/recognized`` (std_msgs/String, reliable + transient_local): the label of the smallest
   whole-run risk, published when it changes (and with every log line);
+* ``~/switch`` (std_msgs/String, reliable + transient_local): ``"FROM->TO at STAMP"`` when the
+  CUSUM rule of :mod:`lfo_recognizer.switching` detects a change of behaviour
+  (``switch_threshold`` nats; STAMP is the observation's stamp in seconds);
 * ``~/stats`` (std_msgs/String, reliable + transient_local): compact JSON of what could not be
   used, ``{"paired": n, "unpaired_scans": n, "unpaired_commands": n, "duplicates": n,
   "late": n, "invalid": n, "lost": n}`` (``lost``: messages the middleware reported lost
@@ -65,6 +70,7 @@ from sensor_msgs.msg import LaserScan
 from std_msgs.msg import Float64MultiArray, String
 
 from lfo_recognizer.alphabets import check_alphabet, load_alphabet
+from lfo_recognizer.context import ContextStream, load_context_models
 from lfo_recognizer.observations import (
     DEFAULT_OBSTACLE_RANGE,
     ObservationError,
@@ -73,16 +79,23 @@ from lfo_recognizer.observations import (
 )
 from lfo_recognizer.pfa import SCORES, ModelFileError, load_models
 from lfo_recognizer.recognition import RiskStream
+from lfo_recognizer.switching import DEFAULT_THRESHOLD, SwitchDetector
+from lfo_recognizer.traces import MEMORY_MODELS
 from roomba_sim.node_params import ParameterError, at_least, choice, declare_all, run_node
 
 LATCHED = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
                      durability=DurabilityPolicy.TRANSIENT_LOCAL)
+METHODS = ("context", "pfa")
 PARAMETERS = {
-    "models": ("", "directory of *.json model files, or comma-separated model files"),
+    "models": ("", "directory of model files (NAME.context.json, NAME.model{N}.json), or "
+                   "comma-separated model files"),
+    "method": ("context", "context (adaptive context model) or pfa (the paper's PFA)"),
+    "model": (1, "pfa: memory model N (1, 2 or 3): from a directory, the *.model{N}.json files"),
+    "switch_threshold": (DEFAULT_THRESHOLD, "nats of evidence for a ~/switch (CUSUM)"),
     "window": (100, "steps of the sliding-window risk"),
     "log_every": (100, "log a line (and publish ~/stats) every this many observations "
                        "(0 = never)"),
-    "score": ("joint", "joint (Eq. 5, P(alpha, pi)) or policy (actions given states)"),
+    "score": ("joint", "pfa: joint (Eq. 5, P(alpha, pi)) or policy (actions given states)"),
     "alphabet": ("grid", "observation alphabet: grid, diff_drive or a YAML/JSON file; must be "
                          "the models'"),
     "obstacle_range": (DEFAULT_OBSTACLE_RANGE, "a sector reading at most this (m) is an "
@@ -116,6 +129,7 @@ OUTPUTS = {
     "labels": (String, LATCHED),
     "recognized": (String, LATCHED),
     "stats": (String, LATCHED),
+    "switch": (String, LATCHED),
 }
 SCAN_TYPE_NAME = "sensor_msgs/msg/LaserScan"
 COMMAND_TYPE_NAMES = {TwistStamped: "geometry_msgs/msg/TwistStamped",
@@ -201,20 +215,81 @@ def float64_array_header(count: int, order: str = "<" if sys.byteorder == "littl
     return encapsulation + struct.pack(order + "III", 0, 0, count) + b"\x00" * 4
 
 
-def model_paths(spec: str) -> list[Path]:
-    """The model files named by the ``models`` parameter."""
+def model_paths(spec: str, method: str = "pfa", model: int = 1) -> list[Path]:
+    """The model files named by the ``models`` parameter: a directory gives those of
+    ``method`` (``*.context.json``; for pfa ``*.model{N}.json`` of memory model ``model``, or
+    any other ``*.json`` if it holds none), a comma-separated list the files themselves."""
     spec = spec.strip()
     if not spec:
         raise ModelFileError("parameter 'models' is empty; give a directory of .json model "
                              "files or a comma-separated list of files (-p models:=DIR)")
     path = Path(spec)
     if "," not in spec and path.is_dir():
-        files = sorted(path.glob("*.json"))
+        pattern = "*.context.json" if method == "context" else f"*.model{model}.json"
+        files = sorted(path.glob(pattern))
+        if not files and method == "pfa":          # PFA files named otherwise
+            files = [f for f in sorted(path.glob("*.json"))
+                     if not f.name.endswith(".context.json")]
         if not files:
-            raise ModelFileError(f"model directory {spec!r} holds no .json model files; "
+            raise ModelFileError(f"model directory {spec!r} holds no {pattern} model files; "
                                  f"train some with 'ros2 run lfo_recognizer train'")
         return files
     return [Path(part.strip()) for part in spec.split(",") if part.strip()]
+
+
+def file_method(path: Path) -> str | None:
+    """'context' or 'pfa' from a model file's ``format`` field (None if unreadable: the
+    loader then gives the one-line error)."""
+    try:
+        head = path.read_text(encoding="utf-8")[:200]
+    except (OSError, UnicodeDecodeError):
+        return None
+    return "context" if '"lfo-context"' in head else "pfa" if '"lfo-pfa"' in head else None
+
+
+def load_recognizer_models(p: dict, warn=print) -> tuple[str, list, str, str]:
+    """(method, models, PFA score, description for the log) that the parameters ask for.
+
+    ``method`` picks the files of a directory; files named one by one say what they are (their
+    ``format``). A directory with PFA files only, under the default method, is read as PFAs
+    (with a warning), so directories trained before the context model still work.
+    """
+    method = choice("method", p["method"], METHODS)
+    model = int(choice("model", p["model"], MEMORY_MODELS))
+    spec = p["models"].strip()
+    directory = bool(spec) and "," not in spec and Path(spec).is_dir()
+    if directory and method == "context" and not any(Path(spec).glob("*.context.json")) \
+            and any(Path(spec).glob("*.json")):
+        warn(f"model directory {spec!r} holds no *.context.json files; using its PFA files "
+             f"(method:=pfa, model:={model})")
+        method = "pfa"
+    paths = model_paths(spec, method, model)
+    if not directory:
+        found = {file_method(path) for path in paths} - {None}
+        if len(found) > 1:
+            raise ModelFileError("the model files mix context models and PFAs; pass one kind")
+        method = found.pop() if found else method
+    if method == "context":
+        models = load_context_models(paths)
+        return method, models, "", (f"{len(models)} context models "
+                                f"({' < '.join(models[0].contexts)})")
+    score = choice("score", p["score"], SCORES)
+    pfas = load_models(paths, model=model if directory else None)
+    return method, pfas, score, f"{len(pfas)} PFAs of memory model {pfas[0].model}, score {score}"
+
+
+def new_stream(method: str, models: list, window: int, score: str = ""
+               ) -> RiskStream | ContextStream:
+    """A fresh risk stream over ``models`` (what :func:`load_recognizer_models` gave)."""
+    if method == "context":
+        return ContextStream(models, window=window)
+    return RiskStream(models, window=window, score=score)
+
+
+def make_stream(p: dict, window: int, warn=print) -> tuple[RiskStream | ContextStream, str]:
+    """The risk stream the parameters ask for, and its description for the log."""
+    method, models, score, described = load_recognizer_models(p, warn)
+    return new_stream(method, models, window, score), described
 
 
 class RobotStream:
@@ -230,6 +305,7 @@ class RobotStream:
         self.node = node
         self.ns = ns
         self.stream = node.create_stream()
+        self.switch = SwitchDetector(node.labels, node.switch_threshold)
         self.pairer = ObservationPairer(stamped=node.stamped, pair_timeout=node.pair_timeout,
                                         max_pending=node.max_pending)
         self.last_observation = self.last_activity = time.monotonic()
@@ -279,7 +355,7 @@ class RobotStream:
         still held behind a missing message are scored first; then the trace ends, so
         nothing joins the two sides."""
         for obs in self.pairer.expire(now):
-            self.observe(obs.percept, obs.action)
+            self.observe(obs.percept, obs.action, obs.stamp_ns)
         if not self.matched and self.scan_sub.get_publisher_count() and \
                 self.cmd_sub.get_publisher_count():
             self.matched = True
@@ -290,7 +366,7 @@ class RobotStream:
         if stale_after <= 0 or self.gap_handled or quiet <= stale_after:
             return
         for obs in self.pairer.flush():
-            self.observe(obs.percept, obs.action)
+            self.observe(obs.percept, obs.action, obs.stamp_ns)
         if not self.stream.steps:
             return                        # no trace to end yet: keep watching
         self.gap_handled = True           # once per gap: later messages pair afresh
@@ -301,6 +377,7 @@ class RobotStream:
         self.observed_before_gaps += self.stream.steps
         self.pairer.reset()
         self.stream.reset()
+        self.switch.reset()
 
     def on_stats_timer(self):
         stats = self.stats()
@@ -400,21 +477,26 @@ class RobotStream:
         if item[1] > self.newest_scan:          # a re-sent scan (same stamp) is no activity
             self.newest_scan, self.last_activity = item[1], now
         for obs in self.pairer.add_scan(item[2], item[1], now):
-            self.observe(obs.percept, obs.action)
+            self.observe(obs.percept, obs.action, obs.stamp_ns)
 
     def feed_command(self, item: tuple[int, int | None, int]):
         now = time.monotonic()
         if item[0] > self.newest_command:
             self.newest_command, self.last_activity = item[0], now
         for obs in self.pairer.add_command(item[2], item[1], now):
-            self.observe(obs.percept, obs.action)
+            self.observe(obs.percept, obs.action, obs.stamp_ns)
 
     # ------------------------------------------------------------------- output
-    def observe(self, percept: int, action: int):
+    def observe(self, percept: int, action: int, stamp_ns: int = 0):
         self.last_observation = time.monotonic()
         self.gap_handled = False
         stream = self.stream
         stream.update(percept, action)
+        switch = self.switch.update(stream.last_log_proba)
+        if switch is not None:
+            text = switch.message(f"{stamp_ns // 1_000_000_000}.{stamp_ns % 1_000_000_000:09d}")
+            self.outputs["switch"].publish(String(data=text))
+            self.node.get_logger().info(f"{self.tag}switch: {text} (step {stream.steps})")
         risk = stream.risk
         header = self.node.array_header
         self.risk_pub.publish(header + risk.tobytes())
@@ -460,6 +542,8 @@ class RobotStream:
             stats["invalid"] = self.invalid
         if self.lost:
             stats["lost"] = self.lost
+        if self.pairer.pending:            # held for a partner (at most pair_timeout)
+            stats["pending"] = self.pairer.pending
         return ", ".join(f"{k} {v}" for k, v in stats.items()) or "nothing yet"
 
     def summary(self) -> str:
@@ -473,7 +557,6 @@ class RecognizeNode(Node):
     def __init__(self):
         super().__init__("recognize")
         p = declare_all(self, PARAMETERS)
-        score = choice("score", p["score"], SCORES)
         window = at_least("window", p["window"], 1)
         self.log_every = at_least("log_every", p["log_every"], 0)
         self.obstacle_range = at_least("obstacle_range", p["obstacle_range"], 0.0, strict=True)
@@ -484,11 +567,14 @@ class RecognizeNode(Node):
         self.stamped = p["stamped_cmd_vel"]
         robots = robot_namespaces(p["robots"], self.get_namespace())
         self.alphabet = load_alphabet(p["alphabet"], self.obstacle_range)
-        pfas = load_models(model_paths(p["models"]))
-        for pfa in pfas:
-            check_alphabet(pfa.alphabet_, self.alphabet, f"model {pfa.label or '?'!r}",
-                           (pfa.n_percepts_, pfa.n_actions_))
-        self.pfas, self.window, self.score = pfas, window, score
+        self.method, self.models, self.score, described = load_recognizer_models(
+            p, self.get_logger().warning)
+        for model in self.models:
+            check_alphabet(getattr(model, "alphabet_", None), self.alphabet,
+                           f"model {model.label or '?'!r}", (model.n_percepts_, model.n_actions_))
+        self.window = window
+        self.switch_threshold = at_least("switch_threshold", p["switch_threshold"], 0.0,
+                                         strict=True)
         model_stream = self.create_stream()
         self.labels = model_stream.labels
         self.percepts: dict[bytes, int] = {}       # shared by every robot (one discretiser)
@@ -508,23 +594,24 @@ class RecognizeNode(Node):
         if self.discover:
             self.discovery_timer = self.create_timer(DISCOVERY_PERIOD, self.on_discovery)
         self.get_logger().info(
-            f"{len(pfas)} PFAs of memory model {model_stream.model} ({', '.join(self.labels)}), "
-            f"alphabet {self.alphabet.name}, score {score}, window {window}, "
+            f"{described} ({', '.join(self.labels)}), "
+            f"alphabet {self.alphabet.name}, window {window}, "
             f"{'TwistStamped by stamp' if self.stamped else 'Twist with latest scan'}"
             + ("" if robots is None else
                ", robots: every */scan + */cmd_vel pair found" if self.discover else
                f", robots: {', '.join(ns or '/' for ns in robots)}"))
 
-    def create_stream(self) -> RiskStream:
+    def create_stream(self) -> RiskStream | ContextStream:
         """A new risk stream over the loaded models (one per robot)."""
-        return RiskStream(self.pfas, window=self.window, score=self.score)
+        return new_stream(self.method, self.models, self.window, self.score)
 
     def add_robot(self, ns: str | None) -> RobotStream:
         try:
             robot = self.robots[ns] = RobotStream(self, ns)
         except (InvalidTopicNameException, InvalidNamespaceException) as exc:
+            reason = str(exc).splitlines()[0].rstrip(":")
             raise ParameterError(f"parameter 'robots': {ns!r} is not a valid namespace "
-                                 f"({exc})") from None
+                                 f"({reason})") from None
         return robot
 
     # ----------------------------------------------------------------- callbacks

@@ -142,11 +142,13 @@ def wrap_to_pi(theta: np.ndarray) -> np.ndarray:
 
 
 def occupancy(world: World, resolution: float = 0.1) -> np.ndarray:
-    """(rows, cols) bool raster of the room (row 0 at y = 0), True where a rectangle covers a
-    cell centre; for the ``map`` topic and plots."""
-    cols, rows = round(ROOM_WIDTH / resolution), round(ROOM_HEIGHT / resolution)
-    xs = (np.arange(cols) + 0.5) * resolution
-    ys = (np.arange(rows) + 0.5) * resolution
+    """(rows, cols) bool raster of the room and its walls, ``[-0.2, 30.2] × [-0.2, 20.2]``
+    (row 0 at y = -0.2), True where a rectangle covers a cell centre; for ``map`` and plots."""
+    t = WALL_THICKNESS
+    cols = round((ROOM_WIDTH + 2 * t) / resolution)
+    rows = round((ROOM_HEIGHT + 2 * t) / resolution)
+    xs = (np.arange(cols) + 0.5) * resolution - t
+    ys = (np.arange(rows) + 0.5) * resolution - t
     occ = np.zeros((rows, cols), dtype=bool)
     for x0, y0, x1, y1 in world.rects:
         occ[np.ix_((ys >= y0) & (ys <= y1), (xs >= x0) & (xs <= x1))] = True
@@ -269,8 +271,9 @@ class BatchEngine:
             first = np.flatnonzero(np.r_[True, robots[1:] != robots[:-1]])  # pairs by robot
             owners = robots[first]
             t[owners] = np.minimum(t[owners], np.minimum.reduceat(t_near, first, axis=0))
-        t = np.where(t < self.sense_range, t, RANGE_MAX)
-        return quantize(t)
+        q = quantize(t)
+        q[q >= self.sense_range] = RANGE_MAX
+        return q
 
 
 _FAR = np.array([1e6, 1e6, 1e6 + 1, 1e6 + 1])      # padding rectangle: never near, never hit

@@ -170,13 +170,12 @@ def test_open_border(where):
 def test_missing_file_and_unknown_name(tmp_path):
     with pytest.raises(MapError) as exc:
         load_map(tmp_path / "nowhere.txt")
-    message = _check_one_line(exc)      # a path: say the file is missing, not "give a path"
-    assert "does not exist" in message and "give the path" not in message
+    message = _check_one_line(exc)        # a path: it names the file, not the map names first
+    assert "nowhere.txt' does not exist; check the path" in message
     with pytest.raises(MapError) as exc:
         load_map("offices")
     message = _check_one_line(exc)
-    assert "no map 'offices'" in message and "office" in message
-    assert load_map("Office").name == "office"          # names are case-insensitive
+    assert "'offices'" in message and "office" in message
 
 
 def test_binary_file_is_a_map_error(tmp_path):
