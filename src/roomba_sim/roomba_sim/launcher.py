@@ -10,7 +10,9 @@ the console-script wrapper's own start-up, about 0.1 s, comes before it.)
 
 from __future__ import annotations
 
-import signal
+# First thing (only PKG.entry imports this module): the C module ``_signal``, since importing
+# ``signal`` builds its enums, which on a loaded machine is itself a window for a Ctrl-C.
+import _signal
 
 _interrupted_code = 130
 
@@ -19,7 +21,9 @@ def _exit_interrupted(signum, frame):
     raise SystemExit(_interrupted_code)
 
 
-signal.signal(signal.SIGINT, _exit_interrupted)   # first: only PKG.entry imports this module
+_signal.signal(_signal.SIGINT, _exit_interrupted)
+
+import signal  # noqa: E402  (after the handler is in place)
 
 
 def guarded(target: str, interrupted: int = 130):
