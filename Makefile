@@ -39,14 +39,17 @@ test: install/.built
 	$(ENV) $(BIN)/python -m pytest
 
 # Every bench at its default size (each finishes in well under a minute; their --full or size
-# options give the big runs); progress and the time of each, and exit 1 at the first miss.
+# options give the big runs): progress and the time of each; all run, then exit 1 if any
+# missed its bar (listed at the end).
 bench: install/.built
-	@$(ENV) scripts=(bench/*.py); total=$$SECONDS; i=0; \
+	@$(ENV) scripts=(bench/*.py); total=$$SECONDS; i=0; missed=(); \
 	for script in "$${scripts[@]}"; do i=$$((i + 1)); start=$$SECONDS; \
 	    echo "== [$$i/$${#scripts[@]}] $$script"; \
-	    $(BIN)/python $$script || { echo "== $$script missed its bar (exit $$?)"; exit 1; }; \
-	    echo "== $$script: $$((SECONDS - start)) s"; \
-	done; echo "== all $${#scripts[@]} benchmarks passed in $$((SECONDS - total)) s"
+	    $(BIN)/python $$script; code=$$?; \
+	    if [ $$code -ne 0 ]; then missed+=("$$script (exit $$code)"); fi; \
+	    echo "== $$script: $$((SECONDS - start)) s$$([ $$code -ne 0 ] && echo ', MISSED its bar')"; \
+	done; echo "== $${#scripts[@]} benchmarks in $$((SECONDS - total)) s"; \
+	if [ $${#missed[@]} -gt 0 ]; then printf '== missed: %s\n' "$${missed[@]}"; exit 1; fi
 
 lint: $(VENV)/.installed
 	$(BIN)/ruff check src test bench tools
