@@ -290,9 +290,13 @@ class Trials:
                      "recognize": (recognize_cmd(models, *params), env),
                      "context": (recognize_cmd(models, *params, method="context"), env)}
         if baseline:        # the recognize of another source tree, e.g. main's (A/B)
+            # the PFA files named one by one: an older tree reads every *.json of a directory
+            pfas = ",".join(str(f) for f in sorted(models.glob("*.json"))
+                            if not f.name.endswith(".context.json"))
             self.cmds["baseline"] = (
                 [sys.executable, "-c", "import sys; from lfo_recognizer.recognize_node import "
-                 "main; sys.exit(main())", *recognize_cmd(models, *params)[1:]],
+                 "main; sys.exit(main())", "--ros-args", "-p", f"models:={pfas}",
+                 "-p", "score:=policy", *(arg for p in params for arg in ("-p", p))],
                 dict(env, PYTHONPATH=os.pathsep.join([baseline, env.get("PYTHONPATH", "")])))
 
     def trial(self, kind: str, rate: float) -> tuple[bool, float, int, int, str]:
