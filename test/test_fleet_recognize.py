@@ -3,8 +3,8 @@
 Three robots (sim + strategy each, one of them in a nested namespace) and ONE recognize
 process. It must publish ``NS/recognize/risk``, ``labels`` and ``recognized`` for each robot as
 a single-robot node under ``__ns:=NS`` would: every step observed (its shutdown summary per
-robot says ``paired STEPS`` and nothing else), the last risk exactly the offline risk of that
-robot's reproduced trace, and the right label.
+robot says ``paired STEPS``, nothing unpaired, late, lost or pending), the last risk exactly
+the offline risk of that robot's reproduced trace, and the right label.
 """
 
 from __future__ import annotations
@@ -54,8 +54,12 @@ def test_one_recognizer_for_three_robots(processes, models, rclpy_node, robots):
         assert processes.interrupt(recognize) == 0
         log = processes.output(recognize)
         for ns, (strategy, _) in ROBOTS.items():
-            assert (f"{ns}: {STEPS} observations, recognized {strategy}; pairing: paired "
-                    f"{STEPS}\n") in log, log
+            (line,) = [ln for ln in log.splitlines() if f"summary]: {ns}: " in ln]
+            assert f"{ns}: {STEPS} observations, recognized {strategy}; pairing: paired " \
+                   f"{STEPS}" in line, log
+            # re-sent scans of the lockstep sim (duplicates) are harmless; nothing else
+            assert not any(word in line for word in ("unpaired", "late", "lost", "invalid",
+                                                      "pending")), line
         if robots == "auto":
             assert all(f"found robot {ns}" in log for ns in ROBOTS), log
     finally:
