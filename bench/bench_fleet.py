@@ -166,7 +166,8 @@ def offline_label(models: Path, strategy: str, seed: int, steps: int) -> str:
 
     result = simulate_strategies([random_map(seed)], [strategy], steps, [seed])
     trace = (result.percepts[0], result.actions[0])
-    risks = {p.stem: PFA.load(p).risk(trace, score="policy") for p in models.glob("*.json")}
+    risks = {p.stem: PFA.load(p).risk(trace, score="policy") for p in models.glob("*.json")
+             if not p.name.endswith(".context.json")}
     return min(risks, key=risks.get)
 
 

@@ -176,7 +176,8 @@ def run_overload(seconds: float = 10.0, rate: float = 0.0, normal: float = 500.0
         spin(1.5)
         final = dict(state["stats"] or {})
         labels = labels_sub.get("labels", [])
-        pfas = {p.stem: PFA.load(p) for p in models.glob("*.json")}
+        pfas = {p.stem: PFA.load(p) for p in models.glob("*.json")
+                if not p.name.endswith(".context.json")}
         expected = [pfas[name].risk((percepts, actions), score="policy") for name in labels]
         live = state["risk"] or []
         out.update(
