@@ -100,7 +100,12 @@ def test_sigterm_closes_the_bag(processes, tmp_path):
     wait_for(lambda: recorded(bag, "/scan") >= 50, timeout=30, what="50 scans recorded")
     assert processes.interrupt(record, signal.SIGTERM) == 0, processes.output(record)
     reader = BagReader(bag)
-    assert reader.topics["/scan"].message_count == 50 and not reader.truncated
+    assert not reader.truncated
+    (trace,), (stats,) = read_traces(bag)
+    # every step is there; a scan the lockstep sim re-sent (same stamp, republish_period)
+    # while a loaded strategy was slow to answer is recorded too, as a duplicate
+    assert len(trace) == 50, stats.summary()
+    assert reader.topics["/scan"].message_count == 50 + stats.pairing.duplicate_scans
 
 
 def test_sigkill_loses_at_most_about_a_second(processes, tmp_path):
