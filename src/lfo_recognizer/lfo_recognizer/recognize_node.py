@@ -20,7 +20,10 @@ RiskStream` (O(number of PFAs)) and publishes:
   whole-run risk, published when it changes (and with every log line);
 * ``~/switch`` (std_msgs/String, reliable + transient_local): ``"FROM->TO at STAMP"`` when the
   CUSUM rule of :mod:`lfo_recognizer.switching` detects a change of behaviour
-  (``switch_threshold`` nats; STAMP is the observation's stamp in seconds);
+  (``switch_threshold`` nats; STAMP is the observation's stamp in seconds). With
+  ``method:=context`` only: the rule needs calibrated per-step action probabilities, and the
+  PFA's (smoothed towards uniform, and with the map's dynamics in the joint score) make it
+  flap between similar behaviours;
 * ``~/stats`` (std_msgs/String, reliable + transient_local): compact JSON of what could not be
   used, ``{"paired": n, "unpaired_scans": n, "unpaired_commands": n, "duplicates": n,
   "late": n, "invalid": n, "lost": n}`` (``lost``: messages the middleware reported lost
@@ -91,7 +94,8 @@ PARAMETERS = {
                    "comma-separated model files"),
     "method": ("context", "context (adaptive context model) or pfa (the paper's PFA)"),
     "model": (1, "pfa: memory model N (1, 2 or 3): from a directory, the *.model{N}.json files"),
-    "switch_threshold": (DEFAULT_THRESHOLD, "nats of evidence for a ~/switch (CUSUM)"),
+    "switch_threshold": (DEFAULT_THRESHOLD, "method context: nats of evidence for a ~/switch "
+                                            "(CUSUM)"),
     "window": (100, "steps of the sliding-window risk"),
     "log_every": (100, "log a line (and publish ~/stats) every this many observations "
                        "(0 = never)"),
@@ -305,7 +309,8 @@ class RobotStream:
         self.node = node
         self.ns = ns
         self.stream = node.create_stream()
-        self.switch = SwitchDetector(node.labels, node.switch_threshold)
+        self.switch = (SwitchDetector(node.labels, node.switch_threshold)
+                       if node.method == "context" else None)
         self.pairer = ObservationPairer(stamped=node.stamped, pair_timeout=node.pair_timeout,
                                         max_pending=node.max_pending)
         self.last_observation = self.last_activity = time.monotonic()
@@ -377,7 +382,8 @@ class RobotStream:
         self.observed_before_gaps += self.stream.steps
         self.pairer.reset()
         self.stream.reset()
-        self.switch.reset()
+        if self.switch is not None:
+            self.switch.reset()
 
     def on_stats_timer(self):
         stats = self.stats()
@@ -492,7 +498,7 @@ class RobotStream:
         self.gap_handled = False
         stream = self.stream
         stream.update(percept, action)
-        switch = self.switch.update(stream.last_log_proba)
+        switch = None if self.switch is None else self.switch.update(stream.last_log_proba)
         if switch is not None:
             text = switch.message(f"{stamp_ns // 1_000_000_000}.{stamp_ns % 1_000_000_000:09d}")
             self.outputs["switch"].publish(String(data=text))
