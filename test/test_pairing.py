@@ -324,3 +324,37 @@ def test_unstamped_ignores_header_stamps_of_stamped_messages(episode):
     feed(pairer, make_scan(0, scan.ranges))               # a robot that never stamps scans
     (obs,) = pairer.add_command(action, None)
     assert (obs.percept, obs.action) == (percept, action)
+
+
+# ------------------------------------------------------------- plain Twist, publication order
+def test_unstamped_command_that_overtook_its_scan_waits_for_it():
+    """Twist mode on two topics: a busy receiver may take a command before the scan it
+    answers. With the publication order known, it waits for that scan instead of being
+    counted a duplicate (and the scan unpaired)."""
+    now = [0.0]
+    pairer = ObservationPairer(stamped=False, pair_timeout=1.0, clock=lambda: now[0])
+    out = pairer.add_scan(1, 10, order_ns=10) + pairer.add_command(0, order_ns=11)
+    out += pairer.add_command(2, order_ns=21)        # overtook scan 20
+    out += pairer.add_scan(3, 20, order_ns=20)
+    out += pairer.add_scan(5, 30, order_ns=30) + pairer.add_command(1, order_ns=31)
+    assert [(o.percept, o.action) for o in out] == [(1, 0), (3, 2), (5, 1)]
+    stats = pairer.stats
+    assert (stats.paired, stats.unpaired_scans, stats.duplicate_commands) == (3, 0, 0)
+
+
+def test_unstamped_command_with_no_scan_of_its_own_is_a_duplicate():
+    now = [0.0]
+    pairer = ObservationPairer(stamped=False, pair_timeout=1.0, clock=lambda: now[0])
+    out = pairer.add_scan(1, 10, order_ns=10) + pairer.add_command(0, order_ns=11)
+    out += pairer.add_command(2, order_ns=12)        # a second answer to scan 10
+    assert pairer.pending == 1
+    out += pairer.add_scan(3, 20, order_ns=20)       # published after it: not its scan
+    assert pairer.stats.duplicate_commands == 1 and pairer.pending == 0
+    out += pairer.add_command(1, order_ns=15)        # stale: answered scan 10
+    out += pairer.add_command(2, order_ns=22)
+    assert [(o.percept, o.action) for o in out] == [(1, 0), (3, 2)]
+    assert pairer.stats.duplicate_commands == 2
+    out = pairer.add_command(0, order_ns=40)         # its scan never comes
+    now[0] = 1.5
+    assert pairer.expire() == [] and pairer.stats.duplicate_commands == 3
+    assert pairer.pending == 0

@@ -17,8 +17,11 @@ is set when the minimum valid range in its sector is at most ``obstacle_range``.
 Pairing (``ObservationPairer``): a stamped command (TwistStamped) is paired with the scan of the
 same stamp, whatever order the two arrive in and however many newer messages overtake it,
 within ``pair_timeout`` seconds of its arrival; pairs are released in stamp order. A plain
-command (Twist) is paired with the latest scan received before it. Unpaired, duplicated and
-late messages are counted in ``stats``, never silently mixed in.
+command (Twist) is paired with the latest scan received before it; given the messages'
+publication order (``order_ns``, e.g. DDS source timestamps), a command that overtook the scan
+it answers (two topics, a busy receiver) waits up to ``pair_timeout`` for that scan instead of
+being dropped. Unpaired, duplicated and late messages are counted in ``stats``, never silently
+mixed in.
 """
 
 from __future__ import annotations
@@ -115,6 +118,10 @@ class ObservationPairer:
         self._released_up_to: int | None = None
         self._latest: tuple[int, int] | None = None   # unstamped: (stamp, percept) of last scan
         self._latest_paired = True
+        self._latest_order: int | None = None         # unstamped: its publication order
+        # unstamped: (action, order, arrival) of commands that arrived before a scan
+        # published before them: the scan they answer may still be on its way
+        self._early: deque[tuple[int, int, float]] = deque()
 
     def reset(self) -> None:
         """Drop everything pending (e.g. after a gap in the stream); stats are kept."""
@@ -125,18 +132,16 @@ class ObservationPairer:
     @property
     def pending(self) -> int:
         """Entries held: messages waiting for their partner and complete pairs behind them."""
-        return len(self._scans) + len(self._commands) + len(self._ready)
+        return len(self._scans) + len(self._commands) + len(self._ready) + len(self._early)
 
     # -------------------------------------------------------------- input
-    def add_scan(self, percept: int, stamp_ns: int, now: float | None = None
-                 ) -> list[Observation]:
+    def add_scan(self, percept: int, stamp_ns: int, now: float | None = None,
+                 order_ns: int | None = None) -> list[Observation]:
         """Feed one discretised scan received at ``now`` (default: ``clock()``); returns the
-        observations that became complete."""
+        observations that became complete. ``order_ns``: unstamped mode, its publication
+        order (comparable with the commands')."""
         if not self.stamped:
-            if self._latest is not None and not self._latest_paired:
-                self.stats.unpaired_scans += 1
-            self._latest, self._latest_paired = (stamp_ns, percept), False
-            return []
+            return self._add_unstamped_scan(percept, stamp_ns, order_ns)
         now = self.clock() if now is None else now
         if (stamp_ns in self._scans or stamp_ns in self._ready or self._is_released(stamp_ns)
                 or self._given_up.get(stamp_ns)):
@@ -152,19 +157,12 @@ class ObservationPairer:
             self._wait(self._scans, stamp_ns, percept, now)
         return self.expire(now)
 
-    def add_command(self, action: int, stamp_ns: int | None = None, now: float | None = None
-                    ) -> list[Observation]:
-        """Feed one command (with its header stamp when stamped) received at ``now``."""
+    def add_command(self, action: int, stamp_ns: int | None = None, now: float | None = None,
+                    order_ns: int | None = None) -> list[Observation]:
+        """Feed one command (with its header stamp when stamped) received at ``now``;
+        ``order_ns``: unstamped mode, its publication order (comparable with the scans')."""
         if not self.stamped or stamp_ns is None:
-            if self._latest is None:
-                self.stats.unpaired_commands += 1
-                return []
-            if self._latest_paired:
-                self.stats.duplicate_commands += 1
-                return []
-            self._latest_paired = True
-            self.stats.paired += 1
-            return [Observation(self._latest[0], self._latest[1], action)]
+            return self._add_unstamped_command(action, now, order_ns)
         now = self.clock() if now is None else now
         given_up = self._given_up.get(stamp_ns)
         if stamp_ns in self._commands or stamp_ns in self._ready or given_up is False:
@@ -184,6 +182,13 @@ class ObservationPairer:
         """Give up what waited ``pair_timeout`` s by ``now`` (or beyond ``max_pending``);
         return the complete pairs that are no longer held back. Call it on a timer too, so
         a lost last message does not hold the pairs before it for longer."""
+        if self._early:
+            now = self.clock() if now is None else now
+            while self._early and (
+                    (self.pair_timeout is not None
+                     and self._early[0][2] <= now - self.pair_timeout)
+                    or (self.max_pending is not None and self.pending > self.max_pending)):
+                self._drop_early()
         if self.pair_timeout is not None:
             now = self.clock() if now is None else now
             oldest = now - self.pair_timeout
@@ -210,10 +215,58 @@ class ObservationPairer:
         self._waiting.clear()
         self._arrivals.clear()
         out = self._release()
+        while self._early:
+            self._drop_early()
         if not self.stamped and self._latest is not None and not self._latest_paired:
             self.stats.unpaired_scans += 1
             self._latest_paired = True
         return out
+
+    # --------------------------------------------------------- unstamped
+    def _add_unstamped_scan(self, percept: int, stamp_ns: int, order: int | None
+                            ) -> list[Observation]:
+        if self._latest is not None and not self._latest_paired:
+            self.stats.unpaired_scans += 1
+        self._latest, self._latest_paired = (stamp_ns, percept), False
+        self._latest_order = order
+        # commands published before this scan never got one of their own: they answered
+        # a scan that was already paired
+        while self._early and order is not None and self._early[0][1] < order:
+            self._drop_early()
+        if not self._early:
+            return []
+        action = self._early.popleft()[0]         # the command that overtook this scan
+        self._latest_paired = True
+        self.stats.paired += 1
+        return [Observation(stamp_ns, percept, action)]
+
+    def _add_unstamped_command(self, action: int, now: float | None, order: int | None
+                               ) -> list[Observation]:
+        if order is not None and self._latest_order is not None and order < self._latest_order:
+            self.stats.duplicate_commands += 1    # it answered a scan before the latest one
+            return []
+        # every early command was published after the latest scan (so this one too)
+        if self._latest is not None and not self._latest_paired and not self._early:
+            self._latest_paired = True
+            self.stats.paired += 1
+            return [Observation(self._latest[0], self._latest[1], action)]
+        if order is None:                         # no publication order: nothing to wait for
+            if self._latest is None:
+                self.stats.unpaired_commands += 1
+            else:
+                self.stats.duplicate_commands += 1
+            return []
+        now = self.clock() if now is None else now
+        self._early.append((action, order, now))
+        return self.expire(now)
+
+    def _drop_early(self) -> None:
+        """A command that waited for a scan published before it, in vain."""
+        self._early.popleft()
+        if self._latest is None:
+            self.stats.unpaired_commands += 1
+        else:
+            self.stats.duplicate_commands += 1
 
     # ------------------------------------------------------------ helpers
     def _is_released(self, stamp_ns: int) -> bool:

@@ -482,14 +482,16 @@ class RobotStream:
         now = time.monotonic()
         if item[1] > self.newest_scan:          # a re-sent scan (same stamp) is no activity
             self.newest_scan, self.last_activity = item[1], now
-        for obs in self.pairer.add_scan(item[2], item[1], now):
+        order = None if self.node.stamped else item[0]      # source timestamp (Twist mode)
+        for obs in self.pairer.add_scan(item[2], item[1], now, order):
             self.observe(obs.percept, obs.action, obs.stamp_ns)
 
     def feed_command(self, item: tuple[int, int | None, int]):
         now = time.monotonic()
         if item[0] > self.newest_command:
             self.newest_command, self.last_activity = item[0], now
-        for obs in self.pairer.add_command(item[2], item[1], now):
+        order = None if self.node.stamped else item[0]
+        for obs in self.pairer.add_command(item[2], item[1], now, order):
             self.observe(obs.percept, obs.action, obs.stamp_ns)
 
     # ------------------------------------------------------------------- output
