@@ -175,7 +175,8 @@ def model_files(paths: Sequence[Path], model: int | None) -> list[Path]:
     for p in paths:
         if p.is_dir():
             pattern = f"*.model{model}.json" if model else "*.json"
-            files += sorted(p.glob(pattern))
+            files += sorted(f for f in p.glob(pattern)          # PFAs only: not the
+                            if not f.name.endswith(".context.json"))  # context models
         elif p.is_file():
             files.append(p)
         else:
