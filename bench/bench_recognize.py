@@ -28,9 +28,17 @@ Method (every trial is its own receiver process, so trials can never be merged):
    ``--warmup`` samples are discarded, p50/p99 of cmd_vel publish -> risk receipt are
    reported (an upper bound of recognize's publish -> publish: it includes one more hop).
 
-Usage: ``python bench/bench_recognize.py [--duration 2] [--steps 6] [--sweeps 1]``
-(after ``make``; about two minutes). Other DDS traffic on the machine makes single trials
-noisy: compare the ratio, not the absolute rates, and repeat (``--sweeps``).
+Usage: ``python bench/bench_recognize.py [--duration 1] [--steps 4] [--sweeps 1]
+[--context] [--baseline DIR]`` (after ``make``; under a minute on an idle 2-core machine;
+``--full``: ``--duration 2 --steps 6 --samples 2000 --warmup 300``, the documented figures,
+about two minutes). Other DDS traffic on the machine makes single trials noisy: compare the
+ratio, not the absolute rates, and repeat (``--sweeps``). ``--context`` also bisects
+``method:=context`` (the default) beside ``method:=pfa`` and reports context / pfa (target
+>= 0.8). ``--baseline DIR`` bisects a third receiver in the same interleaving: the
+``recognize`` of the ``lfo_recognizer`` package in DIR (e.g. ``git archive main
+src/lfo_recognizer/lfo_recognizer | tar -x -C /tmp/main`` and ``--baseline
+/tmp/main/src/lfo_recognizer``), so a change is compared with the code before it in one run.
+Exits 1 if a median ratio is below 0.8.
 """
 
 from __future__ import annotations
@@ -274,18 +282,24 @@ def parse_recognize(text: str) -> tuple[int, dict[str, int]]:
 
 
 class Trials:
-    def __init__(self, pub: Publisher, env, models: Path, duration: float):
+    def __init__(self, pub: Publisher, env, models: Path, duration: float,
+                 baseline: str | None = None):
         self.pub, self.env, self.models, self.duration = pub, env, models, duration
-        self.cmds = {"raw": [sys.executable, "-c", RAW_RECEIVER],
-                     "recognize": recognize_cmd(models, "log_every:=0", "stale_after:=0.0"),
-                     "context": recognize_cmd(models, "log_every:=0", "stale_after:=0.0",
-                                              method="context")}
+        params = ("log_every:=0", "stale_after:=0.0")
+        self.cmds = {"raw": ([sys.executable, "-c", RAW_RECEIVER], env),
+                     "recognize": (recognize_cmd(models, *params), env),
+                     "context": (recognize_cmd(models, *params, method="context"), env)}
+        if baseline:        # the recognize of another source tree, e.g. main's (A/B)
+            self.cmds["baseline"] = (
+                [sys.executable, "-c", "import sys; from lfo_recognizer.recognize_node import "
+                 "main; sys.exit(main())", *recognize_cmd(models, *params)[1:]],
+                dict(env, PYTHONPATH=os.pathsep.join([baseline, env.get("PYTHONPATH", "")])))
 
     def trial(self, kind: str, rate: float) -> tuple[bool, float, int, int, str]:
         """One receiver process, one burst: (passed, achieved rate, received, offered, note)."""
         pairs = max(500, int(rate * self.duration))
         self.pub.wait_unmatched()
-        proc, log = start(self.cmds[kind], self.env)
+        proc, log = start(*self.cmds[kind])
         try:
             self.pub.wait_matched(proc=proc)
             time.sleep(0.5)
@@ -395,37 +409,51 @@ def latency(pub: Publisher, env, models: Path, rates: list[float], samples: int,
 
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--duration", type=float, default=2.0,
-                        help="seconds of traffic per trial (2; pairs = rate x duration)")
+    parser.add_argument("--duration", type=float, default=1.0,
+                        help="seconds of traffic per trial (1; pairs = rate x duration)")
     parser.add_argument("--low", type=float, default=500, help="lowest rate, pairs/s (500)")
     parser.add_argument("--high", type=float, default=12000,
                         help="highest rate, pairs/s (12000)")
-    parser.add_argument("--steps", type=int, default=6, help="bisection steps (6)")
+    parser.add_argument("--steps", type=int, default=4, help="bisection steps (4)")
     parser.add_argument("--sweeps", type=int, default=1,
                         help="repeat the bisection (1; 0: latency only)")
     parser.add_argument("--latency-rates", default="200,1000",
                         help="pairs/s of the latency runs (200,1000)")
-    parser.add_argument("--samples", type=int, default=2000, help="latency samples (2000)")
-    parser.add_argument("--warmup", type=int, default=300,
-                        help="latency samples discarded first (300)")
+    parser.add_argument("--samples", type=int, default=1000, help="latency samples (1000)")
+    parser.add_argument("--warmup", type=int, default=200,
+                        help="latency samples discarded first (200)")
+    parser.add_argument("--full", action="store_true",
+                        help="the documented sizes: --duration 2 --steps 6 --samples 2000 "
+                             "--warmup 300")
+    parser.add_argument("--baseline", metavar="DIR",
+                        help="also bisect the recognize of the lfo_recognizer package in DIR "
+                             "(e.g. main's src/lfo_recognizer, from `git worktree add`), "
+                             "interleaved: ratio against today's code in the same run")
     parser.add_argument("--context", action="store_true",
                         help="also bisect recognize with method:=context (the default method; "
                              "'recognize' is method:=pfa) and report context / pfa "
                              "(target >= 0.8)")
     args = parser.parse_args()
-    kinds = ("raw", "recognize", "context") if args.context else ("raw", "recognize")
+    if args.full:
+        args.duration, args.steps, args.samples, args.warmup = 2.0, 6, 2000, 300
+    kinds = (("raw", "recognize") + (("context",) if args.context else ())
+             + (("baseline",) if args.baseline else ()))
     env = private_domain()
     models = train_models()
     pub = Publisher()
     try:
-        ratios, context_ratios = [], []
+        ratios, baselines, context_ratios = [], [], []
         for sweep in range(args.sweeps):
             print(f"sweep {sweep + 1}: bisection {args.low:.0f}..{args.high:.0f} pairs/s, "
-                  f"{args.duration:g} s per trial, raw and recognize interleaved", flush=True)
-            best = bisect(Trials(pub, env, models, args.duration), args.low, args.high,
-                          args.steps, kinds)
+                  f"{args.duration:g} s per trial, {', '.join(kinds)} interleaved", flush=True)
+            best = bisect(Trials(pub, env, models, args.duration, args.baseline), args.low,
+                          args.high, args.steps, kinds)
             ratio = best["recognize"] / best["raw"] if best["raw"] else float("nan")
             ratios.append((best["raw"], best["recognize"], ratio))
+            if args.baseline:
+                base = best["baseline"]
+                baselines.append((base, base / best["raw"] if best["raw"] else float("nan"),
+                                  ratio / (base / best["raw"]) if base else float("nan")))
             if args.context:
                 context_ratios.append((best["recognize"], best["context"],
                                        best["context"] / best["recognize"]
@@ -440,10 +468,17 @@ def main() -> int:
     print("|---|---|---|---|")
     for k, (raw, rec, ratio) in enumerate(ratios, 1):
         print(f"| {k} | {raw:.0f} | {rec:.0f} | {ratio:.2f} |")
-    if ratios:
-        med = statistics.median(r for _, _, r in ratios)
+    med = statistics.median(r for _, _, r in ratios) if ratios else None
+    if med is not None:
         print(f"median ratio {med:.2f} (target >= 0.80): "
               f"{'OK' if med >= 0.8 else 'BELOW TARGET'}")
+    if baselines:
+        print()
+        print("| sweep | baseline sustained (obs/s) | baseline ratio | recognize ratio / "
+              "baseline ratio |")
+        print("|---|---|---|---|")
+        for k, (base, base_ratio, rel) in enumerate(baselines, 1):
+            print(f"| {k} | {base:.0f} | {base_ratio:.2f} | {rel:.2f} |")
     missed = bool(ratios) and statistics.median(r for _, _, r in ratios) < 0.8
     if context_ratios:
         print()

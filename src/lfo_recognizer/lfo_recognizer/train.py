@@ -8,7 +8,13 @@ model and writes ``DIR/NAME.model{N}.json``, and the adaptive context model
 (:mod:`lfo_recognizer.context`, the contexts and hyper-parameters ``experiment`` selected)
 ``DIR/NAME.context.json``. Bags from other robots work as long as they hold a
 sensor_msgs/LaserScan topic and a geometry_msgs/Twist or TwistStamped topic (``--scan-topic``,
-``--cmd-topic``; relative names also match a namespaced topic such as /robot1/scan).
+``--cmd-topic``; relative names also match a namespaced topic such as /robot1/scan). The
+alphabet (``--alphabet``: ``grid``, ``diff_drive`` or a YAML/JSON file, see
+:mod:`lfo_recognizer.alphabets`) decides the symbols and is written into every model file.
+
+Counting is a map over bags and an exact sum (:mod:`lfo_recognizer.distributed`): ``--workers N``
+reads the bags on N local Dask worker processes, ``--scheduler tcp://HOST:PORT`` on a running
+Dask cluster (docs/fleet.md); the models are bit-identical to the serial run.
 """
 
 from __future__ import annotations
@@ -18,31 +24,38 @@ import re
 import sys
 import time
 from collections.abc import Sequence
-from pathlib import Path
 
-from lfo_recognizer.bags import BagError, read_traces
-from lfo_recognizer.cli import run_tool
-from lfo_recognizer.context import ContextModel
+from tqdm import tqdm
+
+from lfo_recognizer import cli
+from lfo_recognizer.alphabets import load_alphabet
+from lfo_recognizer.bags import BagError
+from lfo_recognizer.cli import output_dir, positive_float, run_tool
+from lfo_recognizer.distributed import BagSettings, ContextFamily, PFAFamily, train_counts
 from lfo_recognizer.observations import DEFAULT_OBSTACLE_RANGE
-from lfo_recognizer.pfa import PFA
 from lfo_recognizer.traces import MEMORY_MODELS
 from roomba_sim.errors import LfoError
 
 EXAMPLE = """examples:
   ros2 run lfo_recognizer train bags/RND_WALK_* --label RND_WALK --out models/
   ros2 run lfo_recognizer train my_robot_bag/ --label patrol --out models/ --model 2 \\
-      --scan-topic /robot1/scan --cmd-topic /robot1/cmd_vel --obstacle-range 0.5"""
+      --scan-topic /robot1/scan --cmd-topic /robot1/cmd_vel --obstacle-range 0.5
+  ros2 run lfo_recognizer train bags/diff_drive/WALK_* --label WALK --out models/ \
+      --alphabet diff_drive
+  ros2 run lfo_recognizer train /shared/fleet_bags/ --label patrol --out models/ --workers 2
+  ros2 run lfo_recognizer train /shared/fleet_bags/ --label patrol --out models/ \\
+      --scheduler tcp://10.0.0.5:8786"""
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
+    parser = cli.ArgumentParser(
         prog="train", description=__doc__.split("\n")[0], epilog=EXAMPLE,
         formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("bags", nargs="+", metavar="BAG_OR_DIR",
                         help="bag directories, .mcap files or directories of bags")
     parser.add_argument("--label", required=True,
                         help="behaviour name stored in the models and used in file names")
-    parser.add_argument("--out", required=True, type=Path, metavar="DIR",
+    parser.add_argument("--out", required=True, type=output_dir, metavar="DIR",
                         help="directory for NAME.model{N}.json (created if missing)")
     parser.add_argument("--model", type=int, choices=MEMORY_MODELS, action="append",
                         help="memory model to fit (repeatable; default: 1, 2 and 3)")
@@ -50,13 +63,30 @@ def build_parser() -> argparse.ArgumentParser:
                         help="sensor_msgs/LaserScan topic (default: scan)")
     parser.add_argument("--cmd-topic", default="cmd_vel",
                         help="geometry_msgs/Twist or TwistStamped topic (default: cmd_vel)")
-    parser.add_argument("--obstacle-range", type=float, default=DEFAULT_OBSTACLE_RANGE,
+    parser.add_argument("--obstacle-range", type=positive_float, default=DEFAULT_OBSTACLE_RANGE,
                         help="a sector reading at most this many metres is an obstacle "
                              "(default: %(default)s)")
+    parser.add_argument("--alphabet", default="grid", metavar="NAME_OR_FILE",
+                        help="observation alphabet: grid, diff_drive or a YAML/JSON alphabet "
+                             "file (default: grid)")
     parser.add_argument("--concatenate", action="store_true",
                         help="merge the bags' traces into one before counting (paper §3.3)")
-    parser.add_argument("--quiet", action="store_true", help="no per-bag lines")
+    add_cluster_arguments(parser)
+    parser.add_argument("--quiet", action="store_true", help="no per-bag lines, no progress bar")
     return parser
+
+
+def add_cluster_arguments(parser: argparse.ArgumentParser) -> None:
+    """--workers / --scheduler / --skip-bad (shared with ``lfo_cloner fit``)."""
+    where = parser.add_mutually_exclusive_group()
+    where.add_argument("--workers", type=int, metavar="N",
+                       help="read the bags on a local Dask cluster of N worker processes")
+    where.add_argument("--scheduler", metavar="tcp://HOST:PORT",
+                       help="read the bags on a running Dask cluster (workers must see the "
+                            "bag paths)")
+    parser.add_argument("--skip-bad", action="store_true",
+                        help="leave out bags that cannot be read (each is reported) instead "
+                             "of failing")
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -64,48 +94,61 @@ def main(argv: Sequence[str] | None = None) -> int:
     if not re.fullmatch(r"[A-Za-z0-9_.-]+", args.label):
         raise LfoError(f"--label {args.label!r}: use letters, digits, '_', '-' or '.' only "
                        f"(it becomes a file name)")
+    alphabet = load_alphabet(args.alphabet, args.obstacle_range)
+    if args.workers is not None and args.workers < 1:
+        raise LfoError(f"--workers {args.workers}: give at least 1")
     started = time.perf_counter()
-    traces, stats = read_traces(args.bags, args.scan_topic, args.cmd_topic,
-                                args.obstacle_range)
+
+    def report(line: str) -> None:
+        if not args.quiet:
+            tqdm.write(f"  {line}", file=sys.stderr)
+
+    pfa_families = [PFAFamily(model, args.label, args.concatenate, alphabet)
+                    for model in sorted(set(args.model or MEMORY_MODELS))]
+    result = train_counts(args.bags, [*pfa_families, ContextFamily(args.label, alphabet)],
+                          BagSettings(args.scan_topic, args.cmd_topic, args.obstacle_range,
+                                      alphabet),
+                          workers=args.workers, scheduler=args.scheduler,
+                          skip_bad=args.skip_bad, progress=not args.quiet,
+                          on_bag=lambda st: report(st.summary()),
+                          on_failure=lambda f: tqdm.write(f"  skipped {f.line()}",
+                                                          file=sys.stderr))
     elapsed = time.perf_counter() - started
-    if not args.quiet:
-        for st in stats:
-            print(f"  {st.summary()}", file=sys.stderr)
-    steps = sum(len(t) for t in traces)
+    steps = result.steps
     if steps == 0:
-        raise BagError(f"no paired steps in {len(traces)} bag(s); check --scan-topic and "
+        raise BagError(f"no paired steps in {result.bags} bag(s); check --scan-topic and "
                        f"--cmd-topic (and that commands answer scans)")
     try:
         args.out.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
         raise LfoError(f"cannot create --out {args.out} ({exc.strerror})") from None
-    totals = {"unpaired": sum(s.pairing.unpaired_scans + s.pairing.unpaired_commands
-                              for s in stats),
-              "duplicates": sum(s.pairing.duplicate_scans + s.pairing.duplicate_commands
-                                for s in stats),
-              "late": sum(s.pairing.late for s in stats),
-              "invalid": sum(s.pairing.invalid for s in stats)}
-    truncated = sum(s.truncated for s in stats)
+    p = result.pairing
+    totals = {"unpaired": p.unpaired_scans + p.unpaired_commands,
+              "duplicates": p.duplicate_scans + p.duplicate_commands,
+              "late": p.late, "invalid": p.invalid}
+    truncated = result.truncated
     pairing = ", ".join(f"{k} {v}" for k, v in totals.items())
-    for model in sorted(set(args.model or MEMORY_MODELS)):
-        pfa = PFA(model=model, concatenate=args.concatenate, label=args.label).fit(traces)
-        path = args.out / f"{args.label}.model{model}.json"
+    for family in pfa_families:
+        pfa = result.models[family.suffix]
+        path = args.out / f"{args.label}.{family.suffix}.json"
         try:
             pfa.save(path)
         except OSError as exc:
             raise LfoError(f"cannot write {path} ({exc.strerror})") from None
-        print(f"{path}: model {model}, {args.label}, {steps} steps from {len(traces)} bag(s) "
+        print(f"{path}: model {family.model}, {args.label}, alphabet {alphabet.name}, {steps} "
+              f"steps from {result.bags} bag(s) "
               f"({pfa.n_observations_} states counted); pairing: {pairing}"
               + (f"; {truncated} bag(s) cut short" if truncated else "")
+              + (f"; {len(result.skipped)} bad bag(s) skipped" if result.skipped else "")
               + f"; read in {elapsed:.2f} s")
-    context = ContextModel(label=args.label).fit(traces)
+    context = result.models["context"]
     path = args.out / f"{args.label}.context.json"
     try:
         context.save(path)
     except OSError as exc:
         raise LfoError(f"cannot write {path} ({exc.strerror})") from None
-    print(f"{path}: context model ({' < '.join(context.contexts)}), {args.label}, {steps} "
-          f"steps from {len(traces)} bag(s)")
+    print(f"{path}: context model ({' < '.join(context.contexts)}), {args.label}, alphabet "
+          f"{alphabet.name}, {steps} steps from {result.bags} bag(s)")
     return 0
 
 
