@@ -28,7 +28,8 @@ import numpy as np
 
 from roomba_sim.errors import LfoError
 
-DEFAULT_THRESHOLD = 12.0
+#: the threshold bench/bench_switch.py chose on its validation runs (<= 2 % false alarms)
+DEFAULT_THRESHOLD = 16.0
 
 
 @dataclass(frozen=True)
