@@ -106,16 +106,17 @@ def private_domain() -> dict[str, str]:
     return dict(os.environ, PYTHONUNBUFFERED="1")
 
 
-def train_models(model: int = 1) -> Path:
-    """6 PFAs (one per strategy) from the training maps, and the 6 context models (as
-    ``train`` writes them, ``NAME.context.json``), in a temporary directory."""
+def train_models(model: int = 1, context: bool = False) -> Path:
+    """6 PFAs (one per strategy) from the training maps, in a temporary directory; with
+    ``context`` also the 6 context models (as ``train`` writes them, ``NAME.context.json``)."""
     from lfo_recognizer.context import ContextModel
     from lfo_recognizer.pfa import PFA
     from lfo_recognizer.recognition import training_traces
     models = Path(tempfile.mkdtemp(prefix="bench_models_"))
     for name, traces in training_traces().items():
         PFA(model=model, label=name).fit(traces).save(models / f"{name}.json")
-        ContextModel(label=name).fit(traces).save(models / f"{name}.context.json")
+        if context:
+            ContextModel(label=name).fit(traces).save(models / f"{name}.context.json")
     return models
 
 
@@ -439,7 +440,7 @@ def main() -> int:
     kinds = (("raw", "recognize") + (("context",) if args.context else ())
              + (("baseline",) if args.baseline else ()))
     env = private_domain()
-    models = train_models()
+    models = train_models(context=args.context)
     pub = Publisher()
     try:
         ratios, baselines, context_ratios = [], [], []
