@@ -28,9 +28,17 @@ Method (every trial is its own receiver process, so trials can never be merged):
    ``--warmup`` samples are discarded, p50/p99 of cmd_vel publish -> risk receipt are
    reported (an upper bound of recognize's publish -> publish: it includes one more hop).
 
-Usage: ``python bench/bench_recognize.py [--duration 2] [--steps 6] [--sweeps 1]``
-(after ``make``; about two minutes). Other DDS traffic on the machine makes single trials
-noisy: compare the ratio, not the absolute rates, and repeat (``--sweeps``).
+Usage: ``python bench/bench_recognize.py [--duration 1] [--steps 4] [--sweeps 1]
+[--context] [--baseline DIR]`` (after ``make``; under a minute on an idle 2-core machine;
+``--full``: ``--duration 2 --steps 6 --samples 2000 --warmup 300``, the documented figures,
+about two minutes). Other DDS traffic on the machine makes single trials noisy: compare the
+ratio, not the absolute rates, and repeat (``--sweeps``). ``--context`` also bisects
+``method:=context`` (the default) beside ``method:=pfa`` and reports context / pfa (target
+>= 0.8). ``--baseline DIR`` bisects a third receiver in the same interleaving: the
+``recognize`` of the ``lfo_recognizer`` package in DIR (e.g. ``git archive main
+src/lfo_recognizer/lfo_recognizer | tar -x -C /tmp/main`` and ``--baseline
+/tmp/main/src/lfo_recognizer``), so a change is compared with the code before it in one run.
+Exits 1 if a median ratio is below 0.8.
 """
 
 from __future__ import annotations
@@ -99,12 +107,15 @@ def private_domain() -> dict[str, str]:
 
 
 def train_models(model: int = 1) -> Path:
-    """6 PFAs (one per strategy) from the training maps, in a temporary directory."""
+    """6 PFAs (one per strategy) from the training maps, and the 6 context models (as
+    ``train`` writes them, ``NAME.context.json``), in a temporary directory."""
+    from lfo_recognizer.context import ContextModel
     from lfo_recognizer.pfa import PFA
     from lfo_recognizer.recognition import training_traces
     models = Path(tempfile.mkdtemp(prefix="bench_models_"))
     for name, traces in training_traces().items():
         PFA(model=model, label=name).fit(traces).save(models / f"{name}.json")
+        ContextModel(label=name).fit(traces).save(models / f"{name}.context.json")
     return models
 
 
@@ -230,9 +241,9 @@ class Publisher:
         self.rclpy.try_shutdown()
 
 
-def recognize_cmd(models: Path, *params: str) -> list[str]:
+def recognize_cmd(models: Path, *params: str, method: str = "pfa") -> list[str]:
     cmd = [exe("lfo_recognizer", "recognize"), "--ros-args", "-p", f"models:={models}",
-           "-p", "score:=policy"]
+           "-p", "score:=policy", "-p", f"method:={method}"]
     for p in params:
         cmd += ["-p", p]
     return cmd
@@ -276,7 +287,8 @@ class Trials:
         self.pub, self.env, self.models, self.duration = pub, env, models, duration
         params = ("log_every:=0", "stale_after:=0.0")
         self.cmds = {"raw": ([sys.executable, "-c", RAW_RECEIVER], env),
-                     "recognize": (recognize_cmd(models, *params), env)}
+                     "recognize": (recognize_cmd(models, *params), env),
+                     "context": (recognize_cmd(models, *params, method="context"), env)}
         if baseline:        # the recognize of another source tree, e.g. main's (A/B)
             self.cmds["baseline"] = (
                 [sys.executable, "-c", "import sys; from lfo_recognizer.recognize_node import "
@@ -308,9 +320,9 @@ class Trials:
         return ok and rc == 0, achieved, got, pairs, note
 
 
-def bisect(trials: Trials, low: float, high: float, steps: int) -> dict[str, float]:
-    """Interleaved bisection of both receivers' zero-loss ceilings (achieved pairs/s)."""
-    kinds = tuple(trials.cmds)
+def bisect(trials: Trials, low: float, high: float, steps: int,
+           kinds: tuple[str, ...] = ("raw", "recognize")) -> dict[str, float]:
+    """Interleaved bisection of the receivers' zero-loss ceilings (achieved pairs/s)."""
     lo = dict.fromkeys(kinds, low)
     hi = dict.fromkeys(kinds, high)
     best = dict.fromkeys(kinds, 0.0)
@@ -397,40 +409,55 @@ def latency(pub: Publisher, env, models: Path, rates: list[float], samples: int,
 
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--duration", type=float, default=2.0,
-                        help="seconds of traffic per trial (2; pairs = rate x duration)")
+    parser.add_argument("--duration", type=float, default=1.0,
+                        help="seconds of traffic per trial (1; pairs = rate x duration)")
     parser.add_argument("--low", type=float, default=500, help="lowest rate, pairs/s (500)")
     parser.add_argument("--high", type=float, default=12000,
                         help="highest rate, pairs/s (12000)")
-    parser.add_argument("--steps", type=int, default=6, help="bisection steps (6)")
+    parser.add_argument("--steps", type=int, default=4, help="bisection steps (4)")
     parser.add_argument("--sweeps", type=int, default=1,
                         help="repeat the bisection (1; 0: latency only)")
     parser.add_argument("--latency-rates", default="200,1000",
                         help="pairs/s of the latency runs (200,1000)")
-    parser.add_argument("--samples", type=int, default=2000, help="latency samples (2000)")
-    parser.add_argument("--warmup", type=int, default=300,
-                        help="latency samples discarded first (300)")
+    parser.add_argument("--samples", type=int, default=1000, help="latency samples (1000)")
+    parser.add_argument("--warmup", type=int, default=200,
+                        help="latency samples discarded first (200)")
+    parser.add_argument("--full", action="store_true",
+                        help="the documented sizes: --duration 2 --steps 6 --samples 2000 "
+                             "--warmup 300")
     parser.add_argument("--baseline", metavar="DIR",
                         help="also bisect the recognize of the lfo_recognizer package in DIR "
                              "(e.g. main's src/lfo_recognizer, from `git worktree add`), "
                              "interleaved: ratio against today's code in the same run")
+    parser.add_argument("--context", action="store_true",
+                        help="also bisect recognize with method:=context (the default method; "
+                             "'recognize' is method:=pfa) and report context / pfa "
+                             "(target >= 0.8)")
     args = parser.parse_args()
+    if args.full:
+        args.duration, args.steps, args.samples, args.warmup = 2.0, 6, 2000, 300
+    kinds = (("raw", "recognize") + (("context",) if args.context else ())
+             + (("baseline",) if args.baseline else ()))
     env = private_domain()
     models = train_models()
     pub = Publisher()
     try:
-        ratios, baselines = [], []
+        ratios, baselines, context_ratios = [], [], []
         for sweep in range(args.sweeps):
             print(f"sweep {sweep + 1}: bisection {args.low:.0f}..{args.high:.0f} pairs/s, "
-                  f"{args.duration:g} s per trial, raw and recognize interleaved", flush=True)
+                  f"{args.duration:g} s per trial, {', '.join(kinds)} interleaved", flush=True)
             best = bisect(Trials(pub, env, models, args.duration, args.baseline), args.low,
-                          args.high, args.steps)
+                          args.high, args.steps, kinds)
             ratio = best["recognize"] / best["raw"] if best["raw"] else float("nan")
             ratios.append((best["raw"], best["recognize"], ratio))
             if args.baseline:
                 base = best["baseline"]
                 baselines.append((base, base / best["raw"] if best["raw"] else float("nan"),
                                   ratio / (base / best["raw"]) if base else float("nan")))
+            if args.context:
+                context_ratios.append((best["recognize"], best["context"],
+                                       best["context"] / best["recognize"]
+                                       if best["recognize"] else float("nan")))
         lat = latency(pub, env, models, [float(r) for r in args.latency_rates.split(",")],
                       args.samples, args.warmup)
     finally:
@@ -452,12 +479,23 @@ def main() -> int:
         print("|---|---|---|---|")
         for k, (base, base_ratio, rel) in enumerate(baselines, 1):
             print(f"| {k} | {base:.0f} | {base_ratio:.2f} | {rel:.2f} |")
+    missed = bool(ratios) and statistics.median(r for _, _, r in ratios) < 0.8
+    if context_ratios:
+        print()
+        print("| sweep | method:=pfa (obs/s) | method:=context (obs/s) | context / pfa |")
+        print("|---|---|---|---|")
+        for k, (pfa, ctx, ratio) in enumerate(context_ratios, 1):
+            print(f"| {k} | {pfa:.0f} | {ctx:.0f} | {ratio:.2f} |")
+        med = statistics.median(r for _, _, r in context_ratios)
+        print(f"median context / pfa {med:.2f} (target >= 0.80): "
+              f"{'OK' if med >= 0.8 else 'BELOW TARGET'}")
+        missed = missed or med < 0.8
     print()
     print("| offered (pairs/s) | samples | p50 (ms) | p99 (ms) | max (ms) |")
     print("|---|---|---|---|---|")
     for rate, n, p50, p99, mx in lat:
         print(f"| {rate:.0f} | {n} | {p50:.2f} | {p99:.2f} | {mx:.2f} |")
-    return 1 if med is not None and med < 0.8 else 0
+    return 1 if missed else 0
 
 
 if __name__ == "__main__":

@@ -542,6 +542,8 @@ class RobotStream:
             stats["invalid"] = self.invalid
         if self.lost:
             stats["lost"] = self.lost
+        if self.pairer.pending:            # held for a partner (at most pair_timeout)
+            stats["pending"] = self.pairer.pending
         return ", ".join(f"{k} {v}" for k, v in stats.items()) or "nothing yet"
 
     def summary(self) -> str:
@@ -607,8 +609,9 @@ class RecognizeNode(Node):
         try:
             robot = self.robots[ns] = RobotStream(self, ns)
         except (InvalidTopicNameException, InvalidNamespaceException) as exc:
+            reason = str(exc).splitlines()[0].rstrip(":")
             raise ParameterError(f"parameter 'robots': {ns!r} is not a valid namespace "
-                                 f"({exc})") from None
+                                 f"({reason})") from None
         return robot
 
     # ----------------------------------------------------------------- callbacks
@@ -667,7 +670,9 @@ def summarize(node: RecognizeNode) -> None:
 
 
 def main(args=None) -> int:
-    return run_node("recognize", RecognizeNode, args, finish=summarize, parameters=PARAMETERS)
+    return run_node("recognize", RecognizeNode, args, finish=summarize, parameters=PARAMETERS,
+                    example="ros2 run lfo_recognizer recognize --ros-args -p models:="
+                            "models/CRASH.model1.json,models/WALK.model1.json -p score:=policy")
 
 
 if __name__ == "__main__":
