@@ -14,6 +14,10 @@
    this package), and a fresh ``recognize`` names the behaviour it clones
    (``out/demo_clone.png``). A Model-1 clone has no memory, so it reproduces its strategy's
    action statistics per percept, which is what a Model-1 recognizer sees.
+5. act 3 (:func:`act3_diff_drive`): the continuous robot (``world:=diff_drive``, IR-SIM, a 360°
+   lidar, ``linear.x``/``angular.z``) with a hidden strategy drawn from all six, recognised live
+   with the ``diff_drive`` alphabet by PFAs trained from ``bags/diff_drive/``
+   (``out/demo_diff_drive.png``: the trajectory on the room's map beside the running risks).
 
 Options: ``--seed`` (the draw of map and strategy; default: new every run), ``--steps``
 (1500), ``--score`` (policy), ``--out`` (out/demo.png), ``--bags`` (bags).
@@ -194,19 +198,22 @@ class Session:
 
 
 def live_run(session: Session, models: Path, args, driver: tuple[str, str, tuple[str, ...]],
-             map_seed: int) -> Watcher:
+             map_seed: int, recognize_params: tuple[str, ...] = (),
+             sim_params: tuple[str, ...] | None = None) -> Watcher:
     """recognize + a driver (strategy or clone) + sim on a random map, until ``args.steps``."""
     watcher = Watcher(args.steps)
     procs = []
+    if sim_params is None:
+        sim_params = ("map:=random", f"seed:={map_seed}")
     try:
         recognize = session.start("lfo_recognizer", "recognize", f"models:={models}",
-                                  f"score:={args.score}", "log_every:=0")
+                                  f"score:={args.score}", "log_every:=0", *recognize_params)
         procs.append(recognize)
         wait_until(lambda: watcher.labels and watcher.risk_sub.get_publisher_count(), 30,
                    "recognize to come up", procs)
         package, name, params = driver
         procs.append(session.start(package, name, *params, "wait_subscribers:=2"))
-        sim = session.start("roomba_sim", "sim", "map:=random", f"seed:={map_seed}",
+        sim = session.start("roomba_sim", "sim", *sim_params,
                             f"max_steps:={args.steps}", "wait_subscribers:=3")
         procs.append(sim)
         print("streaming risk per PFA (lower = more likely), best first:", flush=True)
@@ -242,6 +249,71 @@ def report(root: Path, args, watcher: Watcher, truth: str, map_seed: int, what: 
     print(f"picture: {out.relative_to(root) if out.is_relative_to(root) else out}", flush=True)
 
 
+def train_diff_drive(bags: Path, out: Path) -> str:
+    """One Model-1 PFA per strategy over the ``diff_drive`` alphabet, from the diff-drive
+    bags (``<STRATEGY>_world<seed>``), else from the batch engine's training runs."""
+    from lfo_recognizer.diff_drive import traces_by_strategy, training_runs
+
+    out.mkdir(parents=True, exist_ok=True)
+    groups: dict[str, list[Path]] = {}
+    if bags.is_dir():
+        for path in sorted(p for p in bags.iterdir() if p.is_dir()):
+            strategy = strategy_of_bag(path.name)
+            if strategy:
+                groups.setdefault(strategy, []).append(path)
+    if set(groups) == set(STRATEGY_NAMES):
+        from lfo_recognizer.bags import read_traces
+        traces = {s: read_traces(paths, alphabet="diff_drive")[0] for s, paths in groups.items()}
+        source = f"{sum(map(len, groups.values()))} bags in {bags}/"
+    else:
+        print(f"note: no complete set of diff-drive bags in {bags}/; training from the batch "
+              f"engine's training runs instead", flush=True)
+        from lfo_recognizer.alphabets import load_alphabet
+        alphabet = load_alphabet("diff_drive")
+        traces = traces_by_strategy(training_runs(alphabet=alphabet), alphabet)
+        source = "simulated training runs"
+    for strategy, items in traces.items():
+        PFA(model=1, label=strategy, alphabet="diff_drive").fit(items).save(
+            out / f"{strategy}.json")
+    return source
+
+
+def act3_diff_drive(root: Path, session: Session, args, rng: np.random.Generator) -> bool:
+    """Act 3: the continuous robot, a hidden strategy, live recognition, a PNG. True if the
+    strategy was named."""
+    from lfo_recognizer.plot import MapImage, plot_run
+    from roomba_sim import diff_drive as dd
+
+    t0 = time.monotonic()
+    models = root / "out" / "demo_models_diff_drive"
+    source = train_diff_drive(root / args.bags / "diff_drive", models)
+    truth = str(rng.choice(STRATEGY_NAMES))
+    world_seed = int(rng.integers(2**31))
+    print(f"\n== act 3: the continuous robot. Six PFAs (Model 1, alphabet diff_drive) from "
+          f"{source} in {time.monotonic() - t0:.1f} s; a differential-drive robot with a 360° "
+          f"lidar and a hidden strategy in a random room (seed {world_seed}, IR-SIM), "
+          f"{args.steps} lockstep steps", flush=True)
+    watcher = live_run(session, models, args, ("roomba_sim", "strategy", (
+        "world:=diff_drive", f"strategy:={truth}", f"seed:={world_seed}")), world_seed,
+        recognize_params=("alphabet:=diff_drive",),
+        sim_params=("world:=diff_drive", f"seed:={world_seed}"))
+    recognised = watcher.recognized
+    print(f"\nrecognised: {recognised}   truth: {truth}   "
+          f"({'correct' if recognised == truth else 'WRONG'}; {len(watcher.risks)} "
+          f"observations)", flush=True)
+    world = dd.random_world(world_seed)
+    image = MapImage(dd.occupancy(world), origin=(-dd.WALL_THICKNESS, -dd.WALL_THICKNESS),
+                     resolution=0.1)
+    png = root / Path(args.out).with_name(Path(args.out).stem + "_diff_drive.png")
+    out = plot_run(image, watcher.positions, np.array(watcher.risks), watcher.labels, png,
+                   title=f"continuous robot in room {world_seed} ({args.score} score, "
+                         f"Model 1, alphabet diff_drive)", truth=truth,
+                   risk_label="running risk R (Eq. 5)" if args.score == "joint"
+                   else "running policy risk −mean log P(y|q)")
+    print(f"picture: {out.relative_to(root) if out.is_relative_to(root) else out}", flush=True)
+    return recognised == truth
+
+
 def run(args) -> int:
     root = find_root()
     t0 = time.monotonic()
@@ -255,6 +327,12 @@ def run(args) -> int:
     truth = str(rng.choice(RANDOM_STRATEGIES))
     map_seed, clone_map_seed = (int(s) for s in rng.integers(2**31, size=2))
     session = Session(root)
+    if args.act3:
+        try:
+            act3_diff_drive(root, session, args, rng)
+            return 0
+        finally:
+            session.close()
     try:
         print(f"\n== act 1: recognition. Demo seed {seed}: a robot with a hidden strategy on a "
               f"random map (seed {map_seed}), {args.steps} lockstep steps", flush=True)
@@ -262,6 +340,8 @@ def run(args) -> int:
             f"strategy:={truth}", f"seed:={map_seed}")), map_seed)
         report(root, args, watcher, truth, map_seed, "live recognition", Path(args.out))
         if args.no_clone:
+            if not args.no_diff_drive:
+                act3_diff_drive(root, session, args, rng)
             return 0
         clone_model = models / f"{truth}.json"
         print(f"\n== act 2: cloning. The {truth} PFA ({clone_model.name}, trained from the "
@@ -271,11 +351,15 @@ def run(args) -> int:
             executable(root, "lfo_cloner", "clone")
         except LfoError:
             print("note: lfo_cloner is not built; skipping act 2", flush=True)
+            if not args.no_diff_drive:
+                act3_diff_drive(root, session, args, rng)
             return 0
         watcher = live_run(session, models, args, ("lfo_cloner", "clone", (
             f"model:={clone_model}", f"seed:={clone_map_seed}")), clone_map_seed)
         clone_png = Path(args.out).with_name(Path(args.out).stem + "_clone.png")
         report(root, args, watcher, truth, clone_map_seed, f"clone of {truth}", clone_png)
+        if not args.no_diff_drive:
+            act3_diff_drive(root, session, args, rng)
         print(f"({time.monotonic() - t0:.0f} s in all)", flush=True)
         return 0
     finally:
@@ -293,6 +377,9 @@ def main(argv=None) -> int:
     parser.add_argument("--out", default="out/demo.png", help="PNG to write (act 2 writes "
                         "the same name with _clone)")
     parser.add_argument("--no-clone", action="store_true", help="skip act 2 (cloning)")
+    parser.add_argument("--no-diff-drive", action="store_true",
+                        help="skip act 3 (the continuous robot)")
+    parser.add_argument("--act3", action="store_true", help="run act 3 only")
     args = parser.parse_args(argv)
     try:
         return run(args)
