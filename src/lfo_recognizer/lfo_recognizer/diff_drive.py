@@ -61,15 +61,19 @@ class BatchObserver:
 
     Percepts: the alphabet's sectors over this lidar's layout (its own
     :func:`~roomba_sim.sensors.sector_membership`), each sector's nearest reading against its
-    thresholds, as :meth:`Alphabet.percept` computes for one scan (``test_diff_drive.py``
-    checks they agree). Actions: :meth:`Alphabet.action` itself, robot by robot.
+    thresholds, as :meth:`Alphabet.percept` computes for one LaserScan (float32 angles;
+    ``test_diff_drive_recognition.py`` checks they agree, and that a bag's trace equals the
+    training run). Actions: :meth:`Alphabet.action` itself, robot by robot.
     """
 
     def __init__(self, alphabet: Alphabet):
         self.alphabet = alphabet
         centres = np.radians([s.centre_deg for s in alphabet.sectors])
         half = np.radians([s.width_deg for s in alphabet.sectors]) / 2
-        self.membership = sector_membership(N_BEAMS, ANGLE_MIN, ANGLE_INCREMENT, centres, half)
+        # the angles a LaserScan carries (float32), as every reader of the real messages
+        # sees them: a beam on a sector's edge falls where it falls for the recognizer
+        self.membership = sector_membership(N_BEAMS, float(np.float32(ANGLE_MIN)),
+                                            float(np.float32(ANGLE_INCREMENT)), centres, half)
         levels = [s.levels for s in alphabet.sectors]
         self.radix = np.cumprod([1] + levels[:-1]).astype(np.int64)
         width = max(len(s.thresholds) for s in alphabet.sectors)

@@ -1,0 +1,86 @@
+"""Recognition on the continuous world: the batch observer, decisions, the experiment's shape."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from lfo_recognizer.alphabets import load_alphabet
+from lfo_recognizer.diff_drive import (
+    BatchObserver,
+    decisions,
+    diff_drive_training_seeds,
+    test_world_seeds,
+    traces_by_strategy,
+    training_runs,
+)
+from lfo_recognizer.experiment import main as experiment_main
+from lfo_recognizer.pfa import PFA
+from roomba_sim import diff_drive as dd
+from roomba_sim.diff_strategies import STRATEGY_NAMES
+
+BAGS = Path(__file__).resolve().parents[3] / "bags" / "diff_drive"
+
+
+def test_batch_observer_equals_the_alphabet_scan_by_scan():
+    alphabet = load_alphabet("diff_drive")
+    observer = BatchObserver(alphabet)
+    engine = dd.BatchEngine([dd.random_world(s) for s in range(8)])
+    rng = np.random.default_rng(0)
+    for _ in range(60):
+        v, w = rng.choice([0.0, 0.3, -0.1], 8), rng.choice([0.0, 0.05, 1.0, -1.0, 1.57], 8)
+        ranges = engine.ranges()
+        x, y = observer(ranges, v, w)
+        for i in range(8):
+            scan = dd.to_rep117(ranges[i])
+            assert x[i] == alphabet.percept(scan, float(np.float32(dd.ANGLE_MIN)),   # a msg's
+                                            float(np.float32(dd.ANGLE_INCREMENT)),
+                                            float(np.float32(dd.RANGE_MIN)), dd.RANGE_MAX)
+            assert y[i] == alphabet.action(v[i], 0.0, w[i])
+        engine.step(v, w)
+
+
+def test_decisions_settle_where_the_label_stops_changing():
+    alphabet = load_alphabet("diff_drive")
+    runs = training_runs(steps=200, alphabet=alphabet)
+    traces = traces_by_strategy(runs, alphabet)
+    pfas = [PFA(model=1, label=s, alphabet=alphabet).fit(traces[s]) for s in STRATEGY_NAMES]
+    d = decisions(pfas, runs.percepts, runs.actions)
+    assert d.labels.shape == (36,) and ((d.steps >= 1) & (d.steps <= 200)).all()
+    final = np.argmax([p.log_probability(runs.percepts, runs.actions) for p in pfas], axis=0)
+    assert np.array_equal(d.labels, final)
+
+
+def test_seeds_are_disjoint_and_reproducible():
+    assert not set(test_world_seeds(2016, 100)) & set(dd.TRAINING_SEEDS)
+    assert diff_drive_training_seeds() == diff_drive_training_seeds()
+    assert len(set(diff_drive_training_seeds())) == 36
+
+
+def test_experiment_cli_writes_the_methods_json(tmp_path, capsys):
+    out = tmp_path / "r.json"
+    assert experiment_main(["--world", "diff_drive", "--maps", "2", "--steps", "150",
+                            "--models", "1", "--json", str(out)]) == 0
+    doc = json.loads(out.read_text())
+    assert [m["name"] for m in doc["methods"]] == ["PFA Model 1", "PFA Model 1, policy score"]
+    for m in doc["methods"]:
+        assert np.array(m["confusion"]).shape == (6, 6)
+        assert np.allclose(np.array(m["confusion"]).sum(axis=0), 1.0)
+    assert doc["strategies"] == list(STRATEGY_NAMES) and doc["config"]["worlds"] == 2
+    assert "Recognition rate per true strategy" in capsys.readouterr().out
+
+
+@pytest.mark.skipif(not (BAGS / "CRASH_world101").is_dir(), reason="no diff-drive bags")
+def test_a_bag_holds_the_experiments_training_run():
+    from lfo_recognizer.bags import read_traces
+
+    alphabet = load_alphabet("diff_drive")
+    (trace,), _ = read_traces(BAGS / "CRASH_world101", alphabet=alphabet)
+    runs = training_runs(steps=len(trace), alphabet=alphabet)
+    k = STRATEGY_NAMES.index("CRASH") * len(dd.TRAINING_SEEDS)
+    assert len(trace) == 3000
+    assert np.array_equal(trace.percepts, runs.percepts[k])
+    assert np.array_equal(trace.actions, runs.actions[k])
