@@ -64,13 +64,15 @@ def dds_rate(world_seed: int, strategy: str, seed: int, steps: int,
     """Steps per second of sim + strategy nodes in lockstep (the sim's own figure)."""
     env = {**os.environ, "ROS_DOMAIN_ID": str(domain),
            "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST", "PYTHONUNBUFFERED": "1"}
-    strat = subprocess.Popen([exe("roomba_sim", "strategy"), "--ros-args",
+    ns = ("-r", f"__ns:=/bench_diff_drive_{os.getpid()}")   # no cross-talk with other runs
+    strat = subprocess.Popen([exe("roomba_sim", "strategy"), "--ros-args", *ns,
                               "-p", "world:=diff_drive", "-p", f"strategy:={strategy}",
                               "-p", f"seed:={seed}"], env=env, stdout=subprocess.DEVNULL,
                              stderr=subprocess.DEVNULL, start_new_session=True)
     try:
-        sim = subprocess.run([exe("roomba_sim", "sim"), "--ros-args", "-p", "world:=diff_drive",
-                              "-p", f"seed:={world_seed}", "-p", f"max_steps:={steps}",
+        sim = subprocess.run([exe("roomba_sim", "sim"), "--ros-args", *ns,
+                              "-p", "world:=diff_drive", "-p", f"seed:={world_seed}",
+                              "-p", f"max_steps:={steps}",
                               "-p", "wait_subscribers:=1", "-p", "mode:=lockstep"],
                              env=env, capture_output=True, text=True, timeout=120)
     finally:
