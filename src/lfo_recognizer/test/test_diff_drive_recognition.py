@@ -20,6 +20,7 @@ from lfo_recognizer.diff_drive import (
 from lfo_recognizer.experiment import main as experiment_main
 from lfo_recognizer.pfa import PFA
 from roomba_sim import diff_drive as dd
+from roomba_sim.diff_batch import simulate_continuous
 from roomba_sim.diff_strategies import STRATEGY_NAMES
 
 BAGS = Path(__file__).resolve().parents[3] / "bags" / "diff_drive"
@@ -79,8 +80,9 @@ def test_a_bag_holds_the_experiments_training_run():
 
     alphabet = load_alphabet("diff_drive")
     (trace,), _ = read_traces(BAGS / "CRASH_world101", alphabet=alphabet)
-    runs = training_runs(steps=len(trace), alphabet=alphabet)
-    k = STRATEGY_NAMES.index("CRASH") * len(dd.TRAINING_SEEDS)
+    k = STRATEGY_NAMES.index("CRASH") * len(dd.TRAINING_SEEDS)     # as training_runs seeds it
+    run = simulate_continuous([dd.random_world(dd.TRAINING_SEEDS[0])], ["CRASH"], len(trace),
+                              [diff_drive_training_seeds()[k]], BatchObserver(alphabet), 1.6)
     assert len(trace) == 3000
-    assert np.array_equal(trace.percepts, runs.percepts[k])
-    assert np.array_equal(trace.actions, runs.actions[k])
+    assert np.array_equal(trace.percepts, run.percepts[0])
+    assert np.array_equal(trace.actions, run.actions[0])
