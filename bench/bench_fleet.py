@@ -30,7 +30,7 @@ session and ended (SIGINT, then SIGKILL) whatever happens.
 
 Usage (after ``make``): ``python bench/bench_fleet.py`` (10 robots x 300 steps, both layouts,
 about a minute on 2 cores); ``--full`` is the issue's figure: 10 robots x 1500 steps, both
-layouts, without and with ``--stress 2`` (about 4 minutes). Options: ``[--robots N]
+layouts, without and with ``--stress 2`` (about 5 minutes). Options: ``[--robots N]
 [--steps N] [--layout one|ten|both] [--stress K ...] [--strategies ...] [--json PATH]
 [--logs DIR]``. Prints Markdown tables; exits 1 unless, in every run, every robot observed
 every step, was recognised correctly and every process exited 0.
@@ -56,6 +56,7 @@ DEFAULT_STRATEGIES = ["RND_WALK", "RND_CRASH", "RND_ZIGZAG"]
 STEP_LINE = re.compile(r"(?:(/\S*): )?step (\d+): .* -> (\w+)")
 SUMMARY_LINE = re.compile(r"(?:(/\S*): )?(\d+) observations, recognized (\w+); pairing: (.*)")
 LAYOUTS = ("ten", "one")
+PAIR_TIMEOUT = 10.0          # recognize's default pair_timeout
 CLK_TCK = os.sysconf("SC_CLK_TCK")
 RATE_LINE = re.compile(r"max_steps (\d+) reached .* in ([\d.]+) s \(([\d.]+) steps/s\)")
 
@@ -233,7 +234,7 @@ def run(args, layout: str, stress: int, models: Path, logs: Path
     t0 = time.monotonic()
     error = None
     recognize_args = ["-p", f"models:={models}", "-p", "score:=policy", "-p", "stale_after:=0",
-                      "-p", f"log_every:={args.steps}"]
+                      "-p", f"log_every:={args.steps}", "-p", f"qos_depth:={args.qos_depth}"]
     try:
         if shared:
             start_shared(robots, recognize_args, env, logs, args.recognize_script)
@@ -249,24 +250,28 @@ def run(args, layout: str, stress: int, models: Path, logs: Path
                 "-p", "wait_subscribers:=2"], env, logs)
             start(r, "sim", "roomba_sim", "sim", [
                 "-p", "map:=random", "-p", f"seed:={r.seed}", "-p", f"max_steps:={args.steps}",
-                "-p", "wait_subscribers:=2"], env, logs)
+                "-p", "wait_subscribers:=2", "-p", f"start_delay:={args.start_delay}"],
+                env, logs)
         every = unique_procs(robots)
         remaining = max(10.0, args.timeout - (time.monotonic() - t0))
         wait_all(lambda: all(r.procs["sim"].poll() is not None for r in robots) or any(
             p.poll() not in (None, 0) for p in every), remaining, "every sim to finish")
-        # until each recognizer logged the last step, or (steps lost) has gone idle
-        cpu = {id(p): (-1.0, time.monotonic()) for p in every if p.role == "recognize"}
+        # until each recognizer logged the last step, or (steps lost) has gone idle: under
+        # 1% of a core over 2 s (its timers alone keep a shared recognizer's clock ticking),
+        # once pairs held behind a missing message were released (recognize's pair_timeout)
+        sims_done = time.monotonic()
+        cpu = {id(p): (p.cpu_now(), time.monotonic()) for p in every if p.role == "recognize"}
 
         def settled(r: Robot) -> bool:
             proc = r.procs["recognize"]
             if last_step(proc.log(), r.ns, shared)[0] >= args.steps:
                 return True
             now, (before, since) = proc.cpu_now(), cpu[id(proc)]
-            if now != before:
-                cpu[id(proc)] = (now, time.monotonic())
+            if time.monotonic() - since < 2.0 or time.monotonic() < sims_done + PAIR_TIMEOUT:
                 return False
-            return time.monotonic() - since > 2.0
-        wait_all(lambda: all(settled(r) for r in robots), 30,
+            cpu[id(proc)] = (now, time.monotonic())
+            return now - before < 0.02
+        wait_all(lambda: all(settled(r) for r in robots), 30 + PAIR_TIMEOUT,
                  f"every recognizer to reach step {args.steps} or go idle")
     except TimeoutError as exc:
         error = str(exc)
@@ -386,6 +391,16 @@ def main(argv=None) -> int:
                              "values: one run each (0)")
     parser.add_argument("--full", action="store_true",
                         help="the issue's figure: --robots 10 --steps 1500 --stress 0 2")
+    parser.add_argument("--start-delay", type=float, default=2.0,
+                        help="the sims' start_delay: seconds from their subscribers matching "
+                             "to the first scan (2; the sim's default 0.5 s was seen too "
+                             "short for a recognizer's side of discovery of the strategy's "
+                             "cmd_vel on this loaded machine: the first commands were lost)")
+    parser.add_argument("--qos-depth", type=int, default=5000,
+                        help="the recognizers' qos_depth (5000): these lockstep robots run "
+                             "as fast as the CPUs allow (up to ~700 steps/s), so a recognizer "
+                             "starved for a few seconds falls thousands of messages behind, "
+                             "and a KEEP_LAST history drops the oldest silently")
     parser.add_argument("--seed", type=int, default=500, help="robot i uses seed + i")
     parser.add_argument("--strategies", nargs="+", default=DEFAULT_STRATEGIES)
     parser.add_argument("--domain", type=int, default=210 + os.getpid() % 20,

@@ -1,8 +1,10 @@
-"""The behaviour recognition experiment of §3.4: Tables 2 and 3 for memory models 1–3.
+"""The behaviour recognition experiment of §3.4: Tables 2 and 3 for memory models 1–3,
+and the adaptive context model beside them.
 
 Example::
 
     ros2 run lfo_recognizer experiment --json out.json --plots plots/
+    ros2 run lfo_recognizer experiment --obstacles 60 --obstacle-size 3   # another map family
 """
 
 from __future__ import annotations
@@ -17,7 +19,17 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
-from lfo_recognizer.cli import markdown_table, run_tool
+from lfo_recognizer import cli
+from lfo_recognizer.cli import markdown_table, natural, run_tool
+from lfo_recognizer.context_experiment import (
+    DEFAULT_VALIDATION_MAPS,
+    ContextResult,
+    context_json,
+    format_context,
+    plot_decisions,
+    run_context,
+    stages,
+)
 from lfo_recognizer.paper_tables import TABLE2_MEAN_RISK, TABLE3_CONFUSION
 from lfo_recognizer.pfa import PFA
 from lfo_recognizer.recognition import (
@@ -38,13 +50,14 @@ from roomba_sim.world import DEFAULT_OBSTACLES
 def run_experiment(models: Sequence[int] = (1, 2, 3), seed: int = DEFAULT_SEED,
                    n_maps: int = DEFAULT_TEST_MAPS, steps: int = DEFAULT_STEPS,
                    obstacles: int = DEFAULT_OBSTACLES, concatenate: bool = False,
-                   progress: bool = False, score: str = "joint") -> dict[int, RecognitionTables]:
+                   progress: bool = False, score: str = "joint", obstacle_size: int = 1
+                   ) -> dict[int, RecognitionTables]:
     """Train one PFA per strategy per model, score the random-map test traces."""
     bar = tqdm(total=2 + len(models), desc="recognition", unit="stage", disable=not progress,
                file=sys.stderr)
     train = training_traces(steps, seed)
     bar.update()
-    maps = test_maps(seed, n_maps, obstacles)
+    maps = test_maps(seed, n_maps, obstacles, obstacle_size)
     test = test_traces(maps, steps, seed)
     bar.update()
     tables = {}
@@ -100,8 +113,20 @@ def format_score_comparison(joint: dict[int, RecognitionTables],
 
 
 def tables_to_json(tables: dict[int, RecognitionTables], config: dict,
-                   policy: dict[int, RecognitionTables] | None = None) -> dict:
+                   policy: dict[int, RecognitionTables] | None = None,
+                   context: ContextResult | None = None) -> dict:
+    def method(name: str, confusion: np.ndarray) -> dict:
+        return {"method": name, "labels": list(STRATEGY_NAMES),
+                "confusion": confusion.round(6).tolist(),
+                "diagonal": np.diag(confusion).round(6).tolist()}
+
+    methods = [method(f"pfa-model{m}-joint", t.confusion) for m, t in tables.items()]
+    methods += [method(f"pfa-model{m}-policy", t.confusion) for m, t in (policy or {}).items()]
+    if context is not None:
+        methods.append(method("context", context.confusion))
     return {
+        "methods": methods,
+        **({"context": context_json(context)} if context is not None else {}),
         "experiment": "recognition (Tirnauca et al. 2016, section 3.4)",
         "config": config, "strategies": list(STRATEGY_NAMES),
         "models": {str(m): {"mean_risk": t.mean_risk.round(6).tolist(),
@@ -136,7 +161,8 @@ def plot_confusions(tables: dict[int, RecognitionTables], directory: Path) -> li
             for (m, n), value in np.ndenumerate(matrix):
                 ax.text(n, m, f"{value:.2f}", ha="center", va="center",
                         color="white" if value < 0.5 else "black", fontsize=8)
-        fig.colorbar(image, ax=axes, shrink=0.8)
+        fig.colorbar(image, ax=axes, shrink=0.8).set_label(
+            "fraction of the true strategy's test traces (recognised by lowest risk)")
         path = directory / f"confusion_model{model}.png"
         fig.savefig(path, dpi=110)
         plt.close(fig)
@@ -145,24 +171,32 @@ def plot_confusions(tables: dict[int, RecognitionTables], directory: Path) -> li
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
+    parser = cli.ArgumentParser(
         prog="experiment", description=__doc__.split("\n")[0],
         epilog="example: ros2 run lfo_recognizer experiment --json out.json --plots plots/; "
                "ros2 run lfo_recognizer experiment --world diff_drive --maps 10",
         formatter_class=argparse.ArgumentDefaultsHelpFormatter)
     parser.add_argument("--models", type=int, nargs="+", default=[1, 2, 3], choices=[1, 2, 3],
                         help="memory models to run")
-    parser.add_argument("--seed", type=int, default=DEFAULT_SEED, help="master random seed")
+    parser.add_argument("--seed", type=natural, default=DEFAULT_SEED, help="master random seed")
     parser.add_argument("--world", choices=["grid", "diff_drive"], default="grid",
                         help="grid (the paper's) or diff_drive (continuous, docs/diff_drive.md)")
     parser.add_argument("--alphabet", metavar="PRESET|FILE",
                         help="diff_drive: observation alphabet (default: the diff_drive preset)")
-    parser.add_argument("--maps", type=int, default=DEFAULT_TEST_MAPS,
+    parser.add_argument("--maps", type=natural, default=DEFAULT_TEST_MAPS,
                         help="random test maps (worlds)")
-    parser.add_argument("--steps", type=int, help=f"steps per trace (default {DEFAULT_STEPS}; "
-                                                  "diff_drive 3000)")
-    parser.add_argument("--obstacles", type=int,
-                        help="obstacles per random map")
+    parser.add_argument("--steps", type=natural, help=f"steps per trace (default {DEFAULT_STEPS}; "
+                                                      "diff_drive 3000)")
+    parser.add_argument("--obstacles", type=natural,
+                        help=f"obstacles per random test map (default {DEFAULT_OBSTACLES}; "
+                             f"diff_drive: see docs/diff_drive.md)")
+    parser.add_argument("--obstacle-size", type=int, default=1, metavar="K",
+                        help="grid: test obstacles are K x K squares")
+    parser.add_argument("--validation-maps", type=natural, default=DEFAULT_VALIDATION_MAPS,
+                        help="validation maps (default distribution, own seeds) on which the "
+                             "context model's contexts and hyper-parameters are chosen")
+    parser.add_argument("--no-ablation", action="store_true",
+                        help="skip the context model's ablation table")
     parser.add_argument("--concatenate", action="store_true",
                         help="merge each strategy's six training traces into one (paper §3.3)")
     parser.add_argument("--json", type=Path, metavar="PATH", help="also write the tables here")
@@ -173,8 +207,12 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
-    if args.maps < 1 or (args.steps is not None and args.steps < 2):
-        raise LfoError("--maps must be at least 1 and --steps at least 2")
+    for flag, value, minimum in (("--maps", args.maps, 1), ("--validation-maps",
+                                 args.validation_maps, 1), ("--steps", args.steps, 2),
+                                 ("--obstacle-size", args.obstacle_size, 1),
+                                 ("--obstacles", args.obstacles, 0)):
+        if value is not None and value < minimum:
+            raise LfoError(f"{flag} must be at least {minimum}, not {value}")
     if args.world == "diff_drive":
         from lfo_recognizer import diff_drive
         return diff_drive.main(args)
@@ -182,27 +220,40 @@ def main(argv: Sequence[str] | None = None) -> int:
     args.obstacles = DEFAULT_OBSTACLES if args.obstacles is None else args.obstacles
     started = time.perf_counter()
     tables = run_experiment(args.models, args.seed, args.maps, args.steps, args.obstacles,
-                            args.concatenate, progress=not args.quiet)
+                            args.concatenate, progress=not args.quiet,
+                            obstacle_size=args.obstacle_size)
     policy = run_experiment(args.models, args.seed, args.maps, args.steps, args.obstacles,
-                            args.concatenate, progress=False, score="policy")
+                            args.concatenate, progress=False, score="policy",
+                            obstacle_size=args.obstacle_size)
+    bar = tqdm(total=stages(not args.no_ablation), desc="context model", unit="fit",
+               disable=args.quiet, file=sys.stderr)
+    test = test_traces(test_maps(args.seed, args.maps, args.obstacles, args.obstacle_size),
+                       args.steps, args.seed)
+    context = run_context(training_traces(args.steps, args.seed), test, args.maps, args.seed,
+                          args.steps, args.validation_maps, not args.no_ablation, bar)
+    bar.close()
     elapsed = time.perf_counter() - started
     config = {"seed": args.seed, "maps": args.maps, "steps": args.steps,
-              "obstacles": args.obstacles, "concatenate": args.concatenate,
-              "training": "6 training maps x steps per strategy"}
+              "obstacles": args.obstacles, "obstacle_size": args.obstacle_size,
+              "concatenate": args.concatenate,
+              "training": "6 training maps x steps per strategy",
+              "validation": context.validation}
     print(f"# Behaviour recognition (paper §3.4): seed {args.seed}, {args.maps} random maps, "
           f"{args.steps} steps\n")
     print(format_tables(tables))
     print(format_score_comparison(tables, policy))
+    print(format_context(context, tables, policy))
     print(f"_computed in {elapsed:.2f} s_")
     if args.json:
         try:
-            document = tables_to_json(tables, config, policy)
+            document = tables_to_json(tables, config, policy, context)
             args.json.write_text(json.dumps(document, indent=1) + "\n")
         except OSError as exc:
             raise LfoError(f"cannot write {args.json} ({exc.strerror}); choose a writable "
                            f"path") from None
     if args.plots:
-        for path in plot_confusions(tables, args.plots):
+        for path in plot_confusions(tables, args.plots) + [plot_decisions(context,
+                                                                          args.plots)]:
             print(f"wrote {path}", file=sys.stderr)
     return 0
 

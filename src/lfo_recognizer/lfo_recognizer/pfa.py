@@ -28,7 +28,7 @@ from pathlib import Path
 
 import numpy as np
 
-from lfo_recognizer.alphabets import Alphabet, load_alphabet, model_alphabet
+from lfo_recognizer.alphabets import Alphabet, model_alphabet, stored_alphabet
 from lfo_recognizer.model_files import FileKind, digest, write_json
 from lfo_recognizer.traces import (
     GRID_ACTIONS,
@@ -93,36 +93,43 @@ class PFA:
         model = check_model(self.model)
         traces = as_traces(traces)
         n_x, n_y = alphabet_sizes(traces)
-        if self.alphabet is not None:
-            alphabet = load_alphabet(self.alphabet)
-            if (alphabet.n_percepts, alphabet.n_actions) != (n_x, n_y):
-                raise LfoError(f"traces have {n_x} percepts and {n_y} actions but alphabet "
-                               f"{alphabet.name!r} has {alphabet.n_percepts} and "
-                               f"{alphabet.n_actions}; extract them with that alphabet")
-            self.alphabet_ = alphabet.to_dict()
-        else:
-            grid = (n_x, n_y) == (GRID_PERCEPTS, GRID_ACTIONS)
-            self.alphabet_ = load_alphabet("grid").to_dict() if grid else None
+        self._set_alphabet(n_x, n_y)
         if self.concatenate:
             traces = [concatenate(traces)]
-        n_q = n_states(model, n_x, n_y)
-        off = first_state_index(model)
-        q_all, qa_all, qax_all = [], [], []
-        for trace in traces:
-            if len(trace) <= off:
-                continue
-            q = memory_states(trace.percepts, trace.actions, model, n_x, n_y)
-            a = trace.actions[off:]
-            q_all.append(q)
-            qa_all.append(q * n_y + a)
-            qax_all.append((q[:-1] * n_y + a[:-1]) * n_x + trace.percepts[off + 1:])
+        codes = [_count_codes(trace, model) for trace in traces]
+        counts = {name: np.bincount(cat([c[name] for c in codes]), minlength=size)
+                  for name, size in _count_sizes(model, n_x, n_y).items()}
+        return self._set_counts(counts, len(traces), n_x, n_y)
+
+    @classmethod
+    def from_counts(cls, counts: dict[str, np.ndarray], n_traces: int, model: int = 1,
+                    concatenate: bool = False, label: str = "",
+                    alphabet: Alphabet | str | None = None, n_percepts: int = GRID_PERCEPTS,
+                    n_actions: int = GRID_ACTIONS) -> PFA:
+        """A fitted PFA from summed :func:`trace_counts` tables (what ``fit`` counts itself)
+        of traces over ``n_percepts`` x ``n_actions`` symbols.
+
+        Counting is a sum over traces, so the tables of separate traces (or bags, on separate
+        machines) add up to exactly the counts of ``fit`` on all of them.
+        """
+        pfa = cls(model=model, concatenate=concatenate, label=label, alphabet=alphabet)
+        check_model(model)
+        pfa._set_alphabet(n_percepts, n_actions)
+        return pfa._set_counts(counts, n_traces, n_percepts, n_actions)
+
+    def _set_alphabet(self, n_x: int, n_y: int) -> None:
+        self.alphabet_ = stored_alphabet(self.alphabet, n_x, n_y)
+
+    def _set_counts(self, counts: dict[str, np.ndarray], n_traces: int, n_x: int,
+                    n_y: int) -> PFA:
+        n_q = n_states(self.model, n_x, n_y)
         self.n_percepts_, self.n_actions_ = n_x, n_y
-        self.state_counts_ = np.bincount(cat(q_all), minlength=n_q)
-        self.state_action_counts_ = np.bincount(
-            cat(qa_all), minlength=n_q * n_y).reshape(n_q, n_y)
-        self.transition_counts_ = np.bincount(
-            cat(qax_all), minlength=n_q * n_y * n_x).reshape(n_q, n_y, n_x)
-        self.n_traces_ = len(traces)
+        self.state_counts_ = np.asarray(counts["state"], dtype=np.int64).reshape(n_q)
+        self.state_action_counts_ = np.asarray(counts["state_action"], dtype=np.int64
+                                               ).reshape(n_q, n_y)
+        self.transition_counts_ = np.asarray(counts["transition"], dtype=np.int64
+                                             ).reshape(n_q, n_y, n_x)
+        self.n_traces_ = int(n_traces)
         self._derive()
         return self
 
@@ -293,6 +300,34 @@ class PFA:
         return cls.from_dict(data, source=f"model file {str(path)!r}")
 
 
+def _count_sizes(model: int, n_x: int = GRID_PERCEPTS, n_y: int = GRID_ACTIONS
+                 ) -> dict[str, int]:
+    n_q = n_states(model, n_x, n_y)
+    return {"state": n_q, "state_action": n_q * n_y, "transition": n_q * n_y * n_x}
+
+
+def _count_codes(trace: Trace, model: int) -> dict[str, np.ndarray]:
+    """Flat codes of one trace's states q, state-actions (q, a) and transitions (q, a, x')."""
+    off = first_state_index(model)
+    if len(trace) <= off:
+        return {name: np.zeros(0, np.int64) for name in _count_sizes(model)}
+    n_x, n_y = trace.n_percepts, trace.n_actions
+    q = memory_states(trace.percepts, trace.actions, model, n_x, n_y)
+    a = trace.actions[off:]
+    return {"state": q, "state_action": q * n_y + a,
+            "transition": (q[:-1] * n_y + a[:-1]) * n_x + trace.percepts[off + 1:]}
+
+
+def trace_counts(trace: Trace, model: int) -> dict[str, np.ndarray]:
+    """The count tables of one trace, flat: ``state`` #q, ``state_action`` #(q, a) (index
+    q·|Σ|+a) and ``transition`` #(q, a, x') (index (q·|Σ|+a)·|X|+x'), sized by the trace's
+    alphabet. Summed over traces they are the counts of :meth:`PFA.fit`;
+    :meth:`PFA.from_counts` builds the PFA from them."""
+    sizes = _count_sizes(check_model(model), trace.n_percepts, trace.n_actions)
+    return {name: np.bincount(codes, minlength=sizes[name])
+            for name, codes in _count_codes(trace, model).items()}
+
+
 def cat(parts: list[np.ndarray]) -> np.ndarray:
     """Concatenate integer arrays (an empty int array for none)."""
     return np.concatenate(parts) if parts else np.zeros(0, np.int64)
@@ -319,8 +354,9 @@ def load_models(paths, model: int | None = None) -> list[PFA]:
                              "'ros2 run lfo_recognizer train'")
     orders = sorted({p.model for p in pfas})
     if len(orders) > 1:
-        raise ModelFileError(f"model files mix memory models {orders}; pass models of one "
-                             f"memory model at a time")
+        raise ModelFileError(f"model files mix memory models {orders}; pick one with the "
+                             f"'model' parameter (-p model:=N, or --model N) or pass files of "
+                             f"one memory model")
     if model is not None and orders[0] != model:
         raise ModelFileError(f"model files are memory model {orders[0]}, not {model}")
     alphabets = {json.dumps(p.alphabet_, sort_keys=True) for p in pfas}
