@@ -211,10 +211,37 @@ def evaluate_pfas(name: str, pfas: Sequence[PFA], test: ContinuousResult,
     return MethodResult(name, tables.mean_risk, tables.confusion, steps)
 
 
+def evaluate_context(train: dict[str, list[Trace]], test: ContinuousResult, n_worlds: int,
+                     alphabet: Alphabet) -> MethodResult:
+    """The context model (:mod:`lfo_recognizer.context`, its default hyper-parameters, chosen
+    by its author on grid validation maps) as one more method: one model per strategy, the
+    population prior from all strategies' training traces."""
+    from lfo_recognizer.context import ContextModel, context_log_proba
+
+    everything = [t for name in STRATEGY_NAMES for t in train[name]]
+    models = [ContextModel(label=name, alphabet=alphabet).fit(train[name], background=everything)
+              for name in STRATEGY_NAMES]
+    k, m = len(models), test.percepts.shape[1]
+    traces = [Trace(x, y, alphabet.n_percepts, alphabet.n_actions)
+              for x, y in zip(test.percepts, test.actions)]
+    log_p = np.stack([np.cumsum(row, axis=1) for row in context_log_proba(models, traces)],
+                     axis=1)                                          # (k models, n, m)
+    risks = (-log_p[:, :, -1] / m / np.log(2)).reshape(k, k, n_worlds)
+    winners = risks.argmin(axis=0)
+    confusion = np.stack([(winners == j).mean(axis=1) for j in range(k)])
+    winner = log_p.argmax(axis=0)
+    changed = winner[:, 1:] != winner[:, :-1]
+    last = np.where(changed.any(axis=1), m - 1 - np.argmax(changed[:, ::-1], axis=1), 0)
+    truth = np.repeat(np.arange(k), n_worlds)
+    steps = np.where(winner[:, -1] == truth, last + 1, m + 1).reshape(k, n_worlds)
+    return MethodResult("context model", risks.mean(axis=2), confusion, steps)
+
+
 def run_recognition(models: Sequence[int] = (1, 2, 3), seed: int = DEFAULT_SEED,
                     n_worlds: int = DEFAULT_TEST_WORLDS, steps: int = DEFAULT_STEPS,
                     obstacles: int = DEFAULT_OBSTACLES,
-                    alphabet: Alphabet | str = "diff_drive") -> tuple[list[MethodResult], dict]:
+                    alphabet: Alphabet | str = "diff_drive",
+                    context: bool = False) -> tuple[list[MethodResult], dict]:
     """Train on the six training worlds, test on ``n_worlds`` held-out ones."""
     import time
 
@@ -231,6 +258,8 @@ def run_recognition(models: Sequence[int] = (1, 2, 3), seed: int = DEFAULT_SEED,
         methods.append(evaluate_pfas(f"PFA Model {model}", pfas, test, n_worlds))
         methods.append(evaluate_pfas(f"PFA Model {model}, policy score", pfas, test, n_worlds,
                                      "policy"))
+    if context:
+        methods.append(evaluate_context(train, test, n_worlds, alphabet))
     info = {"simulate_training_s": round(t_train - started, 2),
             "simulate_test_s": round(t_test - t_train, 2),
             "score_s": round(time.perf_counter() - t_test, 2),
@@ -311,7 +340,7 @@ def main(args) -> int:
     obstacles = DEFAULT_OBSTACLES if args.obstacles is None else args.obstacles
     alphabet = load_alphabet(args.alphabet or "diff_drive")
     methods, info = run_recognition(args.models, args.seed, args.maps, steps, obstacles,
-                                    alphabet)
+                                    alphabet, context=getattr(args, "context", False))
     config = {"seed": args.seed, "worlds": args.maps, "steps": steps, "obstacles": obstacles,
               "alphabet": alphabet.name,
               "training": "6 training worlds (seeds 101-106) x steps per strategy"}
