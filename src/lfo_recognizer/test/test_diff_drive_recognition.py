@@ -13,10 +13,10 @@ from lfo_recognizer.diff_drive import (
     BatchObserver,
     decisions,
     diff_drive_training_seeds,
-    test_world_seeds,
     traces_by_strategy,
     training_runs,
 )
+from lfo_recognizer.diff_drive import test_world_seeds as held_out_world_seeds
 from lfo_recognizer.experiment import main as experiment_main
 from lfo_recognizer.pfa import PFA
 from roomba_sim import diff_drive as dd
@@ -56,7 +56,7 @@ def test_decisions_settle_where_the_label_stops_changing():
 
 
 def test_seeds_are_disjoint_and_reproducible():
-    assert not set(test_world_seeds(2016, 100)) & set(dd.TRAINING_SEEDS)
+    assert not set(held_out_world_seeds(2016, 100)) & set(dd.TRAINING_SEEDS)
     assert diff_drive_training_seeds() == diff_drive_training_seeds()
     assert len(set(diff_drive_training_seeds())) == 36
 
