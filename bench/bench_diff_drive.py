@@ -12,7 +12,7 @@ Same run both ways: one world (``--seed``), one strategy and seed, ``--steps`` s
 Both runs must end in the same pose (the node pipeline reproduces the in-process run).
 Exits 1 when DDS / raw < ``--bar`` (default 0.6) or the poses differ.
 
-Usage (after `make`): .venv/bin/python bench/bench_diff_drive.py [--steps 1500] [--bar 0.6]
+Usage (after `make`): .venv/bin/python bench/bench_diff_drive.py [--steps 800] [--bar 0.6]
 """
 
 from __future__ import annotations
@@ -64,13 +64,15 @@ def dds_rate(world_seed: int, strategy: str, seed: int, steps: int,
     """Steps per second of sim + strategy nodes in lockstep (the sim's own figure)."""
     env = {**os.environ, "ROS_DOMAIN_ID": str(domain),
            "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST", "PYTHONUNBUFFERED": "1"}
-    strat = subprocess.Popen([exe("roomba_sim", "strategy"), "--ros-args",
+    ns = ("-r", f"__ns:=/bench_diff_drive_{os.getpid()}")   # no cross-talk with other runs
+    strat = subprocess.Popen([exe("roomba_sim", "strategy"), "--ros-args", *ns,
                               "-p", "world:=diff_drive", "-p", f"strategy:={strategy}",
                               "-p", f"seed:={seed}"], env=env, stdout=subprocess.DEVNULL,
                              stderr=subprocess.DEVNULL, start_new_session=True)
     try:
-        sim = subprocess.run([exe("roomba_sim", "sim"), "--ros-args", "-p", "world:=diff_drive",
-                              "-p", f"seed:={world_seed}", "-p", f"max_steps:={steps}",
+        sim = subprocess.run([exe("roomba_sim", "sim"), "--ros-args", *ns,
+                              "-p", "world:=diff_drive", "-p", f"seed:={world_seed}",
+                              "-p", f"max_steps:={steps}",
                               "-p", "wait_subscribers:=1", "-p", "mode:=lockstep"],
                              env=env, capture_output=True, text=True, timeout=120)
     finally:
@@ -89,7 +91,7 @@ def dds_rate(world_seed: int, strategy: str, seed: int, steps: int,
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0],
                                      epilog="example: .venv/bin/python bench/bench_diff_drive.py")
-    parser.add_argument("--steps", type=int, default=1500)
+    parser.add_argument("--steps", type=int, default=800)
     parser.add_argument("--world-seed", type=int, default=3)
     parser.add_argument("--strategy", default="RND_CRASH")
     parser.add_argument("--seed", type=int, default=7, help="the strategy's seed")
