@@ -112,7 +112,8 @@ def plot_run(grid_or_none, positions, risk_history, labels: Sequence[str], path,
     ax_map.set_aspect("equal")
     ax_map.set_xlabel("x [m]")
     ax_map.set_ylabel("y [m]")
-    ax_map.set_title(f"map and trajectory ({len(pos)} poses, 1 m cells)")
+    cells = "" if image is None else f", {image.resolution:g} m cells"
+    ax_map.set_title(f"map and trajectory ({len(pos)} poses{cells})")
     if risks.size and len(labels):
         steps = np.arange(1, len(risks) + 1)
         final = risks[-1]
