@@ -10,6 +10,14 @@ one sampled draw per step, its exact expectation, and its most probable action, 
 distance H(T, T') (Eq. 8) between each clone's rollout T and the strategy's trace T' on the
 same map, Table 6 the per-map winner distribution.
 
+Beside the paper's learners, ``CTX``: the adaptive context model of
+:mod:`lfo_recognizer.context` as a clone (:mod:`lfo_cloner.context_learner`; not a per-state
+table, so it has its own path). It is the same for every memory model (its contexts are its
+own); per model it is scored on that model's steps and its rollouts' H uses that model's
+observations. Table 4 gets ``CTX`` (sampled), ``CTX (argmax)`` and ``CTX, E[Eq. 6]``; Table 5
+``CTX`` (sampled rollouts) and ``CTX (argmax)``; Table 6 the maps each would win against the
+table learners (the table learners' own Table 6 is computed without it, as before).
+
 Example::
 
     ros2 run lfo_cloner experiment --json cloning.json --plots plots/
@@ -28,6 +36,12 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
+from lfo_cloner.context_learner import (
+    CONTEXT_LEARNER_NAME,
+    ContextCloner,
+    ContextPolicy,
+    accuracy_from_proba,
+)
 from lfo_cloner.learners import EXTRA_LEARNER_NAMES, LEARNER_NAMES, make_learner, one_hot_argmax
 from lfo_cloner.metrics import mc_distance, predictive_accuracy, winner_distribution
 from lfo_cloner.paper_tables import TABLE4_ACCURACY, TABLE5_MC_DISTANCE, TABLE6_WINNERS
@@ -50,6 +64,26 @@ from roomba_sim.world import DEFAULT_OBSTACLES
 
 #: Streams of :func:`derive_seeds` used here (0–2 are the recognition experiment's).
 ROLLOUT_STREAM, ACCURACY_STREAM = 3, 4
+#: Streams of the context clone (its own, so the table learners' numbers do not move).
+CONTEXT_ROLLOUT_STREAM, CONTEXT_ACCURACY_STREAM = 5, 6
+#: The default experiment: the paper's six, then the context model.
+DEFAULT_LEARNERS = LEARNER_NAMES + (CONTEXT_LEARNER_NAME,)
+CTX_COLUMNS = (CONTEXT_LEARNER_NAME, f"{CONTEXT_LEARNER_NAME} (argmax)")
+
+
+@dataclass
+class ContextColumns:
+    """The context clone's columns of one memory model; arrays are (strategy[, map]), the
+    rollout ones (mode, strategy[, map]) with mode 0 = sampled, 1 = argmax."""
+
+    params: dict
+    accuracy: np.ndarray            # Table 4, one draw per step
+    expected_accuracy: np.ndarray   # its expectation
+    argmax_accuracy: np.ndarray     # the most probable action (ties: lowest code)
+    distance: np.ndarray            # Table 5, mean H over maps, (2, strategy)
+    winners: np.ndarray             # maps won against the table learners, (2, strategy)
+    distances: np.ndarray           # H per map, (2, strategy, map)
+    stuck: np.ndarray               # (2, strategy)
 
 
 @dataclass
@@ -66,14 +100,18 @@ class CloningTables:
     winners: np.ndarray             # Table 6
     distances: np.ndarray           # H per map
     stuck: np.ndarray               # maps on which the clone never moved in its last half
+    context: ContextColumns | None = None   # the CTX columns, when it was run
 
 
 def run_experiment(models: Sequence[int] = (1, 2, 3), seed: int = DEFAULT_SEED,
                    n_maps: int = DEFAULT_TEST_MAPS, steps: int = DEFAULT_STEPS,
-                   obstacles: int = DEFAULT_OBSTACLES, learners: Sequence[str] = LEARNER_NAMES,
+                   obstacles: int = DEFAULT_OBSTACLES,
+                   learners: Sequence[str] = DEFAULT_LEARNERS,
                    progress: bool = False) -> dict[int, CloningTables]:
     """Train, test and roll out every learner for every strategy and memory model."""
-    learners = [make_learner(name).name for name in learners]
+    with_context = any(str(n).upper() == CONTEXT_LEARNER_NAME for n in learners)
+    learners = [make_learner(name).name for name in learners
+                if str(name).upper() != CONTEXT_LEARNER_NAME]
     n_s, n_l = len(STRATEGY_NAMES), len(learners)
     bar = tqdm(total=2 + 3 * len(models), desc="cloning", unit="stage", disable=not progress,
                file=sys.stderr)
@@ -88,6 +126,8 @@ def run_experiment(models: Sequence[int] = (1, 2, 3), seed: int = DEFAULT_SEED,
     rollout_seeds = derive_seeds(seed, len(grids), stream=ROLLOUT_STREAM)
     ref_x = np.tile(test.percepts, (n_l, 1))
     ref_y = np.tile(test.actions, (n_l, 1))
+    context = (_context_run(train, maps, test, steps, seed, n_maps) if with_context
+               else None)
     results = {}
     for model in models:
         bar.set_postfix_str(f"Model {model}: fitting")
@@ -125,11 +165,56 @@ def run_experiment(models: Sequence[int] = (1, 2, 3), seed: int = DEFAULT_SEED,
         h = mc_distance(clones.percepts, clones.actions, ref_x, ref_y, model)
         h = h.reshape(n_l, n_s, n_maps).transpose(1, 0, 2)                    # (s, l, map)
         stuck = stuck_agents(clones).reshape(n_l, n_s, n_maps).sum(axis=2).T
+        ctx = None if context is None else _context_columns(context, model, seed, n_maps, h)
         results[model] = CloningTables(model, learners, accuracy, expected, argmax, tied,
-                                       h.mean(axis=2), winner_distribution(h), h, stuck)
+                                       h.mean(axis=2), winner_distribution(h), h, stuck, ctx)
         bar.update()
     bar.close()
     return results
+
+
+def _context_run(train, maps, test, steps: int, seed: int, n_maps: int) -> dict:
+    """Fit the context clone of every strategy, predict along the test traces and roll it
+    out (sampled and argmax) once: none of it depends on the memory model."""
+    clones = [ContextCloner().fit(train[s]) for s in STRATEGY_NAMES]
+    n_s = len(STRATEGY_NAMES)
+    proba = np.concatenate([np.stack(c.predict_proba((test.percepts[s * n_maps:(s + 1) * n_maps],
+                                                      test.actions[s * n_maps:(s + 1) * n_maps])))
+                            for s, c in enumerate(clones)])              # (s*map, m, |Y|)
+    groups = np.repeat(np.arange(n_s), n_maps)
+    seeds = derive_seeds(seed, n_s * n_maps, stream=CONTEXT_ROLLOUT_STREAM)
+    rollouts = [simulate(list(maps) * n_s, ContextPolicy([c.model_ for c in clones], groups,
+                                                         greedy), steps, seeds)
+                for greedy in (False, True)]
+    params = {k: v for k, v in vars(clones[0]).items() if not k.endswith("_")}
+    params["contexts"] = list(params["contexts"])
+    return {"proba": proba, "rollouts": rollouts, "test": test, "params": params}
+
+
+def _context_columns(run: dict, model: int, seed: int, n_maps: int,
+                     h_learners: np.ndarray) -> ContextColumns:
+    """Table 4-6 columns of the context clone for one memory model (``h_learners``: the
+    table learners' H per (strategy, learner, map), for the maps each mode would win)."""
+    n_s = len(STRATEGY_NAMES)
+    test = run["test"]
+    rng = np.random.default_rng(derive_seeds(seed, 1, stream=CONTEXT_ACCURACY_STREAM)[0] + model)
+
+    def per_strategy(values: np.ndarray) -> np.ndarray:
+        return values.reshape(n_s, n_maps).mean(axis=1)
+
+    sampled = per_strategy(accuracy_from_proba(run["proba"], test.actions, model, rng))
+    expected = per_strategy(accuracy_from_proba(run["proba"], test.actions, model))
+    argmax = per_strategy(accuracy_from_proba(run["proba"], test.actions, model, greedy=True))
+    h = np.stack([mc_distance(r.percepts, r.actions, test.percepts, test.actions, model)
+                  .reshape(n_s, n_maps) for r in run["rollouts"]])        # (mode, s, map)
+    # the points each mode would take if it competed with the table learners (alone)
+    winners = np.stack([winner_distribution(np.concatenate([h_learners, h[mode][:, None]],
+                                                           axis=1))[:, -1]
+                        for mode in range(2)])
+    stuck = np.stack([stuck_agents(r).reshape(n_s, n_maps).sum(axis=1)
+                      for r in run["rollouts"]])
+    return ContextColumns(run["params"], sampled, expected, argmax, h.mean(axis=2), winners,
+                          h, stuck)
 
 
 def _paper(table: dict, model: int, learners: Sequence[str]) -> np.ndarray:
@@ -166,7 +251,24 @@ def accuracy_columns(t: CloningTables) -> tuple[list[str], np.ndarray, np.ndarra
     stochastic = [li for li, name in enumerate(t.learners) if make_learner(name).stochastic]
     names = list(t.learners) + [f"{t.learners[li]} (argmax)" for li in stochastic]
     ours = np.concatenate([t.accuracy, t.argmax_accuracy[:, stochastic]], axis=1)
-    return names, ours, np.concatenate([paper, paper[:, stochastic]], axis=1)
+    paper = np.concatenate([paper, paper[:, stochastic]], axis=1)
+    if t.context is not None:
+        names += list(CTX_COLUMNS)
+        ours = np.concatenate([ours, np.stack([t.context.accuracy, t.context.argmax_accuracy],
+                                              axis=1)], axis=1)
+        paper = np.concatenate([paper, np.full((len(paper), 2), np.nan)], axis=1)
+    return names, ours, paper
+
+
+def rollout_columns(t: CloningTables, table: dict) -> tuple[list[str], np.ndarray, np.ndarray]:
+    """Table 5 (``table`` = TABLE5_MC_DISTANCE) or 6 columns: the learners, then CTX's two."""
+    ours = t.distance if table is TABLE5_MC_DISTANCE else t.winners
+    paper = _paper(table, t.model, t.learners)
+    if t.context is None:
+        return list(t.learners), ours, paper
+    extra = t.context.distance if table is TABLE5_MC_DISTANCE else t.context.winners
+    return (list(t.learners) + list(CTX_COLUMNS), np.concatenate([ours, extra.T], axis=1),
+            np.concatenate([paper, np.full((len(paper), 2), np.nan)], axis=1))
 
 
 def format_tables(results: dict[int, CloningTables]) -> str:
@@ -182,21 +284,36 @@ def format_tables(results: dict[int, CloningTables]) -> str:
                 for row, value in zip(rows, list(t.expected_accuracy[:, li])
                                       + [t.expected_accuracy[:, li].mean()]):
                     row.append(f"{value:.3f}")
+        if t.context is not None:
+            header = header + [f"{CONTEXT_LEARNER_NAME}, E[Eq. 6]"]
+            for row, value in zip(rows, list(t.context.expected_accuracy)
+                                  + [t.context.expected_accuracy.mean()]):
+                row.append(f"{value:.3f}")
         out.append(f"### Table 4, Model {model}: predictive accuracy (higher is better; "
                    f"paper in brackets)\n")
         out.append(markdown_table(header, rows) + "\n")
-        header = ["strategy \\ learner"] + t.learners
+        names, ours, paper = rollout_columns(t, TABLE5_MC_DISTANCE)
         out.append(f"### Table 5, Model {model}: Monte Carlo distance H (lower is better; "
                    f"paper in brackets, – = paper's empty trace)\n")
-        out.append(markdown_table(header, _cells(
-            t.distance, _paper(TABLE5_MC_DISTANCE, model, t.learners), "%.3f", "min")) + "\n")
+        out.append(markdown_table(["strategy \\ learner"] + names,
+                                  _cells(ours, paper, "%.3f", "min")) + "\n")
         out.append(f"### Table 6, Model {model}: maps won (smallest H, ties shared; paper in "
                    f"brackets)\n")
-        out.append(markdown_table(header, _cells(
-            t.winners, _paper(TABLE6_WINNERS, model, t.learners), "%.2f", "max")) + "\n")
-        stuck = [f"{s}/{name}: {int(t.stuck[si, li])}"
-                 for si, s in enumerate(STRATEGY_NAMES) for li, name in enumerate(t.learners)
-                 if t.stuck[si, li]]
+        names, ours, paper = rollout_columns(t, TABLE6_WINNERS)
+        rows = _cells(t.winners, paper[:, :len(t.learners)], "%.2f", "max")
+        if t.context is not None:   # not bold: each is the share it would take, alone
+            out.append(f"The {' and '.join(CTX_COLUMNS)} columns: the maps each would win "
+                       f"if it competed with the table learners alone (their columns are "
+                       f"computed without it).\n")
+            for row, extra in zip(rows, _cells(ours[:, len(t.learners):],
+                                               paper[:, len(t.learners):], "%.2f", None)):
+                row.extend(extra[1:])
+        out.append(markdown_table(["strategy \\ learner"] + names, rows) + "\n")
+        stuck_counts = t.stuck if t.context is None else np.concatenate(
+            [t.stuck, t.context.stuck.T], axis=1)
+        stuck = [f"{s}/{name}: {int(stuck_counts[si, li])}"
+                 for si, s in enumerate(STRATEGY_NAMES) for li, name in enumerate(names)
+                 if stuck_counts[si, li]]
         out.append(f"Clones stuck against an obstacle for the whole second half of the run "
                    f"(maps of {t.distances.shape[2]}; where the paper's rule gives empty "
                    f"traces): {', '.join(stuck) if stuck else 'none'}\n")
@@ -223,9 +340,27 @@ def tables_to_json(results: dict[int, CloningTables], config: dict) -> dict:
             "stuck_clones": t.stuck.astype(int).tolist(),
             "paper_accuracy": clean(TABLE4_ACCURACY, m, t.learners),
             "paper_mc_distance": clean(TABLE5_MC_DISTANCE, m, t.learners),
-            "paper_winners": clean(TABLE6_WINNERS, m, t.learners)}
+            "paper_winners": clean(TABLE6_WINNERS, m, t.learners),
+            **({} if t.context is None else {"context": _context_json(t.context)})}
             for m, t in results.items()},
     }
+
+
+def _context_json(c: ContextColumns) -> dict:
+    """The CTX columns of one model (rows per strategy; paper: none, it is ours)."""
+    return {
+        "learner": CONTEXT_LEARNER_NAME, "columns": list(CTX_COLUMNS), "params": c.params,
+        "accuracy": c.accuracy.round(6).tolist(),
+        "expected_accuracy": c.expected_accuracy.round(6).tolist(),
+        "argmax_accuracy": c.argmax_accuracy.round(6).tolist(),
+        "mc_distance": c.distance[0].round(6).tolist(),
+        "mc_distance_argmax": c.distance[1].round(6).tolist(),
+        "winners_vs_learners": c.winners[0].round(4).tolist(),
+        "winners_vs_learners_argmax": c.winners[1].round(4).tolist(),
+        "mc_distance_per_map": c.distances[0].round(5).tolist(),
+        "mc_distance_per_map_argmax": c.distances[1].round(5).tolist(),
+        "stuck_clones": c.stuck[0].astype(int).tolist(),
+        "stuck_clones_argmax": c.stuck[1].astype(int).tolist()}
 
 
 def plot_tables(results: dict[int, CloningTables], directory: Path) -> list[Path]:
@@ -240,10 +375,8 @@ def plot_tables(results: dict[int, CloningTables], directory: Path) -> list[Path
         fig, axes = plt.subplots(2, 3, figsize=(16, 9), constrained_layout=True)
         names, ours4, paper4 = accuracy_columns(t)
         panels = (("Table 4 accuracy", names, ours4, paper4, "viridis", (0, 1)),
-                  ("Table 5 H", t.learners, t.distance,
-                   _paper(TABLE5_MC_DISTANCE, model, t.learners), "viridis_r", (0, 9)),
-                  ("Table 6 wins", t.learners, t.winners,
-                   _paper(TABLE6_WINNERS, model, t.learners), "viridis", (0, 100)))
+                  ("Table 5 H", *rollout_columns(t, TABLE5_MC_DISTANCE), "viridis_r", (0, 9)),
+                  ("Table 6 wins", *rollout_columns(t, TABLE6_WINNERS), "viridis", (0, 100)))
         for col, (title, columns, ours, paper, cmap, (lo, hi)) in enumerate(panels):
             for row, (matrix, who) in enumerate(((ours, "ours"), (paper, "paper"))):
                 ax = axes[row, col]
@@ -271,9 +404,10 @@ def build_parser() -> argparse.ArgumentParser:
         formatter_class=argparse.ArgumentDefaultsHelpFormatter)
     parser.add_argument("--models", type=int, nargs="+", default=[1, 2, 3], choices=[1, 2, 3],
                         help="memory models to run")
-    parser.add_argument("--learners", nargs="+", default=list(LEARNER_NAMES),
+    parser.add_argument("--learners", nargs="+", default=list(DEFAULT_LEARNERS),
                         metavar="NAME",
-                        help=f"learners among {', '.join(LEARNER_NAMES + EXTRA_LEARNER_NAMES)}")
+                        help=f"learners among {', '.join(LEARNER_NAMES + EXTRA_LEARNER_NAMES)}"
+                             f" and {CONTEXT_LEARNER_NAME} (the context model)")
     parser.add_argument("--seed", type=natural, default=DEFAULT_SEED, help="master random seed")
     parser.add_argument("--maps", type=natural, default=DEFAULT_TEST_MAPS, help="random test maps")
     parser.add_argument("--steps", type=natural, default=DEFAULT_STEPS, help="steps per trace")
@@ -294,7 +428,8 @@ def main(argv: Sequence[str] | None = None) -> int:
                              args.learners, progress=not args.quiet)
     elapsed = time.perf_counter() - started
     config = {"seed": args.seed, "maps": args.maps, "steps": args.steps,
-              "obstacles": args.obstacles, "learners": results[args.models[0]].learners,
+              "obstacles": args.obstacles, "learners": results[args.models[0]].learners
+              + ([CONTEXT_LEARNER_NAME] if results[args.models[0]].context else []),
               "training": "6 training maps x steps per strategy", "seconds": round(elapsed, 2)}
     print(f"# Behavioural cloning (paper §3.5): seed {args.seed}, {args.maps} random maps, "
           f"{args.steps} steps\n")

@@ -558,6 +558,8 @@ class RPropMLP(Learner):
 #: The one registry of learners: adding a learner means adding its class here (nothing else;
 #: ``fit``, ``clone``, learner files and the cloning experiment take it from here). The
 #: paper's six first, in the column order of its Tables 4-6; then ours (``in_paper = False``).
+#: The context model (``CTX``) is not here: it is not a per-state table (its prediction
+#: depends on the whole history and adapts to the stream); see lfo_cloner.context_learner.
 LEARNER_CLASSES: dict[str, type[Learner]] = {
     cls.name: cls for cls in (PFAPolicy, DecisionTree, PNN, KNN, RPropMLP, NaiveBayes,
                               SuccessorPFAPolicy)}
