@@ -65,6 +65,27 @@ def test_clone_drives_sim_and_is_recognised(processes, tmp_path, bag_models):
     assert gap < 0.2, f"re-trained clone's P(a|q) differs from RND_WALK's by {gap:.2f}"
 
 
+def test_clone_drives_sim_with_a_context_model(processes, tmp_path, bag_models):
+    """A context model file (``train`` writes NAME.context.json) drives the clone too."""
+    bag = tmp_path / "ctx_run"
+    record = processes.start("lfo_recognizer", "record", ros_args=["-p", f"bag:={bag}"])
+    clone = processes.start("lfo_cloner", "clone", ros_args=[
+        "-p", f"model:={bag_models / 'RND_WALK.context.json'}", "-p", "seed:=12"])
+    wait_for(lambda: "subscribed /scan" in processes.output(record)
+             and "subscribed /cmd_vel" in processes.output(record), timeout=30,
+             what="record to subscribe /scan and /cmd_vel")
+    sim = processes.start("roomba_sim", "sim", ros_args=[
+        "-p", "map:=random", "-p", "seed:=78", "-p", f"max_steps:={STEPS}",
+        "-p", "wait_subscribers:=2"])
+    assert sim.wait(timeout=120) == 0, processes.output(sim)
+    assert processes.interrupt(record) == 0, processes.output(record)
+    assert processes.interrupt(clone) == 0, processes.output(clone)
+    assert "cloning with CTX RND_WALK (context model)" in processes.output(clone)
+    (trace,), (stats,) = read_traces(bag)
+    assert len(trace) == STEPS, stats.summary()
+    assert len(np.unique(trace.actions)) >= 3
+
+
 def test_clone_rejects_a_bad_model_file(processes, tmp_path):
     bad = tmp_path / "bad.json"
     bad.write_text('{"format": "lfo-pfa", "version": 1')

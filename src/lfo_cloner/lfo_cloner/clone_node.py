@@ -3,8 +3,9 @@
 A drop-in replacement for ``ros2 run roomba_sim strategy`` (the same driver shell,
 :mod:`roomba_sim.driver_node`: ``scan`` in, one ``cmd_vel`` per scan out, same stamping,
 seeding and parameters), choosing the action from a trained policy file (parameter
-``model``: an lfo-pfa model file from ``lfo_recognizer train`` or an lfo-cloner learner file
-from ``lfo_cloner fit``) through the same :class:`lfo_cloner.rollout.TablePolicy` the
+``model``: an lfo-pfa or lfo-context model file from ``lfo_recognizer train`` or an lfo-cloner
+learner file from ``lfo_cloner fit``) through the same :class:`lfo_cloner.rollout.TablePolicy`
+(or, for a context model, :class:`lfo_cloner.context_learner.ContextPolicy`) the
 vectorised experiments use, so a clone on a robot acts as the simulated clone with that seed.
 Scans and commands go through the ``alphabet`` (``grid``, ``diff_drive`` or a YAML/JSON file):
 a policy file trained with another alphabet is refused with one line.
@@ -20,7 +21,8 @@ from roomba_sim.driver_node import DriverNode, driver_parameters
 from roomba_sim.node_params import ParameterError, run_node
 
 PARAMETERS = {
-    "model": ("", "policy file: an lfo-pfa model (train) or an lfo-cloner learner (fit)"),
+    "model": ("", "policy file: an lfo-pfa or lfo-context model (train) or an lfo-cloner "
+                  "learner (fit)"),
     "greedy": (False, "act by the most probable action instead of sampling"),
     "alphabet": ("grid", "observation alphabet: grid, diff_drive or a YAML/JSON file; must be "
                          "the model's"),
@@ -42,7 +44,7 @@ class CloneNode(DriverNode):
                        loaded.sizes)
         self.policy = loaded.policy(greedy=p["greedy"])
         self.policy.reset(1)
-        self.get_logger().info(f"cloning with {loaded.name} (Model {loaded.model}) from "
+        self.get_logger().info(f"cloning with {loaded.name} ({loaded.memory}) from "
                                f"{p['model']}, alphabet {self.alphabet.name}, seed {p['seed']}")
 
     def percept_of(self, scan) -> int:

@@ -1,8 +1,11 @@
-"""Policy files for the ``clone`` node: a trained PFA (``lfo-pfa``) or a learner (``lfo-cloner``).
+"""Policy files for the ``clone`` node: a trained PFA (``lfo-pfa``), a learner (``lfo-cloner``)
+or a context model (``lfo-context``, from ``lfo_recognizer train``).
 
 Either becomes one action table over the memory-model states, acted on by the same
 :class:`lfo_cloner.rollout.TablePolicy` the vectorised experiments use, so a clone on a robot
-behaves exactly like the clone in a simulated rollout with the same seed.
+behaves exactly like the clone in a simulated rollout with the same seed. A context model has
+no table (its prediction depends on the whole history): it acts through
+:class:`lfo_cloner.context_learner.ContextPolicy`, the policy of the experiment's CTX clones.
 """
 
 from __future__ import annotations
@@ -13,24 +16,35 @@ from pathlib import Path
 
 import numpy as np
 
+from lfo_cloner.context_learner import ContextPolicy
 from lfo_cloner.learners import LEARNER_FORMAT, LearnerFileError, learner_from_dict
 from lfo_cloner.rollout import TablePolicy
+from lfo_recognizer.context import CONTEXT_FORMAT, ContextModel
 from lfo_recognizer.pfa import MODEL_FORMAT, PFA, ModelFileError
 
 
 @dataclass
 class LoadedPolicy:
     """What a policy file holds: its action table, memory model, a display name and the
-    alphabet it was trained with (spec dict; None: a file from before alphabets, the grid)."""
+    alphabet it was trained with (spec dict; None: a file from before alphabets, the grid).
+    A context model file gives ``context`` instead of a table (``table`` None, ``model`` 0)."""
 
-    table: np.ndarray
+    table: np.ndarray | None
     model: int
     name: str
     alphabet: dict | None = None
     sizes: tuple[int, int] = (16, 4)
+    context: ContextModel | None = None
 
-    def policy(self, greedy: bool = False) -> TablePolicy:
+    def policy(self, greedy: bool = False) -> TablePolicy | ContextPolicy:
+        if self.context is not None:
+            return ContextPolicy([self.context], greedy=greedy)
         return TablePolicy(self.table, self.model, greedy=greedy)
+
+    @property
+    def memory(self) -> str:
+        """How the policy remembers: 'Model N' or 'context model'."""
+        return "context model" if self.context is not None else f"Model {self.model}"
 
 
 def load_policy(path: str | Path) -> LoadedPolicy:
@@ -55,5 +69,9 @@ def load_policy(path: str | Path) -> LoadedPolicy:
         stored = data.get("alphabet")
         return LoadedPolicy(learner.action_table(), learner.model, learner.name, stored,
                             (learner.n_percepts_, learner.n_actions_))
-    raise LearnerFileError(f"{str(path)!r} is neither an lfo-pfa model file nor an lfo-cloner "
-                           f"learner file")
+    if kind == CONTEXT_FORMAT:
+        model = ContextModel.from_dict(data, source=f"model file {str(path)!r}")
+        return LoadedPolicy(None, 0, f"CTX {model.label}".strip(), model.alphabet_,
+                            (model.n_percepts_, model.n_actions_), model)
+    raise LearnerFileError(f"{str(path)!r} is neither an lfo-pfa or lfo-context model file nor "
+                           f"an lfo-cloner learner file")

@@ -110,3 +110,20 @@ def test_experiment_has_the_context_rows_and_leaves_the_others_alone():
         assert all(0 <= v <= 1 for v in ctx["argmax_accuracy"])
         assert all(0 <= v <= 3 for v in ctx["winners_vs_learners"])
     assert data["models"]["1"]["context"]["params"]["contexts"] == list(DEFAULT_CONTEXTS)
+
+
+def test_clone_policy_file_can_be_a_context_model(train, tmp_path):
+    """The clone node's load_policy takes an lfo-context file and acts as the CTX clone."""
+    from lfo_cloner.policies import load_policy
+
+    learner = ContextCloner().fit(train["CRASH"])
+    learner.model_.label = "CRASH"
+    path = learner.model_.save(tmp_path / "CRASH.context.json")
+    loaded = load_policy(path)
+    assert loaded.name == "CTX CRASH" and loaded.memory == "context model"
+    assert loaded.sizes == (16, 4) and loaded.table is None
+    grid = random_maps(9, 1)
+    for greedy in (False, True):
+        ours = simulate(grid, learner.policy(greedy), 150, [5])
+        theirs = simulate(grid, loaded.policy(greedy), 150, [5])
+        assert np.array_equal(ours.actions, theirs.actions)
