@@ -112,6 +112,9 @@ def run_experiment(models: Sequence[int] = (1, 2, 3), seed: int = DEFAULT_SEED,
     with_context = any(str(n).upper() == CONTEXT_LEARNER_NAME for n in learners)
     learners = [make_learner(name).name for name in learners
                 if str(name).upper() != CONTEXT_LEARNER_NAME]
+    if not learners:
+        raise LfoError(f"{CONTEXT_LEARNER_NAME} is compared with the table learners; give at "
+                       f"least one of {', '.join(LEARNER_NAMES + EXTRA_LEARNER_NAMES)} beside it")
     n_s, n_l = len(STRATEGY_NAMES), len(learners)
     bar = tqdm(total=2 + 3 * len(models), desc="cloning", unit="stage", disable=not progress,
                file=sys.stderr)
@@ -126,6 +129,7 @@ def run_experiment(models: Sequence[int] = (1, 2, 3), seed: int = DEFAULT_SEED,
     rollout_seeds = derive_seeds(seed, len(grids), stream=ROLLOUT_STREAM)
     ref_x = np.tile(test.percepts, (n_l, 1))
     ref_y = np.tile(test.actions, (n_l, 1))
+    bar.set_postfix_str(f"{CONTEXT_LEARNER_NAME}: fitting, predicting, rollouts")
     context = (_context_run(train, maps, test, steps, seed, n_maps) if with_context
                else None)
     results = {}

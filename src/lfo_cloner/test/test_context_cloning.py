@@ -127,3 +127,8 @@ def test_clone_policy_file_can_be_a_context_model(train, tmp_path):
         ours = simulate(grid, learner.policy(greedy), 150, [5])
         theirs = simulate(grid, loaded.policy(greedy), 150, [5])
         assert np.array_equal(ours.actions, theirs.actions)
+
+
+def test_experiment_needs_a_table_learner_beside_ctx():
+    with pytest.raises(LfoError, match="at least one"):
+        run_experiment(models=(1,), n_maps=1, steps=20, learners=["ctx"])
