@@ -18,6 +18,13 @@ decides, the action given the history, and scores a trace T = (x_1, y_1) .. (x_m
 * ``parity`` that length modulo 2                                                  (3)
 * ``recency`` the actions ordered by their last use (a permutation, Lehmer-coded)  (|Y|!):
   e.g. which of two opposite moves came last, without knowing which moves are opposite
+* ``run_log2`` the length of y_{t-1}'s run on a log scale: its bit length (1; 2-3; 4-7; ..),
+  capped at 8 (≥ 128 steps); 0 at t = 1                                            (9)
+* ``prev_run_log2`` the same of the run before it (the run of ``d1``); 0 if none     (9)
+
+The last two see runs far longer than ``run_cap`` (a continuous robot's lane is hundreds of
+steps); they are candidates of the diff-drive selection (:data:`DIFF_DRIVE_FEATURES`), not of
+the grid's (:data:`FEATURES`, whose committed selection predates them).
 
 A model uses an ordered list of features f_1..f_K; level k's context is c_k = (f_1..f_k), so
 the levels form a back-off chain from coarse to fine.
@@ -79,6 +86,11 @@ CONTEXT_FILE = FileKind(CONTEXT_FORMAT, CONTEXT_VERSION, "model file", ModelFile
                         "train one with 'ros2 run lfo_recognizer train'", "retrain",
                         "lfo_recognizer")
 FEATURES = ("x", "y1", "x1", "d1", "d2", "run", "parity", "recency")
+#: longer-history features (see the module doc); the diff-drive experiment's candidates
+LONG_RUN_FEATURES = ("run_log2", "prev_run_log2")
+DIFF_DRIVE_FEATURES = FEATURES + LONG_RUN_FEATURES
+#: bit lengths of a run length are capped here (runs of ≥ 2**(LOG2_CAP - 1) steps share one)
+LOG2_CAP = 8
 #: The contexts and hyper-parameters greedy forward selection chose on the grid validation
 #: maps (``experiment`` selects afresh every run, prints and records its choice; see
 #: docs/recognition.md). ``train`` and the benchmarks use these.
@@ -99,19 +111,49 @@ def feature_sizes(contexts: Sequence[str], n_percepts: int, n_actions: int,
     """The number of values of each feature in ``contexts``."""
     sizes = {"x": n_percepts, "y1": n_actions + 1, "x1": n_percepts + 1, "d1": n_actions + 1,
              "d2": n_actions + 1, "run": run_cap + 1, "parity": 3,
-             "recency": math.factorial(n_actions)}
+             "recency": math.factorial(n_actions), "run_log2": LOG2_CAP + 1,
+             "prev_run_log2": LOG2_CAP + 1}
     unknown = [c for c in contexts if c not in sizes]
     if unknown:
         raise ContextError(f"unknown context feature {unknown[0]!r}; choose from "
-                           f"{', '.join(FEATURES)}")
+                           f"{', '.join(DIFF_DRIVE_FEATURES)}")
     if len(set(contexts)) != len(contexts) or not contexts:
         raise ContextError(f"contexts {list(contexts)} must be distinct and not empty")
     return [sizes[c] for c in contexts]
 
 
+def parse_contexts(text: str) -> tuple[str, ...]:
+    """``"recency,x,parity"`` -> the contexts (coarse to fine), checked."""
+    contexts = tuple(c.strip() for c in text.split(",") if c.strip())
+    feature_sizes(contexts, 2, 2)
+    return contexts
+
+
+def parse_context_params(text: str) -> dict[str, float]:
+    """``"strength=0.5,adapt=1,population=0.3"`` (any subset) -> the hyper-parameters."""
+    names = ("strength", "adapt", "population")
+    params = {}
+    for item in filter(None, (i.strip() for i in text.split(","))):
+        name, sep, value = item.partition("=")
+        if not sep or name.strip() not in names:
+            raise ContextError(f"context parameter {item!r}: use NAME=VALUE with NAME one of "
+                               f"{', '.join(names)}")
+        try:
+            params[name.strip()] = float(value)
+        except ValueError:
+            raise ContextError(f"context parameter {item!r}: {value!r} is not a number"
+                               ) from None
+    model = ContextModel(**params)
+    if not model.strength > 0 or not model.adapt >= 0 or not 0 <= model.population <= 1:
+        raise ContextError(f"strength must be > 0, adapt >= 0 and population in [0, 1] "
+                           f"(got {text!r})")
+    return params
+
+
 def trace_features(percepts: np.ndarray, actions: np.ndarray, n_percepts: int, n_actions: int,
                    run_cap: int = DEFAULT_RUN_CAP) -> dict[str, np.ndarray]:
-    """Every feature of :data:`FEATURES` at every step, for (n, m) or (m,) arrays."""
+    """Every feature of :data:`DIFF_DRIVE_FEATURES` at every step, for (n, m) or (m,)
+    arrays."""
     x = np.atleast_2d(np.asarray(percepts, dtype=np.int64))
     y = np.atleast_2d(np.asarray(actions, dtype=np.int64))
     n, m = x.shape
@@ -138,6 +180,9 @@ def trace_features(percepts: np.ndarray, actions: np.ndarray, n_percepts: int, n
     zeros = np.zeros((n, 1), np.int64)
     feats["run"] = shift([zeros, np.minimum(length[:, :-1], run_cap)], axis=1)
     feats["parity"] = shift([zeros + 2, length[:, :-1] % 2], axis=1)
+    previous = np.where(prev_idx >= 0, start - start2, 0)       # length of the run before
+    feats["run_log2"] = shift([zeros, log2_bucket(length[:, :-1])], axis=1)
+    feats["prev_run_log2"] = shift([zeros, log2_bucket(previous[:, :-1])], axis=1)
     # recency: the actions ordered by their last use before t (never used: by code, last),
     # as a Lehmer code; its first element is y_{t-1}, and it tells e.g. which of two
     # opposite moves came last (the grid's "last move along each axis") without naming any
@@ -146,6 +191,13 @@ def trace_features(percepts: np.ndarray, actions: np.ndarray, n_percepts: int, n
     last = np.concatenate([np.full((n, 1, n_actions), -1), last[:, :-1]], axis=1)
     feats["recency"] = lehmer_code(np.argsort(-last, axis=2, kind="stable"))
     return feats
+
+
+def log2_bucket(length):
+    """The bit length of non-negative run lengths (0 -> 0, 1 -> 1, 2-3 -> 2, ..), capped at
+    :data:`LOG2_CAP`."""
+    return np.minimum(np.frexp(np.asarray(length, dtype=np.float64))[1], LOG2_CAP
+                      ).astype(np.int64)
 
 
 def lehmer_code(perm: np.ndarray) -> np.ndarray:
@@ -730,13 +782,16 @@ class ContextHistory:
     def reset(self) -> None:
         none = self.n_actions
         self.x1, self.y1, self.d1, self.d2, self.length = self.n_percepts, none, none, none, 0
+        self.previous = 0                              # length of the run before y1's
         self.order = list(range(self.n_actions))      # actions, most recently used first
         self._recency = lehmer_rank(self.order)
 
     def key(self, percept: int) -> int:
         values = {"x": percept, "y1": self.y1, "x1": self.x1, "d1": self.d1, "d2": self.d2,
                   "run": min(self.length, self.run_cap),
-                  "parity": self.length % 2 if self.length else 2, "recency": self._recency}
+                  "parity": self.length % 2 if self.length else 2, "recency": self._recency,
+                  "run_log2": min(self.length.bit_length(), LOG2_CAP),
+                  "prev_run_log2": min(self.previous.bit_length(), LOG2_CAP)}
         key = 0
         for name, size in zip(self.contexts, self.sizes):
             key = key * size + values[name]
@@ -748,6 +803,7 @@ class ContextHistory:
         else:
             if self.length:
                 self.d2, self.d1 = self.d1, self.y1
+                self.previous = self.length
             self.length = 1
         self.x1, self.y1 = percept, action
         if self.order[0] != action:

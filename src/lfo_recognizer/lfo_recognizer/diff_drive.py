@@ -36,11 +36,17 @@ from roomba_sim.diff_drive import (
     random_world,
 )
 from roomba_sim.diff_strategies import SENSE_RANGE, STRATEGY_NAMES
+from roomba_sim.errors import LfoError
 
 DEFAULT_STEPS = 3000
 DEFAULT_TEST_WORLDS = 100
-#: randomness streams of this experiment (the grid's use 0-2)
+#: randomness streams of this experiment (the grid's use 0-4)
 WORLD_STREAM, TRAINING_STREAM, TEST_STREAM = 20, 21, 22
+#: the context model's validation worlds and their robots (seeds disjoint from the test's)
+VALIDATION_WORLD_STREAM, VALIDATION_AGENT_STREAM = 23, 24
+#: validation worlds x steps the context model is selected on (kept small: selection fits
+#: and scores about 40 candidate models)
+DEFAULT_VALIDATION_WORLDS, DEFAULT_VALIDATION_STEPS = 12, 3000
 
 
 def diff_drive_training_seeds(seed: int = DEFAULT_SEED) -> list[int]:
@@ -134,6 +140,35 @@ def test_runs(n_worlds: int = DEFAULT_TEST_WORLDS, steps: int = DEFAULT_STEPS,
     return _runs(all_worlds, names, steps, seeds, alphabet)
 
 
+def validation_world_seeds(seed: int = DEFAULT_SEED,
+                           n_worlds: int = DEFAULT_VALIDATION_WORLDS) -> list[int]:
+    """Seeds of the context model's validation worlds: disjoint from the training worlds and
+    from the first 1000 test-world seeds (checked)."""
+    seeds = derive_seeds(seed, n_worlds, VALIDATION_WORLD_STREAM)
+    held_out = set(test_world_seeds(seed, max(1000, n_worlds))) | set(TRAINING_SEEDS)
+    if set(seeds) & held_out:
+        raise LfoError("validation world seeds overlap the test or training worlds; choose "
+                       "another seed")
+    return seeds
+
+
+def validation_runs(n_worlds: int = DEFAULT_VALIDATION_WORLDS,
+                    steps: int = DEFAULT_VALIDATION_STEPS, seed: int = DEFAULT_SEED,
+                    alphabet: Alphabet | str = "diff_drive") -> tuple[ContinuousResult, dict]:
+    """Every strategy on the validation worlds (default obstacles), and their record."""
+    alphabet = load_alphabet(alphabet)
+    world_seeds = validation_world_seeds(seed, n_worlds)
+    worlds = [random_world(w) for w in world_seeds]
+    all_worlds = [w for _ in STRATEGY_NAMES for w in worlds]
+    names = [s for s in STRATEGY_NAMES for _ in worlds]
+    robot_seeds = derive_seeds(seed, len(all_worlds), VALIDATION_AGENT_STREAM)
+    record = {"seed": seed, "world_stream": VALIDATION_WORLD_STREAM,
+              "agent_stream": VALIDATION_AGENT_STREAM, "worlds": n_worlds, "steps": steps,
+              "obstacles": DEFAULT_OBSTACLES, "world_seeds": [int(w) for w in world_seeds],
+              "disjoint_from_test_and_training_worlds": True}
+    return _runs(all_worlds, names, steps, robot_seeds, alphabet), record
+
+
 def traces_by_strategy(runs: ContinuousResult, alphabet: Alphabet) -> dict[str, list[Trace]]:
     n = len(runs.percepts) // len(STRATEGY_NAMES)
     return {name: [Trace(runs.percepts[s * n + i], runs.actions[s * n + i],
@@ -212,15 +247,19 @@ def evaluate_pfas(name: str, pfas: Sequence[PFA], test: ContinuousResult,
 
 
 def evaluate_context(train: dict[str, list[Trace]], test: ContinuousResult, n_worlds: int,
-                     alphabet: Alphabet) -> MethodResult:
-    """The context model (:mod:`lfo_recognizer.context`, its default hyper-parameters, chosen
-    by its author on grid validation maps) as one more method: one model per strategy, the
-    population prior from all strategies' training traces."""
-    from lfo_recognizer.context import ContextModel, context_log_proba
+                     alphabet: Alphabet, name: str = "context model", contexts=None,
+                     params: dict | None = None) -> MethodResult:
+    """The context model (:mod:`lfo_recognizer.context`; by default its contexts and
+    hyper-parameters selected on the grid's validation maps) as one more method: one model
+    per strategy, the population prior from all strategies' training traces."""
+    from lfo_recognizer.context import DEFAULT_CONTEXTS, ContextModel, context_log_proba
 
-    everything = [t for name in STRATEGY_NAMES for t in train[name]]
-    models = [ContextModel(label=name, alphabet=alphabet).fit(train[name], background=everything)
-              for name in STRATEGY_NAMES]
+    everything = [t for s in STRATEGY_NAMES for t in train[s]]
+    population = ContextModel(contexts or DEFAULT_CONTEXTS, **(params or {})
+                              ).counts_of(everything)
+    models = [ContextModel(contexts or DEFAULT_CONTEXTS, label=s, alphabet=alphabet,
+                           **(params or {})).fit(train[s], background=population)
+              for s in STRATEGY_NAMES]
     k, m = len(models), test.percepts.shape[1]
     traces = [Trace(x, y, alphabet.n_percepts, alphabet.n_actions)
               for x, y in zip(test.percepts, test.actions)]
@@ -234,7 +273,22 @@ def evaluate_context(train: dict[str, list[Trace]], test: ContinuousResult, n_wo
     last = np.where(changed.any(axis=1), m - 1 - np.argmax(changed[:, ::-1], axis=1), 0)
     truth = np.repeat(np.arange(k), n_worlds)
     steps = np.where(winner[:, -1] == truth, last + 1, m + 1).reshape(k, n_worlds)
-    return MethodResult("context model", risks.mean(axis=2), confusion, steps)
+    return MethodResult(name, risks.mean(axis=2), confusion, steps)
+
+
+def select_context(train: dict[str, list[Trace]], seed: int, alphabet: Alphabet,
+                   n_worlds: int = DEFAULT_VALIDATION_WORLDS,
+                   steps: int = DEFAULT_VALIDATION_STEPS):
+    """The grid's rule (:func:`lfo_recognizer.context_select.select`: greedy forward
+    selection, then the hyper-parameter grid, on the recogniser's validation log-loss) on
+    diff-drive validation worlds, over :data:`~lfo_recognizer.context.DIFF_DRIVE_FEATURES`.
+    Returns (Selection, validation record)."""
+    from lfo_recognizer.context import DIFF_DRIVE_FEATURES
+    from lfo_recognizer.context_select import select
+
+    runs, record = validation_runs(n_worlds, steps, seed, alphabet)
+    validation = traces_by_strategy(runs, alphabet)
+    return select(train, validation, candidates=DIFF_DRIVE_FEATURES), record
 
 
 def run_recognition(models: Sequence[int] = (1, 2, 3), seed: int = DEFAULT_SEED,
@@ -251,21 +305,31 @@ def run_recognition(models: Sequence[int] = (1, 2, 3), seed: int = DEFAULT_SEED,
     t_train = time.perf_counter()
     test = test_runs(n_worlds, steps, seed, obstacles, alphabet)
     t_test = time.perf_counter()
-    methods = []
+    methods, info = [], {}
     for model in models:
         pfas = [PFA(model=model, label=name, alphabet=alphabet).fit(train[name])
                 for name in STRATEGY_NAMES]
         methods.append(evaluate_pfas(f"PFA Model {model}", pfas, test, n_worlds))
         methods.append(evaluate_pfas(f"PFA Model {model}, policy score", pfas, test, n_worlds,
                                      "policy"))
+    selection = None
     if context:
-        methods.append(evaluate_context(train, test, n_worlds, alphabet))
-    info = {"simulate_training_s": round(t_train - started, 2),
+        methods.append(evaluate_context(train, test, n_worlds, alphabet,
+                                        "context model, grid-selected defaults"))
+        t_select = time.perf_counter()
+        selection, record = select_context(train, seed, alphabet)
+        info["select_s"] = round(time.perf_counter() - t_select, 2)
+        methods.append(evaluate_context(train, test, n_worlds, alphabet,
+                                        "context model, selected on diff-drive validation",
+                                        selection.contexts, selection.params))
+    info.update({"simulate_training_s": round(t_train - started, 2),
             "simulate_test_s": round(t_test - t_train, 2),
-            "score_s": round(time.perf_counter() - t_test, 2),
+            "score_s": round(time.perf_counter() - t_test - info.get("select_s", 0), 2),
             "collisions_per_run": (test.collisions.reshape(len(STRATEGY_NAMES), -1)
                                    .mean(axis=1).round(2).tolist()),
-            "alphabet": alphabet.to_dict()}
+            "alphabet": alphabet.to_dict()})
+    if selection is not None:
+        info["context_selection"] = {**selection.as_dict(), "validation": record}
     return methods, info
 
 
@@ -292,9 +356,30 @@ def format_results(methods: Sequence[MethodResult], config: dict) -> str:
 
 
 def results_to_json(methods: Sequence[MethodResult], config: dict, info: dict) -> dict:
+    timing = {k: v for k, v in info.items() if k != "context_selection"}
     return {"experiment": "recognition on the continuous diff-drive world (issue 9)",
-            "config": config, "strategies": list(STRATEGY_NAMES), "timing": info,
+            "config": config, "strategies": list(STRATEGY_NAMES), "timing": timing,
+            **({"context_selection": info["context_selection"]}
+               if "context_selection" in info else {}),
             "methods": [m.to_json() for m in methods]}
+
+
+def format_selection(selection: dict) -> str:
+    """What the diff-drive validation chose, and how a user trains with it."""
+    v = selection["validation"]
+    p = selection["params"]
+    contexts = ",".join(selection["contexts"])
+    params = ",".join(f"{k}={p[k]:g}" for k in ("strength", "adapt", "population"))
+    return (f"### Context model selected on diff-drive validation\n\n"
+            f"Greedy forward selection on the recogniser's validation log-loss (the grid's "
+            f"rule, `context_select.select`, candidates incl. run_log2, prev_run_log2) on "
+            f"{v['worlds']} validation worlds x {v['steps']} steps (seed {v['seed']}, streams "
+            f"{v['world_stream']}/{v['agent_stream']}, disjoint from the test and training "
+            f"worlds): contexts {' < '.join(selection['contexts'])}; {params.replace(',', ', ')} "
+            f"(validation log-loss {selection['log_loss']:.4f} nats, {selection['errors']} of "
+            f"{6 * v['worlds']} traces wrong).\n\n"
+            f"Train with it: `train BAGS --alphabet diff_drive --contexts {contexts} "
+            f"--context-params {params}`\n")
 
 
 def plot_confusions(methods: Sequence[MethodResult], directory) -> list:
@@ -345,6 +430,8 @@ def main(args) -> int:
               "alphabet": alphabet.name,
               "training": "6 training worlds (seeds 101-106) x steps per strategy"}
     print(format_results(methods, config))
+    if "context_selection" in info:
+        print(format_selection(info["context_selection"]))
     print(f"_simulated in {info['simulate_training_s'] + info['simulate_test_s']:.1f} s, "
           f"scored in {info['score_s']:.1f} s_")
     if args.json:

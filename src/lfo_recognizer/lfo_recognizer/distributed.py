@@ -43,7 +43,15 @@ from typing import Any, Protocol
 import numpy as np
 
 from lfo_recognizer.alphabets import load_alphabet
-from lfo_recognizer.context import ContextCounts, ContextModel
+from lfo_recognizer.context import (
+    DEFAULT_ADAPT,
+    DEFAULT_CONTEXTS,
+    DEFAULT_POPULATION,
+    DEFAULT_RUN_CAP,
+    DEFAULT_STRENGTH,
+    ContextCounts,
+    ContextModel,
+)
 from lfo_recognizer.context import trace_counts as context_trace_counts
 from lfo_recognizer.observations import DEFAULT_OBSTACLE_RANGE, PairingStats
 from lfo_recognizer.pfa import PFA, trace_counts
@@ -138,24 +146,30 @@ class PFAFamily:
 
 @dataclass(frozen=True)
 class ContextFamily:
-    """The adaptive context model (:mod:`lfo_recognizer.context`, its default contexts and
-    hyper-parameters, those ``experiment`` selected) as a count family: its finest-level
-    counts add up exactly over traces (:class:`~lfo_recognizer.context.ContextCounts`)."""
+    """The adaptive context model (:mod:`lfo_recognizer.context`) as a count family: its
+    finest-level counts add up exactly over traces
+    (:class:`~lfo_recognizer.context.ContextCounts`). Contexts and hyper-parameters default
+    to those the grid experiment selected; pass what ``experiment --world diff_drive``
+    selected for a differential-drive robot."""
 
     label: str = ""
     alphabet: Any = None                      # an Alphabet, a preset name or None (grid)
+    contexts: tuple[str, ...] = DEFAULT_CONTEXTS
+    strength: float = DEFAULT_STRENGTH
+    adapt: float = DEFAULT_ADAPT
+    population: float = DEFAULT_POPULATION
 
     @property
     def suffix(self) -> str:
         return "context"
 
     def count(self, trace: Trace) -> ContextCounts:
-        model = ContextModel(label=self.label)       # its default contexts and run cap
-        return context_trace_counts(trace, model.contexts, trace.n_percepts, trace.n_actions,
-                                    model.run_cap, cache=False)   # each bag is seen once
+        return context_trace_counts(trace, self.contexts, trace.n_percepts, trace.n_actions,
+                                    DEFAULT_RUN_CAP, cache=False)   # each bag is seen once
 
     def build(self, counts: ContextCounts, n_traces: int) -> ContextModel:
-        model = ContextModel.from_counts(counts, label=self.label)
+        model = ContextModel.from_counts(counts, label=self.label, strength=self.strength,
+                                         adapt=self.adapt, population=self.population)
         alphabet = load_alphabet(self.alphabet)
         if (alphabet.n_percepts, alphabet.n_actions) != (counts.n_percepts, counts.n_actions):
             raise LfoError(f"traces have {counts.n_percepts} percepts and {counts.n_actions} "

@@ -31,6 +31,14 @@ from lfo_recognizer import cli
 from lfo_recognizer.alphabets import load_alphabet
 from lfo_recognizer.bags import BagError
 from lfo_recognizer.cli import output_dir, positive_float, run_tool
+from lfo_recognizer.context import (
+    DEFAULT_ADAPT,
+    DEFAULT_CONTEXTS,
+    DEFAULT_POPULATION,
+    DEFAULT_STRENGTH,
+    parse_context_params,
+    parse_contexts,
+)
 from lfo_recognizer.distributed import BagSettings, ContextFamily, PFAFamily, train_counts
 from lfo_recognizer.observations import DEFAULT_OBSTACLE_RANGE
 from lfo_recognizer.traces import MEMORY_MODELS
@@ -40,8 +48,9 @@ EXAMPLE = """examples:
   ros2 run lfo_recognizer train bags/RND_WALK_* --label RND_WALK --out models/
   ros2 run lfo_recognizer train my_robot_bag/ --label patrol --out models/ --model 2 \\
       --scan-topic /robot1/scan --cmd-topic /robot1/cmd_vel --obstacle-range 0.5
-  ros2 run lfo_recognizer train bags/diff_drive/WALK_* --label WALK --out models/ \
-      --alphabet diff_drive
+  ros2 run lfo_recognizer train bags/diff_drive/WALK_* --label WALK --out models/ \\
+      --alphabet diff_drive --contexts recency,parity,y1 \\
+      --context-params strength=0.5,adapt=1,population=0.3
   ros2 run lfo_recognizer train /shared/fleet_bags/ --label patrol --out models/ --workers 2
   ros2 run lfo_recognizer train /shared/fleet_bags/ --label patrol --out models/ \\
       --scheduler tcp://10.0.0.5:8786"""
@@ -69,11 +78,34 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--alphabet", default="grid", metavar="NAME_OR_FILE",
                         help="observation alphabet: grid, diff_drive or a YAML/JSON alphabet "
                              "file (default: grid)")
+    parser.add_argument("--contexts", type=_checked(parse_contexts), default=DEFAULT_CONTEXTS,
+                        metavar="F1,F2,..",
+                        help="context model features, coarse to fine (default: "
+                             f"{','.join(DEFAULT_CONTEXTS)}, the grid's selection; "
+                             "'experiment --world diff_drive --context' prints the "
+                             "diff-drive one)")
+    parser.add_argument("--context-params", type=_checked(parse_context_params), default={},
+                        metavar="strength=S,adapt=A,population=P",
+                        help="context model hyper-parameters (any subset; default: "
+                             f"strength={DEFAULT_STRENGTH:g},adapt={DEFAULT_ADAPT:g},"
+                             f"population={DEFAULT_POPULATION:g})")
     parser.add_argument("--concatenate", action="store_true",
                         help="merge the bags' traces into one before counting (paper §3.3)")
     add_cluster_arguments(parser)
     parser.add_argument("--quiet", action="store_true", help="no per-bag lines, no progress bar")
     return parser
+
+
+def _checked(parse):
+    """An argparse type from a parser that raises LfoError (its one line becomes the usage
+    error)."""
+    def convert(text: str):
+        try:
+            return parse(text)
+        except LfoError as exc:
+            raise argparse.ArgumentTypeError(str(exc)) from None
+    convert.__name__ = parse.__name__
+    return convert
 
 
 def add_cluster_arguments(parser: argparse.ArgumentParser) -> None:
@@ -105,7 +137,8 @@ def main(argv: Sequence[str] | None = None) -> int:
 
     pfa_families = [PFAFamily(model, args.label, args.concatenate, alphabet)
                     for model in sorted(set(args.model or MEMORY_MODELS))]
-    result = train_counts(args.bags, [*pfa_families, ContextFamily(args.label, alphabet)],
+    result = train_counts(args.bags, [*pfa_families, ContextFamily(args.label, alphabet, args.contexts,
+                                                             **args.context_params)],
                           BagSettings(args.scan_topic, args.cmd_topic, args.obstacle_range,
                                       alphabet),
                           workers=args.workers, scheduler=args.scheduler,
@@ -147,7 +180,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         context.save(path)
     except OSError as exc:
         raise LfoError(f"cannot write {path} ({exc.strerror})") from None
-    print(f"{path}: context model ({' < '.join(context.contexts)}), {args.label}, alphabet "
+    print(f"{path}: context model ({' < '.join(context.contexts)}; strength "
+          f"{context.strength:g}, adapt {context.adapt:g}, population {context.population:g}), "
+          f"{args.label}, alphabet "
           f"{alphabet.name}, {steps} steps from {result.bags} bag(s)")
     return 0
 

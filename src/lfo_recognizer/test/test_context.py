@@ -10,8 +10,10 @@ import pytest
 
 from lfo_recognizer import recognition
 from lfo_recognizer.context import (
+    ContextHistory,
     ContextModel,
     ContextStream,
+    context_keys,
     context_risks,
     sum_counts,
     trace_counts,
@@ -85,6 +87,23 @@ def test_features_by_hand():
     assert f["recency"][0, 0] == 0                           # (0, 1, 2, 3)
     assert f["recency"][0, 1] == 3 * 6                       # (3, 0, 1, 2)
     assert f["recency"][0, 3] == 1 * 6 + 2 * 2              # (1, 3, 0, 2)
+    # bit lengths of the run of y_{t-1} and of the run before it
+    assert f["run_log2"][0].tolist() == [0, 1, 2, 1, 2, 1]
+    assert f["prev_run_log2"][0].tolist() == [0, 0, 0, 2, 2, 2]
+
+
+def test_long_run_features_cap_and_stream():
+    y = np.array([0] * 300 + [1] * 5 + [0] * 2 + [2])
+    f = trace_features(np.zeros(len(y), np.int64), y, 16, 4)
+    assert f["run_log2"][0, [1, 2, 4, 64, 128, 300]].tolist() == [1, 2, 3, 7, 8, 8]
+    assert f["prev_run_log2"][0, [300, 301, 305, 306, 307]].tolist() == [0, 8, 8, 3, 3]
+    model = ContextModel(("run_log2", "prev_run_log2", "x"), adapt=0.5).fit(
+        Trace(np.zeros(len(y), np.int64), y))
+    history = ContextHistory(model)
+    keys = context_keys(f, model.contexts, model.sizes_)[0]
+    for t in range(len(y)):
+        assert history.key(0) == keys[t]
+        history.push(0, int(y[t]))
 
 
 @pytest.fixture(scope="module")

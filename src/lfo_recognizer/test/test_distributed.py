@@ -142,3 +142,41 @@ def test_local_cluster_is_bit_identical_with_bounded_chunks(tmp_path):
         model.save(a)
         serial.models[name].save(b)
         assert a.read_bytes() == b.read_bytes()
+
+
+def test_context_family_takes_contexts_and_hyper_parameters():
+    """What ``experiment --world diff_drive`` selects reaches the model ContextFamily builds."""
+    from lfo_recognizer.context import ContextModel
+
+    traces = random_traces(6, [50, 300, 7])
+    params = {"strength": 2.0, "adapt": 1.0, "population": 0.7}
+    family = ContextFamily("X", "grid", ("recency", "parity", "prev_run_log2"), **params)
+    parts = [family.count(t) for t in traces]
+    built = family.build(sum(parts[1:], parts[0]), len(traces))
+    fitted = ContextModel(("recency", "parity", "prev_run_log2"), label="X", alphabet="grid",
+                          **params).fit(traces)
+    assert built.contexts == ("recency", "parity", "prev_run_log2")
+    assert (built.strength, built.adapt, built.population) == (2.0, 1.0, 0.7)
+    assert built.to_dict() == fitted.to_dict()
+
+
+def test_train_cli_contexts_and_params(tmp_path, capsys):
+    from lfo_recognizer import train
+    from lfo_recognizer.context import ContextModel
+
+    bag = BAGS / "diff_drive" / "CRASH_world101"
+    assert train.main([str(bag), "--label", "CRASH", "--out", str(tmp_path), "--model", "1",
+                       "--alphabet", "diff_drive", "--contexts", "recency,parity,y1",
+                       "--context-params", "strength=2,adapt=1", "--quiet"]) == 0
+    model = ContextModel.load(tmp_path / "CRASH.context.json")
+    assert model.contexts == ("recency", "parity", "y1")
+    assert (model.strength, model.adapt, model.population) == (2.0, 1.0, 0.3)
+    assert "recency < parity < y1; strength 2, adapt 1, population 0.3" in capsys.readouterr().out
+    for bad, message in ((["--contexts", "recency,speed"], "unknown context feature 'speed'"),
+                         (["--contexts", "x,x"], "must be distinct"),
+                         (["--context-params", "strenght=1"], "NAME=VALUE with NAME one of"),
+                         (["--context-params", "population=2"], "population in [0, 1]")):
+        with pytest.raises(SystemExit) as info:
+            train.main([str(bag), "--label", "C", "--out", str(tmp_path), *bad])
+        assert info.value.code == 2
+        assert message in capsys.readouterr().err
