@@ -295,8 +295,13 @@ def run_recognition(models: Sequence[int] = (1, 2, 3), seed: int = DEFAULT_SEED,
                     n_worlds: int = DEFAULT_TEST_WORLDS, steps: int = DEFAULT_STEPS,
                     obstacles: int = DEFAULT_OBSTACLES,
                     alphabet: Alphabet | str = "diff_drive",
-                    context: bool = False) -> tuple[list[MethodResult], dict]:
-    """Train on the six training worlds, test on ``n_worlds`` held-out ones."""
+                    context: bool = False,
+                    validation_worlds: int = DEFAULT_VALIDATION_WORLDS
+                    ) -> tuple[list[MethodResult], dict]:
+    """Train on the six training worlds, test on ``n_worlds`` held-out ones; with ``context``,
+    the context model twice: with the grid-selected defaults, and selected on
+    ``validation_worlds`` diff-drive validation worlds (of at most
+    :data:`DEFAULT_VALIDATION_STEPS` steps, and never longer than the test traces)."""
     import time
 
     alphabet = load_alphabet(alphabet)
@@ -317,7 +322,8 @@ def run_recognition(models: Sequence[int] = (1, 2, 3), seed: int = DEFAULT_SEED,
         methods.append(evaluate_context(train, test, n_worlds, alphabet,
                                         "context model, grid-selected defaults"))
         t_select = time.perf_counter()
-        selection, record = select_context(train, seed, alphabet)
+        selection, record = select_context(train, seed, alphabet, validation_worlds,
+                                           min(steps, DEFAULT_VALIDATION_STEPS))
         info["select_s"] = round(time.perf_counter() - t_select, 2)
         methods.append(evaluate_context(train, test, n_worlds, alphabet,
                                         "context model, selected on diff-drive validation",
@@ -424,8 +430,10 @@ def main(args) -> int:
     steps = args.steps or DEFAULT_STEPS
     obstacles = DEFAULT_OBSTACLES if args.obstacles is None else args.obstacles
     alphabet = load_alphabet(args.alphabet or "diff_drive")
+    validation = getattr(args, "validation_maps", None) or DEFAULT_VALIDATION_WORLDS
     methods, info = run_recognition(args.models, args.seed, args.maps, steps, obstacles,
-                                    alphabet, context=getattr(args, "context", False))
+                                    alphabet, context=getattr(args, "context", False),
+                                    validation_worlds=validation)
     config = {"seed": args.seed, "worlds": args.maps, "steps": steps, "obstacles": obstacles,
               "alphabet": alphabet.name,
               "training": "6 training worlds (seeds 101-106) x steps per strategy"}

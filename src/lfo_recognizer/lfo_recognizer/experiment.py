@@ -194,9 +194,10 @@ def build_parser() -> argparse.ArgumentParser:
                              f"diff_drive: see docs/diff_drive.md)")
     parser.add_argument("--obstacle-size", type=int, default=1, metavar="K",
                         help="grid: test obstacles are K x K squares")
-    parser.add_argument("--validation-maps", type=natural, default=DEFAULT_VALIDATION_MAPS,
+    parser.add_argument("--validation-maps", type=natural,
                         help="validation maps (default distribution, own seeds) on which the "
-                             "context model's contexts and hyper-parameters are chosen")
+                             "context model's contexts and hyper-parameters are chosen "
+                             f"(default {DEFAULT_VALIDATION_MAPS}; diff_drive 12 worlds)")
     parser.add_argument("--no-ablation", action="store_true",
                         help="skip the context model's ablation table")
     parser.add_argument("--concatenate", action="store_true",
@@ -219,6 +220,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         from lfo_recognizer import diff_drive
         return diff_drive.main(args)
     args.steps = DEFAULT_STEPS if args.steps is None else args.steps
+    if args.validation_maps is None:
+        args.validation_maps = DEFAULT_VALIDATION_MAPS
     args.obstacles = DEFAULT_OBSTACLES if args.obstacles is None else args.obstacles
     started = time.perf_counter()
     tables = run_experiment(args.models, args.seed, args.maps, args.steps, args.obstacles,

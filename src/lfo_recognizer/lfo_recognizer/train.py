@@ -137,8 +137,8 @@ def main(argv: Sequence[str] | None = None) -> int:
 
     pfa_families = [PFAFamily(model, args.label, args.concatenate, alphabet)
                     for model in sorted(set(args.model or MEMORY_MODELS))]
-    context = ContextFamily(args.label, alphabet, args.contexts, **args.context_params)
-    result = train_counts(args.bags, [*pfa_families, context],
+    context_family = ContextFamily(args.label, alphabet, args.contexts, **args.context_params)
+    result = train_counts(args.bags, [*pfa_families, context_family],
                           BagSettings(args.scan_topic, args.cmd_topic, args.obstacle_range,
                                       alphabet),
                           workers=args.workers, scheduler=args.scheduler,

@@ -9,12 +9,14 @@ import numpy as np
 import pytest
 
 from lfo_recognizer.alphabets import load_alphabet
+from lfo_recognizer.context import DIFF_DRIVE_FEATURES
 from lfo_recognizer.diff_drive import (
     BatchObserver,
     decisions,
     diff_drive_training_seeds,
     traces_by_strategy,
     training_runs,
+    validation_world_seeds,
 )
 from lfo_recognizer.diff_drive import test_world_seeds as held_out_world_seeds
 from lfo_recognizer.experiment import main as experiment_main
@@ -59,6 +61,30 @@ def test_seeds_are_disjoint_and_reproducible():
     assert not set(held_out_world_seeds(2016, 100)) & set(dd.TRAINING_SEEDS)
     assert diff_drive_training_seeds() == diff_drive_training_seeds()
     assert len(set(diff_drive_training_seeds())) == 36
+    validation = validation_world_seeds(2016, 50)
+    assert not set(validation) & (set(held_out_world_seeds(2016, 1000)) | set(dd.TRAINING_SEEDS))
+    assert validation == validation_world_seeds(2016, 50)
+
+
+def test_experiment_selects_the_context_model_on_validation_worlds(tmp_path, capsys):
+    out = tmp_path / "r.json"
+    assert experiment_main(["--world", "diff_drive", "--maps", "2", "--steps", "120",
+                            "--models", "1", "--context", "--validation-maps", "1",
+                            "--json", str(out)]) == 0
+    doc = json.loads(out.read_text())
+    names = [m["name"] for m in doc["methods"]]
+    assert names[-2:] == ["context model, grid-selected defaults",
+                          "context model, selected on diff-drive validation"]
+    selection = doc["context_selection"]
+    assert selection["validation"]["world_seeds"] == validation_world_seeds(2016, 1)
+    assert selection["validation"]["steps"] == 120
+    assert set(selection["contexts"]) <= set(DIFF_DRIVE_FEATURES) and selection["contexts"]
+    assert set(selection["params"]) == {"strength", "adapt", "population"}
+    # the trail starts with every candidate alone: the rule, not a hand-picked list
+    assert [t["contexts"] for t in selection["trail"][:len(DIFF_DRIVE_FEATURES)]] == \
+        [[f] for f in DIFF_DRIVE_FEATURES]
+    text = capsys.readouterr().out
+    assert f"--contexts {','.join(selection['contexts'])}" in text
 
 
 def test_experiment_cli_writes_the_methods_json(tmp_path, capsys):
