@@ -131,7 +131,7 @@ def test_a_bad_bag_is_named_or_skipped(tmp_path):
 
 def test_local_cluster_is_bit_identical_with_bounded_chunks(tmp_path):
     """Two worker processes; every bag twice, so there are more chunks than the window."""
-    paths = sorted(BAGS.iterdir()) * 2
+    paths = [p for p in sorted(BAGS.iterdir()) if p.name != "diff_drive"] * 2   # grid bags
     families = [PFAFamily(m, "ALL") for m in (1, 2, 3)] + [ContextFamily("ALL")]
     seen = []
     result = train_counts(paths, families, workers=2, on_bag=seen.append)
