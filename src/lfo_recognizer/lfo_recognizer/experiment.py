@@ -182,7 +182,8 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--world", choices=["grid", "diff_drive"], default="grid",
                         help="grid (the paper's) or diff_drive (continuous, docs/diff_drive.md)")
     parser.add_argument("--context", action="store_true",
-                        help="diff_drive: also the context model (lfo_recognizer.context)")
+                        help="diff_drive: also the context model (lfo_recognizer.context), with "
+                             "the grid's defaults and selected on diff-drive validation worlds")
     parser.add_argument("--alphabet", metavar="PRESET|FILE",
                         help="diff_drive: observation alphabet (default: the diff_drive preset)")
     parser.add_argument("--maps", type=natural, default=DEFAULT_TEST_MAPS,
