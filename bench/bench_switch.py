@@ -4,11 +4,14 @@ A switching run is a robot on a random test map that runs strategy A and, at a r
 (uniform in 300..1200 of 1500), changes to strategy B != A (fresh internal state, same
 position). Context models (the defaults of :mod:`lfo_recognizer.context`, fitted on the six
 training maps, as ``train`` writes them) score every step, exactly as the live stream does,
-and :class:`lfo_recognizer.switching.SwitchDetector` watches the per-step log-likelihoods.
+and :class:`lfo_recognizer.switching.SwitchDetector` watches the per-step log-likelihoods of
+the models' fixed part (``ContextStream.last_fixed_log_proba``; ``--evidence adaptive``: the
+adaptive ones the risks use, the detector's evidence before issue 8's fix).
 
-* detected: an alarm after the switch makes B the current behaviour (``first_alarm_right``:
+* detected: an alarm (or a correction) after the switch makes B the current behaviour
+  (``first_alarm_right``:
   the first alarm after the switch already names B; ``early_alarms``: runs with an alarm
-  before the switch);
+  before the switch; ``alarmed``: runs with any alarm after the switch, whatever it names);
 * delay: the step of that alarm − the switch step (median over detected runs);
 * false alarms: the fraction of non-switching runs (one strategy throughout) with any alarm.
 
@@ -16,7 +19,8 @@ The threshold is chosen first on validation runs (seeds of their own): the small
 with at most 2 % false alarms there. Then the test runs are reported once.
 Targets (issue 8): detection >= 95 %, median delay <= 100 steps, false alarms <= 5 %.
 
-Usage: ``python bench/bench_switch.py [--runs 100]`` (about 20 s on the 2-core machine).
+Usage: ``python bench/bench_switch.py [--runs 100] [--evidence fixed|adaptive] [--margin 2]``
+(about 20 s on the 2-core machine).
 """
 
 from __future__ import annotations
@@ -42,7 +46,7 @@ from lfo_recognizer.context import (  # noqa: E402
 )
 from lfo_recognizer.context_select import fit_models  # noqa: E402
 from lfo_recognizer.recognition import derive_seeds, training_traces  # noqa: E402
-from lfo_recognizer.switching import SwitchDetector  # noqa: E402
+from lfo_recognizer.switching import DEFAULT_MARGIN, SwitchDetector  # noqa: E402
 from lfo_recognizer.traces import Trace  # noqa: E402
 from roomba_sim.batch import Policy, simulate  # noqa: E402
 from roomba_sim.strategies import STRATEGY_NAMES, make_strategy  # noqa: E402
@@ -110,11 +114,11 @@ def runs(kind: str, n_runs: int, switching: bool):
     return traces, second, at
 
 
-def detect(log_proba, labels, threshold):
-    """Per run, the list of (step, from, to) alarms."""
+def detect(log_proba, labels, threshold, margin=DEFAULT_MARGIN):
+    """Per run, the list of (step, from, to) alarms and corrections."""
     out = []
     for rows in log_proba:
-        detector = SwitchDetector(labels, threshold)
+        detector = SwitchDetector(labels, threshold, margin=margin)
         alarms = []
         for t in range(rows.shape[1]):
             switch = detector.update(rows[:, t])
@@ -127,11 +131,12 @@ def detect(log_proba, labels, threshold):
 def score(alarms_switch, second, at, alarms_still):
     """Detection: an alarm after the switch makes B the current behaviour; ``first_right``:
     the first alarm after the switch already names B (no detour through a third label)."""
-    detected, first_right, delays, early = 0, 0, [], 0
+    detected, first_right, delays, early, alarmed = 0, 0, [], 0, 0
     for alarms, to, step in zip(alarms_switch, second, at):
         before = [a for a in alarms if a[0] <= step]
         after = [a for a in alarms if a[0] > step]
         early += bool(before)
+        alarmed += bool(after)
         reaching = [a for a in after if a[2] == to]
         if reaching:
             detected += 1
@@ -142,7 +147,8 @@ def score(alarms_switch, second, at, alarms_still):
     return {"detected": detected / n, "first_alarm_right": first_right / n,
             "median_delay": float(np.median(delays)) if delays else float("inf"),
             "p90_delay": float(np.percentile(delays, 90)) if delays else float("inf"),
-            "early_alarms": early / n, "false_alarms": false / max(len(alarms_still), 1)}
+            "early_alarms": early / n, "alarmed": alarmed / n,
+            "false_alarms": false / max(len(alarms_still), 1)}
 
 
 def main() -> int:
@@ -151,7 +157,14 @@ def main() -> int:
     parser.add_argument("--adapt", type=float, default=DEFAULT_ADAPT,
                         help="the models' adaptive-count weight (default: the model default, "
                              "as recognize uses it; 0 = no adaptation)")
+    parser.add_argument("--evidence", choices=("fixed", "adaptive"), default="fixed",
+                        help="the detector's per-step log-likelihoods: the models' fixed part "
+                             "(default, as recognize uses it) or the adaptive predictions")
+    parser.add_argument("--margin", type=float, default=DEFAULT_MARGIN,
+                        help=f"nats a look-alike must lead before a correction "
+                             f"({DEFAULT_MARGIN:g}; 1e9 = no corrections)")
     args = parser.parse_args()
+    adaptive = args.evidence == "adaptive"
     started = time.perf_counter()
     models = fit_models(training_traces(STEPS, SEED), DEFAULT_CONTEXTS,
                         adapt=args.adapt)
@@ -160,22 +173,22 @@ def main() -> int:
     for kind in ("validation", "test"):
         switch_traces, second, at = runs(kind, args.runs, True)
         still_traces, _, _ = runs(kind, args.runs, False)
-        scored[kind] = (context_log_proba(models, switch_traces), second, at,
-                        context_log_proba(models, still_traces))
+        scored[kind] = (context_log_proba(models, switch_traces, adaptive), second, at,
+                        context_log_proba(models, still_traces, adaptive))
     chosen = THRESHOLDS[-1]
     print("validation runs (threshold choice):")
     for threshold in THRESHOLDS:
         lp_switch, second, at, lp_still = scored["validation"]
-        figures = score(detect(lp_switch, labels, threshold), second, at,
-                        detect(lp_still, labels, threshold))
+        figures = score(detect(lp_switch, labels, threshold, args.margin), second, at,
+                        detect(lp_still, labels, threshold, args.margin))
         print(f"  threshold {threshold:5.1f} nats: " + ", ".join(
             f"{k} {v:.3g}" for k, v in figures.items()))
         if figures["false_alarms"] <= 0.02:
             chosen = threshold
             break
     lp_switch, second, at, lp_still = scored["test"]
-    figures = score(detect(lp_switch, labels, chosen), second, at,
-                    detect(lp_still, labels, chosen))
+    figures = score(detect(lp_switch, labels, chosen, args.margin), second, at,
+                    detect(lp_still, labels, chosen, args.margin))
     print(f"test runs ({args.runs} switching, {args.runs} not), threshold {chosen:g} nats: "
           + ", ".join(f"{k} {v:.3g}" for k, v in figures.items()))
     print(f"_{time.perf_counter() - started:.1f} s_")

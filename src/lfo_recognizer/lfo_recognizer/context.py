@@ -650,8 +650,13 @@ def _chain(union: UnionTables, level_keys: list[np.ndarray], actions: np.ndarray
     return out
 
 
-def context_log_proba(models: Sequence[ContextModel], traces) -> list[np.ndarray]:
-    """log P(y_t | h_t) under every model: one (M, m) array per trace (vectorised)."""
+def context_log_proba(models: Sequence[ContextModel], traces, adaptive: bool = True
+                      ) -> list[np.ndarray]:
+    """log P(y_t | h_t) under every model: one (M, m) array per trace (vectorised).
+
+    ``adaptive=False``: the models' fixed part only (training counts and population prior,
+    the trace's own past ignored, as with ``adapt=0``): the evidence of
+    :mod:`lfo_recognizer.switching`, ``ContextStream.last_fixed_log_proba`` in a stream."""
     check_compatible(models)
     first = models[0]
     traces = as_traces(traces)
@@ -663,7 +668,7 @@ def context_log_proba(models: Sequence[ContextModel], traces) -> list[np.ndarray
                      for m in models) and len({m.strength for m in models}) == 1
     pop = union_tables([m.population_levels_ for m in (models[:1] if shared_pop else models)])
     strength = np.array([m.strength for m in models], np.float64)
-    adapt = np.array([m.adapt for m in models], np.float64)
+    adapt = np.array([m.adapt if adaptive else 0.0 for m in models], np.float64)
     mix = np.array([m.population for m in models], np.float64)
     out: list[np.ndarray] = []
     chunk: list[Trace] = []
@@ -765,7 +770,9 @@ class ContextStream:
     per-call overhead would cost more than the arithmetic). The risks equal
     :meth:`ContextModel.risk` of the trace so far (the window risk is the mean of the last
     ``window`` steps' −log P, each predicted from the whole stream so far). ``last_log_proba``
-    holds the last step's log P(y_t | h_t) per model (for :mod:`lfo_recognizer.switching`).
+    holds the last step's log P(y_t | h_t) per model; ``last_fixed_log_proba`` the same under
+    the models' fixed part (no adaptive counts: ``context_log_proba(.., adaptive=False)``),
+    the evidence :mod:`lfo_recognizer.switching` watches.
     For a cloning rollout: ``predict_proba(x)`` is P(· | history, x) per model, then
     ``update(x, action)``.
     """
@@ -792,6 +799,7 @@ class ContextStream:
         zeros = [0.0] * self.n_models
         self._unseen = ([[0.0] * self.n_actions for _ in models], zeros, [0] * self.n_models)
         self._prior: dict[int, list] = {}
+        self._fixed: dict[tuple[int, int], np.ndarray] = {}   # (c_K, a) -> fixed log P
         self.reset()
 
     def reset(self) -> None:
@@ -805,6 +813,7 @@ class ContextStream:
         # per level: context -> [test-stream counts per action, their sum, bit set of actions]
         self._test: list[dict[int, list]] = [{} for _ in self.divisors]
         self.last_log_proba = np.zeros(k)
+        self.last_fixed_log_proba = np.zeros(k)
 
     def _prior_proba(self, key: int) -> list:
         """The population chain's P_k(· | c_k) of a finest context: [level][model][action]
@@ -825,8 +834,10 @@ class ContextStream:
             p = self._prior[key] = levels
         return p
 
-    def _action_proba(self, key: int, action: int) -> tuple[list[float], list]:
-        """P(action | h_t) per model for the finest context ``key``, and the level contexts."""
+    def _action_proba(self, key: int, action: int, adaptive: bool = True
+                      ) -> tuple[list[float], list]:
+        """P(action | h_t) per model for the finest context ``key``, and the level contexts
+        (``adaptive=False``: without the stream's own counts)."""
         priors = self._prior_proba(key)
         p = [1.0 / self.n_actions] * self.n_models
         contexts = []
@@ -836,7 +847,7 @@ class ContextStream:
             c = key // divisor
             contexts.append(c)
             counts, totals, bits = self._rows[k].get(c, self._unseen)
-            test = self._test[k].get(c)
+            test = self._test[k].get(c) if adaptive else None
             prior = priors[k]
             if test is None:
                 n_ca = [counts[m][action] for m in models]
@@ -873,7 +884,8 @@ class ContextStream:
 
     def update(self, percept: int, action: int) -> None:
         """Add one observation (x_t, y_t)."""
-        p, contexts = self._action_proba(self.history.key(percept), action)
+        key = self.history.key(percept)
+        p, contexts = self._action_proba(key, action)
         log_p = np.log(p)
         bit = 1 << action
         for k, c in enumerate(contexts):          # the stream so far now includes this step
@@ -890,6 +902,10 @@ class ContextStream:
         self._total += log_p
         self.steps += 1
         self.last_log_proba = log_p
+        fixed = self._fixed.get((key, action))
+        if fixed is None:       # depends on (c_K, a) only: memoised
+            fixed = self._fixed[key, action] = np.log(self._action_proba(key, action, False)[0])
+        self.last_fixed_log_proba = fixed
 
     @property
     def risk(self) -> np.ndarray:

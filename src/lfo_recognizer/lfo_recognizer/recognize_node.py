@@ -19,8 +19,9 @@ RiskStream` (O(number of PFAs)) and publishes:
 * ``~/recognized`` (std_msgs/String, reliable + transient_local): the label of the smallest
   whole-run risk, published when it changes (and with every log line);
 * ``~/switch`` (std_msgs/String, reliable + transient_local): ``"FROM->TO at STAMP"`` when the
-  CUSUM rule of :mod:`lfo_recognizer.switching` detects a change of behaviour
-  (``switch_threshold`` nats; STAMP is the observation's stamp in seconds). With
+  CUSUM rule of :mod:`lfo_recognizer.switching` detects a change of behaviour, or corrects
+  the label of the last one (``switch_threshold`` nats of the models' fixed, non-adaptive
+  evidence; STAMP is the observation's stamp in seconds). With
   ``method:=context`` only: the rule needs calibrated per-step action probabilities, and the
   PFA's (smoothed towards uniform, and with the map's dynamics in the joint score) make it
   flap between similar behaviours;
@@ -500,7 +501,7 @@ class RobotStream:
         self.gap_handled = False
         stream = self.stream
         stream.update(percept, action)
-        switch = None if self.switch is None else self.switch.update(stream.last_log_proba)
+        switch = None if self.switch is None else self.switch.update(stream.last_fixed_log_proba)
         if switch is not None:
             text = switch.message(f"{stamp_ns // 1_000_000_000}.{stamp_ns % 1_000_000_000:09d}")
             self.outputs["switch"].publish(String(data=text))

@@ -1,0 +1,104 @@
+"""The switch detector's rule on synthetic streams, and its evidence (the context models'
+fixed part) from a stream against the batch computation."""
+
+import math
+
+import numpy as np
+import pytest
+
+from lfo_recognizer import recognition
+from lfo_recognizer.context import ContextStream, context_log_proba
+from lfo_recognizer.context_select import fit_models
+from lfo_recognizer.switching import SwitchDetector
+from lfo_recognizer.traces import Trace
+from roomba_sim.errors import LfoError
+
+
+def run(detector, rows):
+    return [s for s in (detector.update(r) for r in rows) if s is not None]
+
+
+def test_planted_change_is_detected_within_the_cusum_bound():
+    rng = np.random.default_rng(1)
+    a_better, b_better = np.log([0.9, 0.5, 0.4]), np.log([0.5, 0.9, 0.4])
+    noise = rng.normal(0, 0.05, (600, 3))
+    rows = [(a_better if t < 350 else b_better) + noise[t] for t in range(600)]
+    switches = run(SwitchDetector(["A", "B", "C"], threshold=12.0), rows)
+    assert len(switches) == 1 and (switches[0].previous, switches[0].current) == ("A", "B")
+    # S_B gains ~log(0.9 / 0.5) = 0.59 nats a step: 12 nats in ~21 steps (noise: a few more)
+    assert 350 < switches[0].step <= 350 + math.ceil(12 / math.log(0.9 / 0.5)) + 5
+    assert not switches[0].correction
+
+
+def test_no_alarm_on_a_steady_stream():
+    rng = np.random.default_rng(0)
+    detector = SwitchDetector(["A", "B", "C"], threshold=12.0)
+    rows = np.log([0.8, 0.6, 0.3]) + rng.normal(0, 0.3, (3000, 3))
+    assert run(detector, rows) == [] and detector.current_label == "A"
+
+
+def test_the_first_segment_follows_the_winner_silently():
+    # B leads only after a slow start: the early back-and-forth is no alarm
+    rows = [np.log([0.6, 0.5])] * 20 + [np.log([0.5, 0.6])] * 200
+    detector = SwitchDetector(["A", "B"], threshold=12.0)
+    assert run(detector, rows) == [] and detector.current_label == "B"
+
+
+def test_a_look_alike_named_at_the_alarm_is_corrected():
+    # after A, C and B both beat A; C a little more at first, B over the whole segment
+    a, c_first, b_later = np.log([0.9, 0.3, 0.32]), np.log([0.3, 0.8, 0.85]), \
+        np.log([0.3, 0.8, 0.75])
+    rows = [a] * 300 + [c_first] * 30 + [b_later] * 300
+    switches = run(SwitchDetector(["A", "B", "C"], threshold=10.0, margin=2.0), rows)
+    assert [(s.previous, s.current, s.correction) for s in switches] == [
+        ("A", "C", False), ("C", "B", True)]
+    # C leads B by 30 · log(0.85/0.8) = 1.8 nats at most; B then gains log(0.8/0.75) a step
+    lead = 30 * math.log(0.85 / 0.8)
+    assert switches[1].step == pytest.approx(
+        330 + (lead + 2.0) / math.log(0.8 / 0.75), abs=2)
+
+
+def test_the_new_segment_starts_at_the_change_point_estimate():
+    rows = [np.log([0.9, 0.3])] * 100 + [np.log([0.2, 0.6])] * 100
+    detector = SwitchDetector(["A", "B"], threshold=5.0)
+    switches = run(detector, rows)
+    # S_B gains log 3 = 1.1 nats a step from step 101: above 5 at step 105
+    assert [(s.current, s.step) for s in switches] == [("B", 105)]
+    assert detector.segment_start == 100
+
+
+def test_bad_parameters():
+    with pytest.raises(LfoError):
+        SwitchDetector(["A", "B"], threshold=0)
+    with pytest.raises(LfoError):
+        SwitchDetector(["A", "B"], margin=-1)
+
+
+@pytest.fixture(scope="module")
+def models():
+    train = recognition.training_traces(steps=300)
+    return fit_models(train, ("recency", "x", "parity"), strength=0.5, adapt=0.3,
+                      population=0.3)
+
+
+def test_stream_fixed_log_proba_equals_batch(models):
+    result = recognition.test_traces(recognition.test_maps(n_maps=1), steps=200)
+    traces = [Trace(x, y) for x, y in zip(result.percepts, result.actions)][::2]
+    batch = context_log_proba(models, traces, adaptive=False)
+    adaptive = context_log_proba(models, traces)
+    stream = ContextStream(models)
+    for trace, fixed, adapted in zip(traces, batch, adaptive):
+        stream.reset()
+        rows, adapted_rows = [], []
+        for x, y in zip(trace.percepts.tolist(), trace.actions.tolist()):
+            stream.update(x, y)
+            rows.append(stream.last_fixed_log_proba)
+            adapted_rows.append(stream.last_log_proba)
+        np.testing.assert_allclose(np.array(rows).T, fixed, rtol=0, atol=1e-9)
+        np.testing.assert_allclose(np.array(adapted_rows).T, adapted, rtol=0, atol=1e-9)
+    # the fixed part is what adapt=0 predicts, and differs from the adaptive predictions
+    no_adapt = fit_models(recognition.training_traces(steps=300), ("recency", "x", "parity"),
+                          strength=0.5, adapt=0.0, population=0.3)
+    np.testing.assert_allclose(context_log_proba(no_adapt, traces[:1])[0], batch[0],
+                               rtol=0, atol=1e-12)
+    assert np.abs(batch[0] - adaptive[0]).max() > 1e-3
