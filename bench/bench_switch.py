@@ -15,6 +15,10 @@ adaptive ones the risks use, the detector's evidence before issue 8's fix).
 * delay: the step of that alarm − the switch step (median over detected runs);
 * false alarms: the fraction of non-switching runs (one strategy throughout) with any alarm.
 
+``segment_named`` (a ceiling on naming, not a detector figure): the fraction of switching test
+runs whose steps from the true switch on, scored alone as a fresh trace by the adaptive models
+(the recognizer's own whole-run rule), are recognised as B.
+
 The threshold is chosen first on validation runs (seeds of their own): the smallest candidate
 with at most 2 % false alarms there. Then the test runs are reported once.
 Targets (issue 8): detection >= 95 %, median delay <= 100 steps, false alarms <= 5 %.
@@ -191,6 +195,12 @@ def main() -> int:
                     detect(lp_still, labels, chosen, args.margin))
     print(f"test runs ({args.runs} switching, {args.runs} not), threshold {chosen:g} nats: "
           + ", ".join(f"{k} {v:.3g}" for k, v in figures.items()))
+    switch_traces, second, at = runs("test", args.runs, True)
+    segments = [Trace(t.percepts[a:], t.actions[a:]) for t, a in zip(switch_traces, at)]
+    named = np.mean([labels[int(np.argmax(rows.sum(axis=1)))] == to for rows, to in
+                     zip(context_log_proba(models, segments), second)])
+    print(f"segment_named {named:.3g} (the adaptive recognizer on the steps after the true "
+          f"switch alone: a ceiling on naming B)")
     print(f"_{time.perf_counter() - started:.1f} s_")
     ok = (figures["detected"] >= 0.95 and figures["median_delay"] <= 100
           and figures["false_alarms"] <= 0.05)
