@@ -119,15 +119,16 @@ def start_recognizer(processes, models_dir, ns: str | None = None, *extra: str):
 
 
 def start_driver(processes, strategy: str, seed: int, ns: str | None = None,
-                 steps: int = STEPS):
-    """strategy and sim; both wait until the recognizer (and each other) subscribe."""
+                 steps: int = STEPS, scan_readers: int = 2):
+    """strategy and sim; both wait until the recognizer (and each other) subscribe; the sim
+    waits for ``scan_readers`` scan subscribers (strategy + recognizer by default)."""
     remap = ["-r", f"__ns:={ns}"] if ns else []
     strategy_proc = processes.start("roomba_sim", "strategy", ros_args=[
         "-p", f"strategy:={strategy}", "-p", f"seed:={seed}",
         "-p", "wait_subscribers:=2", *remap])
     sim = processes.start("roomba_sim", "sim", ros_args=[
         "-p", "map:=random", "-p", f"seed:={seed}", "-p", f"max_steps:={steps}",
-        "-p", "wait_subscribers:=2", *remap])
+        "-p", f"wait_subscribers:={scan_readers}", *remap])
     return strategy_proc, sim
 
 
