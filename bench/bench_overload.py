@@ -64,6 +64,11 @@ def scan_for(percept: int, scan) -> None:
     scan.ranges = [0.5 if percept >> b & 1 else 2.5 for b in bits]
 
 
+def stale_warnings(logfile: Path) -> int:
+    """How many traces recognize has ended for staleness so far (its warning lines)."""
+    return logfile.read_text(errors="replace").count("no new observation for")
+
+
 def run_overload(seconds: float = 10.0, rate: float = 0.0, normal: float = 500.0,
                  log=print) -> dict:
     """Run phases 1-5 against a fresh recognize; returns the figures (see the module doc).
@@ -121,6 +126,7 @@ def run_overload(seconds: float = 10.0, rate: float = 0.0, normal: float = 500.0
         out["rss_before"] = rss_mb(proc.pid)
         before = dict(state["stats"] or {})
         # 2. overload
+        stale_before = stale_warnings(logfile)
         t0 = time.perf_counter()
         cpu0 = cpu_seconds(proc.pid)
         peak, i, next_sample = out["rss_before"], 0, t0 + 0.5
@@ -149,7 +155,11 @@ def run_overload(seconds: float = 10.0, rate: float = 0.0, normal: float = 500.0
                    drops={k: after.get(k, 0) - before.get(k, 0) for k in DROP_KEYS})
         log(f"overload: {i} pairs in {elapsed:.1f} s ({i / elapsed:.0f} pairs/s), "
             f"paired {out['paired_overload']}, drops {out['drops']}")
-        # 3. pause (> stale_after) so the next observation starts a new trace
+        # 3. pause until recognize has ended the overload's trace (its staleness warning), so
+        # the next observation starts a new trace however long its backlog took
+        deadline = time.monotonic() + 30
+        while stale_warnings(logfile) <= stale_before and time.monotonic() < deadline:
+            spin(0.1)
         risk_sub = node.create_subscription(
             Float64MultiArray, "recognize/risk", on_risk,
             QoSProfile(depth=5000, reliability=ReliabilityPolicy.RELIABLE))

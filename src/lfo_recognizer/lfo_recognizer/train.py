@@ -163,11 +163,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     pairing = ", ".join(f"{k} {v}" for k, v in totals.items())
     for family in pfa_families:
         pfa = result.models[family.suffix]
-        path = args.out / f"{args.label}.{family.suffix}.json"
-        try:
-            pfa.save(path)
-        except OSError as exc:
-            raise LfoError(f"cannot write {path} ({exc.strerror})") from None
+        path = save(pfa, args.out / f"{args.label}.{family.suffix}.json")
         print(f"{path}: model {family.model}, {args.label}, alphabet {alphabet.name}, {steps} "
               f"steps from {result.bags} bag(s) "
               f"({pfa.n_observations_} states counted); pairing: {pairing}"
@@ -175,16 +171,20 @@ def main(argv: Sequence[str] | None = None) -> int:
               + (f"; {len(result.skipped)} bad bag(s) skipped" if result.skipped else "")
               + f"; read in {elapsed:.2f} s")
     context = result.models["context"]
-    path = args.out / f"{args.label}.context.json"
-    try:
-        context.save(path)
-    except OSError as exc:
-        raise LfoError(f"cannot write {path} ({exc.strerror})") from None
+    path = save(context, args.out / f"{args.label}.context.json")
     print(f"{path}: context model ({' < '.join(context.contexts)}; strength "
           f"{context.strength:g}, adapt {context.adapt:g}, population {context.population:g}), "
           f"{args.label}, alphabet "
           f"{alphabet.name}, {steps} steps from {result.bags} bag(s)")
     return 0
+
+
+def save(model, path):
+    """``model.save(path)``, an unwritable path as one line; returns the path."""
+    try:
+        return model.save(path)
+    except OSError as exc:
+        raise LfoError(f"cannot write {path} ({exc.strerror})") from None
 
 
 def entry_point() -> None:
