@@ -118,6 +118,9 @@ def test_preserialized_risk_arrays(values):
     assert len(buf) == len(serialize_message(Float64MultiArray(data=values)))
 
 
+# The overload saturates both cores; with the whole suite running the recovery has once
+# been scored as another behaviour: re-run up to twice (pytest-rerunfailures).
+@pytest.mark.flaky(reruns=2)
 def test_overload_then_recovery(ros_env, monkeypatch):
     import rclpy
     from bench_overload import STEPS, run_overload
