@@ -70,15 +70,21 @@ def strategy_of_bag(name: str) -> str | None:
     return None
 
 
-def train(bags: Path, out: Path) -> str:
-    """Write one Model-1 PFA per strategy into ``out``; return where the traces came from."""
-    out.mkdir(parents=True, exist_ok=True)
+def bags_by_strategy(bags: Path) -> dict[str, list[Path]]:
+    """The bag directories in ``bags`` grouped by the strategy their name starts with."""
     groups: dict[str, list[Path]] = {}
     if bags.is_dir():
         for path in sorted(p for p in bags.iterdir() if p.is_dir()):
             strategy = strategy_of_bag(path.name)
             if strategy:
                 groups.setdefault(strategy, []).append(path)
+    return groups
+
+
+def train(bags: Path, out: Path) -> str:
+    """Write one Model-1 PFA per strategy into ``out``; return where the traces came from."""
+    out.mkdir(parents=True, exist_ok=True)
+    groups = bags_by_strategy(bags)
     try:
         from lfo_recognizer.bags import read_traces
     except ImportError:
@@ -256,12 +262,7 @@ def train_diff_drive(bags: Path, out: Path) -> str:
     from lfo_recognizer.diff_drive import traces_by_strategy, training_runs
 
     out.mkdir(parents=True, exist_ok=True)
-    groups: dict[str, list[Path]] = {}
-    if bags.is_dir():
-        for path in sorted(p for p in bags.iterdir() if p.is_dir()):
-            strategy = strategy_of_bag(path.name)
-            if strategy:
-                groups.setdefault(strategy, []).append(path)
+    groups = bags_by_strategy(bags)
     if set(groups) == set(STRATEGY_NAMES):
         from lfo_recognizer.bags import read_traces
         traces = {s: read_traces(paths, alphabet="diff_drive")[0] for s, paths in groups.items()}
