@@ -36,7 +36,8 @@ from pathlib import Path
 import psutil
 
 ROOT = Path(__file__).resolve().parents[1]
-BAGS = sorted(p for p in (ROOT / "bags").iterdir() if p.is_dir())
+# the grid bags only: bags/diff_drive/ holds the continuous robot's (another alphabet)
+BAGS = sorted(p.parent for p in (ROOT / "bags").glob("*/metadata.yaml"))
 
 
 def tree_rss(proc: psutil.Process) -> tuple[int, int]:

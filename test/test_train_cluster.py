@@ -14,7 +14,7 @@ from pathlib import Path
 import pytest
 from conftest import ROOT, wait_for
 
-BAGS = sorted((ROOT / "bags").iterdir())
+BAGS = sorted(p.parent for p in (ROOT / "bags").glob("*/metadata.yaml"))  # grid bags
 DASK = shutil.which("dask", path=str(Path(sys.executable).parent)) or shutil.which("dask")
 
 
