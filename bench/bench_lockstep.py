@@ -89,6 +89,16 @@ def exe(package: str, name: str) -> str:
     sys.exit(f"bench_lockstep: {name} not built; run `make` first")
 
 
+def stop(proc: subprocess.Popen) -> None:
+    """SIGTERM, then SIGKILL if it has not exited within 20 s (a loaded machine is slow)."""
+    proc.terminate()
+    try:
+        proc.wait(timeout=20)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        proc.wait(timeout=10)
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--steps", type=int, default=5000, help="round trips / steps to time")
@@ -102,9 +112,11 @@ def main() -> int:
         out = subprocess.run([sys.executable, "-c", PING_PONG, "ping", str(args.steps)], env=env,
                              capture_output=True, text=True, timeout=90).stdout
     finally:
-        pong.terminate()
-        pong.wait(timeout=10)
-    raw = float(re.search(r"RESULT ([\d.]+)", out).group(1))
+        stop(pong)
+    result = re.search(r"RESULT ([\d.]+)", out)
+    if result is None:
+        sys.exit("bench_lockstep: the raw ping-pong did not finish")
+    raw = float(result.group(1))
 
     strategy = subprocess.Popen([exe("roomba_sim", "strategy"), "--ros-args", "-p",
                                  "strategy:=RND_WALK", "-p", "seed:=1"], env=env,
@@ -114,8 +126,7 @@ def main() -> int:
                               f"max_steps:={args.steps}", "-p", "wait_subscribers:=1"],
                              env=env, capture_output=True, text=True, timeout=90)
     finally:
-        strategy.terminate()
-        strategy.wait(timeout=10)
+        stop(strategy)
     match = re.search(r"\(([\d.]+) steps/s\)", sim.stdout + sim.stderr)
     if sim.returncode != 0 or not match:
         sys.exit(f"bench_lockstep: sim failed (exit {sim.returncode}): {sim.stderr[-500:]}")
@@ -124,7 +135,7 @@ def main() -> int:
     print(f"raw rclpy ping-pong (LaserScan -> TwistStamped): {raw:8.0f} round trips/s")
     print(f"sim <-> strategy lockstep:                      {steps:8.0f} steps/s")
     print(f"ratio: {ratio:.2f} (target >= 0.60) {'OK' if ratio >= 0.6 else 'BELOW TARGET'}")
-    return 0
+    return 0 if ratio >= 0.6 else 1
 
 
 if __name__ == "__main__":
