@@ -424,7 +424,7 @@ def main() -> int:
                         help="repeat the bisection (1; 0: latency only)")
     parser.add_argument("--latency-rates", default="200,1000",
                         help="pairs/s of the latency runs (200,1000)")
-    parser.add_argument("--samples", type=int, default=1000, help="latency samples (1000)")
+    parser.add_argument("--samples", type=int, default=500, help="latency samples (500)")
     parser.add_argument("--warmup", type=int, default=200,
                         help="latency samples discarded first (200)")
     parser.add_argument("--full", action="store_true",
