@@ -266,7 +266,7 @@ def test_kill_and_restart_under_recognize(processes, models, rclpy_node, victim)
             strategy = start_strategy(5)
             wait_for(lambda: witness.n_risks() >= before + 300, timeout=60,
                      what="300 observations after the restart")
-            assert processes.interrupt(sim) == 0
+            assert processes.interrupt(sim) == 0, processes.output(sim)
         wait_for(lambda: len(stale_warnings(out())) == 2, timeout=STALE_AFTER + 4,
                  what="the second staleness warning (end of the run)")
         after = witness.n_risks() - before
@@ -326,7 +326,8 @@ def test_recognize_started_after_the_robot(processes, models, rclpy_node):  # no
         ends = [end for end in range(len(everything), len(everything) - 4, -1)
                 if np.allclose(last, offline_risk(pfas, everything[end - scored:end]),
                                rtol=1e-9)]
-        assert ends, "recognize's last risk is not that of any tail of the stream"
+        assert ends, (f"recognize's last risk is not that of any tail of the stream: "
+                      f"{summary}; witness paired {len(everything)}, joined {joined}")
         tail = everything[ends[0] - scored:ends[0]]
         np.testing.assert_allclose(first_heard, offline_risk(pfas, tail[:scored - heard + 1]),
                                    rtol=1e-9)

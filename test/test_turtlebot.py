@@ -230,7 +230,9 @@ def test_clone_drives_a_turtlebot(processes, diff_models, rclpy_node):  # noqa: 
     try:
         clone = processes.start("lfo_cloner", "clone", ros_args=[
             "-p", f"model:={model}", "-p", "alphabet:=diff_drive", "-p", "stamped_cmd_vel:=false",
-            "-p", "seed:=3", "-r", "__ns:=/tb_clone"])
+            "-p", "seed:=3", "-p", "start_delay:=0", "-r", "__ns:=/tb_clone"])
+        # both sides of both topics are matched (checked here), so no start_delay: every scan,
+        # the first included, is answered
         wait_for(lambda: scan_pub.get_subscription_count() and sub.get_publisher_count(),
                  what="clone to match scan and cmd_vel")
         for t, ranges in enumerate(run.ranges):

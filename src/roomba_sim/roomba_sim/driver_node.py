@@ -15,17 +15,22 @@ repeated with the stamp just answered (the lockstep simulator re-sends a scan un
 command) is answered again with the same command in stamped mode, without drawing a new
 uniform, and skipped in plain-Twist mode (where a second answer would be taken for the next
 step). Scans arriving while ``cmd_vel`` has fewer than ``wait_subscribers`` subscribers
-(default 1: the simulator; 2 with a recorder or recogniser that must see every step) are not
-answered (the lockstep simulator re-sends them), so no step is lost to discovery.
+(default 1: the simulator; 2 with a recorder or recogniser that must see every step), or
+fewer than ``start_delay`` seconds after they matched, are not answered (the lockstep
+simulator re-sends them), so no step is lost to discovery: a writer sees a reader match
+before that reader has matched the writer, and commands sent in between never reach it (a
+strategy restarted under a running recogniser lost its first 5 commands to this).
 """
 
 from __future__ import annotations
 
 import sys
+import time
 
 import numpy as np
 from geometry_msgs.msg import Twist, TwistStamped
 from rclpy.duration import Duration
+from rclpy.event_handler import PublisherEventCallbacks
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import LaserScan
@@ -44,6 +49,8 @@ DRIVER_PARAMETERS = {
     "stamped_cmd_vel": (True, "publish TwistStamped (true) or Twist (false)"),
     "frame_id": ("base_link", "header.frame_id of the TwistStamped"),
     "wait_subscribers": (1, "answer scans only once cmd_vel has this many subscribers"),
+    "start_delay": (0.5, "with wait_subscribers: answer this many seconds after they "
+                         "matched, so the readers' side of discovery completes too"),
     "ack_timeout": (5.0, "on shutdown: wait up to this many seconds until every reliable "
                          "subscriber has acknowledged every command"),
 }
@@ -66,11 +73,16 @@ class DriverNode(Node):
         self.stamped = p["stamped_cmd_vel"]
         self.frame_id = p["frame_id"]
         self.wait_subscribers = at_least("wait_subscribers", p["wait_subscribers"], 0)
+        self.start_delay = at_least("start_delay", p["start_delay"], 0.0)
+        self.ready_since: float | None = None
         self.last_stamp: tuple[int, int] | None = None
         self.last_command = None
         self.answered = self.repeated = self.unanswered = 0
-        self.cmd_pub = self.create_publisher(TwistStamped if self.stamped else Twist,
-                                             "cmd_vel", PUBLISHED)
+        # the matched event starts the start_delay clock when the readers match, not at the
+        # first scan (which would then go unanswered and be re-sent by the lockstep sim)
+        self.cmd_pub = self.create_publisher(
+            TwistStamped if self.stamped else Twist, "cmd_vel", PUBLISHED,
+            event_callbacks=PublisherEventCallbacks(matched=self.on_matched))
         self.scan_sub = self.create_subscription(LaserScan, "scan", self.on_scan, RELIABLE)
 
     def wait_for_readers(self) -> None:
@@ -90,8 +102,26 @@ class DriverNode(Node):
         """The action answering ``percept``; ``uniform`` is this step's random number."""
         raise NotImplementedError
 
-    def on_scan(self, scan: LaserScan):
+    def on_matched(self, info) -> None:
+        if info.current_count < self.wait_subscribers:
+            self.ready_since = None
+        elif self.ready_since is None:
+            self.ready_since = time.monotonic()
+
+    def subscribers_ready(self) -> bool:
+        """``wait_subscribers`` matched, ``start_delay`` ago (as the sim's start)."""
         if self.cmd_pub.get_subscription_count() < self.wait_subscribers:
+            self.ready_since = None
+            return False
+        if self.wait_subscribers == 0 or self.start_delay == 0:
+            return True
+        now = time.monotonic()
+        if self.ready_since is None:
+            self.ready_since = now
+        return now - self.ready_since >= self.start_delay
+
+    def on_scan(self, scan: LaserScan):
+        if not self.subscribers_ready():
             self.unanswered += 1
             return
         key = (scan.header.stamp.sec, scan.header.stamp.nanosec)
