@@ -21,6 +21,15 @@ decides, the action given the history, and scores a trace T = (x_1, y_1) .. (x_m
 * ``run_log2`` the length of y_{t-1}'s run on a log scale: its bit length (1; 2-3; 4-7; ..),
   capped at 8 (≥ 128 steps); 0 at t = 1                                            (9)
 * ``prev_run_log2`` the same of the run before it (the run of ``d1``); 0 if none     (9)
+* ``prev2_run_log2`` the same of the run before that one (the run of ``d2``); 0 if none (9)
+* ``d3``     the action of the run before ``d2``'s                                   (|Y| + 1)
+* ``run_long`` the length of y_{t-1}'s run so far, capped at :data:`LONG_RUN_CAP` (32)  (33):
+  ``run`` with a memory of seconds rather than grid moves (a timed 10-step turn or a 25-step
+  manoeuvre of a continuous robot ends at a known count)
+
+``prev2_run_log2`` and ``d3`` reach three runs back: at the end of a long run they still see
+how the run-change before it was made (e.g. whether a manoeuvre between two turns ran its
+full length), which ``d1``/``prev_run_log2`` alone do not.
 
 The last two see runs far longer than ``run_cap`` (a continuous robot's lane is hundreds of
 steps); they are candidates of the diff-drive selection (:data:`DIFF_DRIVE_FEATURES`), not of
@@ -88,7 +97,11 @@ CONTEXT_FILE = FileKind(CONTEXT_FORMAT, CONTEXT_VERSION, "model file", ModelFile
 FEATURES = ("x", "y1", "x1", "d1", "d2", "run", "parity", "recency")
 #: longer-history features (see the module doc); the diff-drive experiment's candidates
 LONG_RUN_FEATURES = ("run_log2", "prev_run_log2")
-DIFF_DRIVE_FEATURES = FEATURES + LONG_RUN_FEATURES
+#: three runs back (see the module doc); also candidates of the diff-drive experiment only
+DEEP_RUN_FEATURES = ("prev2_run_log2", "d3", "run_long")
+#: the cap of ``run_long``
+LONG_RUN_CAP = 32
+DIFF_DRIVE_FEATURES = FEATURES + LONG_RUN_FEATURES + DEEP_RUN_FEATURES
 #: bit lengths of a run length are capped here (runs of ≥ 2**(LOG2_CAP - 1) steps share one)
 LOG2_CAP = 8
 #: The contexts and hyper-parameters greedy forward selection chose on the grid validation
@@ -112,7 +125,8 @@ def feature_sizes(contexts: Sequence[str], n_percepts: int, n_actions: int,
     sizes = {"x": n_percepts, "y1": n_actions + 1, "x1": n_percepts + 1, "d1": n_actions + 1,
              "d2": n_actions + 1, "run": run_cap + 1, "parity": 3,
              "recency": math.factorial(n_actions), "run_log2": LOG2_CAP + 1,
-             "prev_run_log2": LOG2_CAP + 1}
+             "prev_run_log2": LOG2_CAP + 1, "prev2_run_log2": LOG2_CAP + 1,
+             "d3": n_actions + 1, "run_long": LONG_RUN_CAP + 1}
     unknown = [c for c in contexts if c not in sizes]
     if unknown:
         raise ContextError(f"unknown context feature {unknown[0]!r}; choose from "
@@ -172,6 +186,10 @@ def trace_features(percepts: np.ndarray, actions: np.ndarray, n_percepts: int, n
     start2 = np.take_along_axis(start, np.maximum(prev_idx, 0), 1)
     prev2 = np.where(prev_idx >= 0, start2 - 1, -1)
     d2 = np.where(prev2 >= 0, np.take_along_axis(y, np.maximum(prev2, 0), 1), n_actions)
+    # the run of d2 began at start3; the one before it (d3) ended at start3 - 1
+    start3 = np.take_along_axis(start, np.maximum(prev2, 0), 1)
+    prev3 = np.where(prev2 >= 0, start3 - 1, -1)
+    d3 = np.where(prev3 >= 0, np.take_along_axis(y, np.maximum(prev3, 0), 1), n_actions)
     length = j - start + 1                                      # run length of y_j
     shift = np.concatenate  # features at t use step t - 1
 
@@ -183,6 +201,10 @@ def trace_features(percepts: np.ndarray, actions: np.ndarray, n_percepts: int, n
     previous = np.where(prev_idx >= 0, start - start2, 0)       # length of the run before
     feats["run_log2"] = shift([zeros, log2_bucket(length[:, :-1])], axis=1)
     feats["prev_run_log2"] = shift([zeros, log2_bucket(previous[:, :-1])], axis=1)
+    previous2 = np.where(prev2 >= 0, start2 - start3, 0)       # length of d2's run
+    feats["prev2_run_log2"] = shift([zeros, log2_bucket(previous2[:, :-1])], axis=1)
+    feats["d3"] = shift([none_y, d3[:, :-1]], axis=1)
+    feats["run_long"] = shift([zeros, np.minimum(length[:, :-1], LONG_RUN_CAP)], axis=1)
     # recency: the actions ordered by their last use before t (never used: by code, last),
     # as a Lehmer code; its first element is y_{t-1}, and it tells e.g. which of two
     # opposite moves came last (the grid's "last move along each axis") without naming any
@@ -787,7 +809,9 @@ class ContextHistory:
     def reset(self) -> None:
         none = self.n_actions
         self.x1, self.y1, self.d1, self.d2, self.length = self.n_percepts, none, none, none, 0
+        self.d3 = none
         self.previous = 0                              # length of the run before y1's
+        self.previous2 = 0                             # length of the run before that
         self.order = list(range(self.n_actions))      # actions, most recently used first
         self._recency = lehmer_rank(self.order)
 
@@ -796,7 +820,9 @@ class ContextHistory:
                   "run": min(self.length, self.run_cap),
                   "parity": self.length % 2 if self.length else 2, "recency": self._recency,
                   "run_log2": min(self.length.bit_length(), LOG2_CAP),
-                  "prev_run_log2": min(self.previous.bit_length(), LOG2_CAP)}
+                  "prev_run_log2": min(self.previous.bit_length(), LOG2_CAP),
+                  "prev2_run_log2": min(self.previous2.bit_length(), LOG2_CAP),
+                  "d3": self.d3, "run_long": min(self.length, LONG_RUN_CAP)}
         key = 0
         for name, size in zip(self.contexts, self.sizes):
             key = key * size + values[name]
@@ -807,8 +833,8 @@ class ContextHistory:
             self.length += 1
         else:
             if self.length:
-                self.d2, self.d1 = self.d1, self.y1
-                self.previous = self.length
+                self.d3, self.d2, self.d1 = self.d2, self.d1, self.y1
+                self.previous2, self.previous = self.previous, self.length
             self.length = 1
         self.x1, self.y1 = percept, action
         if self.order[0] != action:

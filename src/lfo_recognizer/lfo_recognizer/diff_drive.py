@@ -213,6 +213,31 @@ def decisions(pfas: Sequence[PFA], percepts: np.ndarray, actions: np.ndarray,
     return Decisions(labels=winner[:, -1], steps=last_change + 1)
 
 
+def identifiable_steps(percepts: np.ndarray, actions: np.ndarray, n_groups: int) -> np.ndarray:
+    """A lower bound on any recogniser's steps to decision, per trace: (n_groups, n_worlds).
+
+    Trace g * n_worlds + i is behaviour g in world i. Two behaviours that start in the same
+    world and have produced the same symbols (x_1, y_1 .. x_t, y_t) so far cannot be told
+    apart at step t, so a trace's label settles (for the right reason) no earlier than the
+    first step at which its prefix differs from every other behaviour's in that world
+    (1-based; m + 1 if it never does). One trace of a group sharing a prefix can still be
+    "decided" earlier, when the shared prefix's label happens to be its own.
+    """
+    n, m = actions.shape
+    n_worlds = n // n_groups
+    x = np.asarray(percepts).reshape(n_groups, n_worlds, m)
+    y = np.asarray(actions).reshape(n_groups, n_worlds, m)
+    bound = np.ones((n_groups, n_worlds), dtype=np.int64)
+    for g in range(n_groups):
+        for h in range(n_groups):
+            if h == g:
+                continue
+            differs = (x[g] != x[h]) | (y[g] != y[h])                  # (n_worlds, m)
+            first = np.where(differs.any(axis=1), differs.argmax(axis=1) + 1, m + 1)
+            bound[g] = np.maximum(bound[g], first)
+    return bound
+
+
 @dataclass
 class MethodResult:
     """One recognition method on the test set."""
@@ -331,12 +356,20 @@ def run_recognition(models: Sequence[int] = (1, 2, 3), seed: int = DEFAULT_SEED,
     info.update({"simulate_training_s": round(t_train - started, 2),
             "simulate_test_s": round(t_test - t_train, 2),
             "score_s": round(time.perf_counter() - t_test - info.get("select_s", 0), 2),
+            "identifiable_steps": _bound_summary(identifiable_steps(
+                test.percepts, test.actions, len(STRATEGY_NAMES))),
             "collisions_per_run": (test.collisions.reshape(len(STRATEGY_NAMES), -1)
                                    .mean(axis=1).round(2).tolist()),
             "alphabet": alphabet.to_dict()})
     if selection is not None:
         info["context_selection"] = {**selection.as_dict(), "validation": record}
     return methods, info
+
+
+def _bound_summary(bound: np.ndarray) -> dict:
+    return {"median": float(np.median(bound)),
+            "median_per_strategy": np.median(bound, axis=1).tolist(),
+            "share_at_most_300": round(float((bound <= 300).mean()), 4)}
 
 
 def format_results(methods: Sequence[MethodResult], config: dict) -> str:
@@ -353,6 +386,14 @@ def format_results(methods: Sequence[MethodResult], config: dict) -> str:
     out.append("### Recognition rate per true strategy (diagonal of the confusion), mean, "
                "median steps to decision\n")
     out.append(markdown_table(["method"] + names + ["mean", "median steps"], rows) + "\n")
+    bound = config.get("identifiable_steps")
+    if bound:
+        per = ", ".join(f"{n} {v:.0f}" for n, v in zip(names, bound["median_per_strategy"]))
+        out.append(f"Lower bound on steps to decision (the first step at which a trace's "
+                   f"symbols differ from every other strategy's in the same world, "
+                   f"`identifiable_steps`): median {bound['median']:.0f} ({per}); "
+                   f"{100 * bound['share_at_most_300']:.0f}% of the traces are identifiable "
+                   f"by step 300.\n")
     for m in methods:
         out.append(f"### {m.name}: confusion (recognised row, true column)\n")
         out.append(markdown_table(["recognised \\ true"] + names,
@@ -378,7 +419,8 @@ def format_selection(selection: dict) -> str:
     params = ",".join(f"{k}={p[k]:g}" for k in ("strength", "adapt", "population"))
     return (f"### Context model selected on diff-drive validation\n\n"
             f"Greedy forward selection on the recogniser's validation log-loss (the grid's "
-            f"rule, `context_select.select`, candidates incl. run_log2, prev_run_log2) on "
+            f"rule, `context_select.select`, candidates incl. run_log2, prev_run_log2, "
+            f"prev2_run_log2, d3, run_long) on "
             f"{v['worlds']} validation worlds x {v['steps']} steps (seed {v['seed']}, streams "
             f"{v['world_stream']}/{v['agent_stream']}, disjoint from the test and training "
             f"worlds): contexts {' < '.join(selection['contexts'])}; {params.replace(',', ', ')} "
@@ -437,7 +479,8 @@ def main(args) -> int:
     config = {"seed": args.seed, "worlds": args.maps, "steps": steps, "obstacles": obstacles,
               "alphabet": alphabet.name,
               "training": "6 training worlds (seeds 101-106) x steps per strategy"}
-    print(format_results(methods, config))
+    print(format_results(methods, {**config,
+                                   "identifiable_steps": info["identifiable_steps"]}))
     if "context_selection" in info:
         print(format_selection(info["context_selection"]))
     print(f"_simulated in {info['simulate_training_s'] + info['simulate_test_s']:.1f} s, "

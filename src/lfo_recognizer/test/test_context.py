@@ -10,6 +10,10 @@ import pytest
 
 from lfo_recognizer import recognition
 from lfo_recognizer.context import (
+    DEEP_RUN_FEATURES,
+    DIFF_DRIVE_FEATURES,
+    FEATURES,
+    LONG_RUN_CAP,
     ContextHistory,
     ContextModel,
     ContextStream,
@@ -104,6 +108,43 @@ def test_long_run_features_cap_and_stream():
     for t in range(len(y)):
         assert history.key(0) == keys[t]
         history.push(0, int(y[t]))
+
+
+def test_deep_run_features_by_hand():
+    # runs: 3 x2, 1 x1, 2 x3, 0 x1 (lengths 2, 1, 3, 1)
+    y = np.array([3, 3, 1, 2, 2, 2, 0])
+    f = trace_features(np.zeros(7, np.int64), y, 16, 4)
+    none = 4
+    # the action of the run before d2's: at t=5 (y1 = 2, d1 = 1, d2 = 3) there is none yet
+    assert f["d2"][0].tolist() == [none, none, none, none, 3, 3, 3]
+    assert f["d3"][0].tolist() == [none] * 7
+    # the length of d2's run (bit length): d2 = 3 ran 2 steps -> 2
+    assert f["prev2_run_log2"][0].tolist() == [0, 0, 0, 0, 2, 2, 2]
+    # exact run length of y_{t-1}, capped at LONG_RUN_CAP
+    assert f["run_long"][0].tolist() == [0, 1, 2, 1, 1, 2, 3]
+    y = np.array([0, 1, 2, 3, 3])            # four runs: d3 appears at t=4
+    f = trace_features(np.zeros(5, np.int64), y, 16, 4)
+    assert f["d3"][0].tolist() == [none, none, none, none, 0]
+    assert f["prev2_run_log2"][0].tolist() == [0, 0, 0, 1, 1]
+    y = np.array([1] * 40 + [2])
+    f = trace_features(np.zeros(41, np.int64), y, 16, 4)
+    assert f["run_long"][0, [31, 32, 33, 40]].tolist() == [31, 32, 32, 32]
+    assert LONG_RUN_CAP == 32 and set(DEEP_RUN_FEATURES) <= set(DIFF_DRIVE_FEATURES)
+    assert not set(DEEP_RUN_FEATURES) & set(FEATURES)     # the grid's candidates unchanged
+
+
+def test_deep_run_features_stream_equals_batch():
+    rng = np.random.default_rng(3)
+    y = np.repeat(rng.integers(0, 4, 30), rng.integers(1, 40, 30))
+    x = rng.integers(0, 16, len(y))
+    contexts = ("d3", "prev2_run_log2", "run_long", "x")
+    model = ContextModel(contexts, adapt=0.5).fit(Trace(x, y))
+    f = trace_features(x, y, 16, 4)
+    keys = context_keys(f, model.contexts, model.sizes_)[0]
+    history = ContextHistory(model)
+    for t in range(len(y)):
+        assert history.key(int(x[t])) == keys[t]
+        history.push(int(x[t]), int(y[t]))
 
 
 @pytest.fixture(scope="module")

@@ -14,6 +14,7 @@ from lfo_recognizer.diff_drive import (
     BatchObserver,
     decisions,
     diff_drive_training_seeds,
+    identifiable_steps,
     traces_by_strategy,
     training_runs,
     validation_world_seeds,
@@ -57,6 +58,18 @@ def test_decisions_settle_where_the_label_stops_changing():
     assert np.array_equal(d.labels, final)
 
 
+def test_identifiable_steps_by_hand():
+    # 3 behaviours x 2 worlds, 4 steps; trace g * 2 + i is behaviour g in world i
+    x = np.zeros((6, 4), np.int64)
+    y = np.array([[1, 1, 1, 1], [1, 1, 1, 1],      # A
+                  [1, 1, 3, 3], [1, 1, 1, 1],      # B: leaves A at step 3 in world 0
+                  [1, 2, 2, 2], [1, 1, 1, 1]])     # C: leaves both at step 2 in world 0
+    x[1, 3] = 5                                    # world 1: A's percept differs at step 4
+    bound = identifiable_steps(x, y, 3)
+    # world 0: A vs B 3, A vs C 2 -> 3; B vs C 2 -> B 3; C 2.  world 1: A 4, B and C never (5)
+    assert bound.tolist() == [[3, 4], [3, 5], [2, 5]]
+
+
 def test_seeds_are_disjoint_and_reproducible():
     assert not set(held_out_world_seeds(2016, 100)) & set(dd.TRAINING_SEEDS)
     assert diff_drive_training_seeds() == diff_drive_training_seeds()
@@ -85,6 +98,9 @@ def test_experiment_selects_the_context_model_on_validation_worlds(tmp_path, cap
         [[f] for f in DIFF_DRIVE_FEATURES]
     text = capsys.readouterr().out
     assert f"--contexts {','.join(selection['contexts'])}" in text
+    bound = doc["timing"]["identifiable_steps"]
+    assert len(bound["median_per_strategy"]) == 6 and 1 <= bound["median"] <= 121
+    assert "Lower bound on steps to decision" in text
 
 
 def test_experiment_cli_writes_the_methods_json(tmp_path, capsys):
