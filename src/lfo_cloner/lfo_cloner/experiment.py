@@ -140,29 +140,8 @@ def run_experiment(models: Sequence[int] = (1, 2, 3), seed: int = DEFAULT_SEED,
         bar.update()
         bar.set_postfix_str(f"Model {model}: accuracy")
         rng = np.random.default_rng(derive_seeds(seed, 1, stream=ACCURACY_STREAM)[0] + model)
-        test_groups = np.arange(n_s).repeat(n_maps)
-        accuracy = np.empty((n_s, n_l))
-        expected = np.empty((n_s, n_l))
-        argmax = np.empty((n_s, n_l))
-        tied = np.empty((n_s, n_l))
-        for li in range(n_l):
-            own = tables[li * n_s:(li + 1) * n_s]
-            sampled = predictive_accuracy(own, test.percepts, test.actions, model, rng,
-                                          groups=test_groups)
-            exact = predictive_accuracy(own, test.percepts, test.actions, model,
-                                        groups=test_groups)
-            # the most probable action: for the PFA the argmax of #(q, a), since the
-            # smoothing adds the same pseudo-count to every action of a state
-            best = predictive_accuracy(one_hot_argmax(own.reshape(-1, own.shape[-1]))
-                                       .reshape(own.shape), test.percepts, test.actions, model,
-                                       groups=test_groups)
-            ties = np.isclose(own, own.max(axis=-1, keepdims=True), rtol=0, atol=1e-12)
-            shared = predictive_accuracy(ties / ties.sum(axis=-1, keepdims=True),
-                                         test.percepts, test.actions, model, groups=test_groups)
-            accuracy[:, li] = sampled.reshape(n_s, n_maps).mean(axis=1)
-            expected[:, li] = exact.reshape(n_s, n_maps).mean(axis=1)
-            argmax[:, li] = best.reshape(n_s, n_maps).mean(axis=1)
-            tied[:, li] = shared.reshape(n_s, n_maps).mean(axis=1)
+        accuracy, expected, argmax, tied = accuracy_tables(tables, test.percepts, test.actions,
+                                                           model, n_l, n_maps, rng)
         bar.update()
         bar.set_postfix_str(f"Model {model}: rollouts")
         clones = simulate(grids, TablePolicy(tables, model, groups), steps, rollout_seeds)
@@ -175,6 +154,32 @@ def run_experiment(models: Sequence[int] = (1, 2, 3), seed: int = DEFAULT_SEED,
         bar.update()
     bar.close()
     return results
+
+
+def accuracy_tables(tables: np.ndarray, percepts: np.ndarray, actions: np.ndarray, model: int,
+                    n_learners: int, n_maps: int, rng: np.random.Generator
+                    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Table 4 of every learner: (strategy, learner) arrays of the sampled Eq. 6, its
+    expectation, the argmax's and the argmax's with ties drawn uniformly. ``tables`` is
+    (learner * n_s + strategy, |Q|, |Y|); test trace s * n_maps + i is strategy s on map i."""
+    n_s = len(tables) // n_learners
+    test_groups = np.arange(n_s).repeat(n_maps)
+    out = [np.empty((n_s, n_learners)) for _ in range(4)]
+    for li in range(n_learners):
+        own = tables[li * n_s:(li + 1) * n_s]
+        sampled = predictive_accuracy(own, percepts, actions, model, rng, groups=test_groups)
+        exact = predictive_accuracy(own, percepts, actions, model, groups=test_groups)
+        # the most probable action: for the PFA the argmax of #(q, a), since the
+        # smoothing adds the same pseudo-count to every action of a state
+        best = predictive_accuracy(one_hot_argmax(own.reshape(-1, own.shape[-1]))
+                                   .reshape(own.shape), percepts, actions, model,
+                                   groups=test_groups)
+        ties = np.isclose(own, own.max(axis=-1, keepdims=True), rtol=0, atol=1e-12)
+        shared = predictive_accuracy(ties / ties.sum(axis=-1, keepdims=True), percepts,
+                                     actions, model, groups=test_groups)
+        for column, values in zip(out, (sampled, exact, best, shared)):
+            column[:, li] = values.reshape(n_s, n_maps).mean(axis=1)
+    return tuple(out)
 
 
 def _context_run(train, maps, test, steps: int, seed: int, n_maps: int) -> dict:
@@ -196,12 +201,14 @@ def _context_run(train, maps, test, steps: int, seed: int, n_maps: int) -> dict:
 
 
 def _context_columns(run: dict, model: int, seed: int, n_maps: int,
-                     h_learners: np.ndarray) -> ContextColumns:
+                     h_learners: np.ndarray, sizes: tuple[int, int] = (16, 4),
+                     accuracy_stream: int = CONTEXT_ACCURACY_STREAM,
+                     stuck=stuck_agents) -> ContextColumns:
     """Table 4-6 columns of the context clone for one memory model (``h_learners``: the
     table learners' H per (strategy, learner, map), for the maps each mode would win)."""
     n_s = len(STRATEGY_NAMES)
     test = run["test"]
-    rng = np.random.default_rng(derive_seeds(seed, 1, stream=CONTEXT_ACCURACY_STREAM)[0] + model)
+    rng = np.random.default_rng(derive_seeds(seed, 1, stream=accuracy_stream)[0] + model)
 
     def per_strategy(values: np.ndarray) -> np.ndarray:
         return values.reshape(n_s, n_maps).mean(axis=1)
@@ -209,16 +216,16 @@ def _context_columns(run: dict, model: int, seed: int, n_maps: int,
     sampled = per_strategy(accuracy_from_proba(run["proba"], test.actions, model, rng))
     expected = per_strategy(accuracy_from_proba(run["proba"], test.actions, model))
     argmax = per_strategy(accuracy_from_proba(run["proba"], test.actions, model, greedy=True))
-    h = np.stack([mc_distance(r.percepts, r.actions, test.percepts, test.actions, model)
-                  .reshape(n_s, n_maps) for r in run["rollouts"]])        # (mode, s, map)
+    h = np.stack([mc_distance(r.percepts, r.actions, test.percepts, test.actions, model,
+                              n_percepts=sizes[0], n_actions=sizes[1]).reshape(n_s, n_maps)
+                  for r in run["rollouts"]])                              # (mode, s, map)
     # the points each mode would take if it competed with the table learners (alone)
     winners = np.stack([winner_distribution(np.concatenate([h_learners, h[mode][:, None]],
                                                            axis=1))[:, -1]
                         for mode in range(2)])
-    stuck = np.stack([stuck_agents(r).reshape(n_s, n_maps).sum(axis=1)
-                      for r in run["rollouts"]])
+    stuck_runs = np.stack([stuck(r).reshape(n_s, n_maps).sum(axis=1) for r in run["rollouts"]])
     return ContextColumns(run["params"], sampled, expected, argmax, h.mean(axis=2), winners,
-                          h, stuck)
+                          h, stuck_runs)
 
 
 def _paper(table: dict, model: int, learners: Sequence[str]) -> np.ndarray:
@@ -404,7 +411,8 @@ def plot_tables(results: dict[int, CloningTables], directory: Path) -> list[Path
 def build_parser() -> argparse.ArgumentParser:
     parser = cli.ArgumentParser(
         prog="experiment", description=__doc__.split("\n")[0],
-        epilog="example: ros2 run lfo_cloner experiment --json cloning.json --plots plots/",
+        epilog="example: ros2 run lfo_cloner experiment --json cloning.json --plots plots/; "
+               "ros2 run lfo_cloner experiment --world diff_drive --json diff_drive_cloning.json",
         formatter_class=argparse.ArgumentDefaultsHelpFormatter)
     parser.add_argument("--models", type=int, nargs="+", default=[1, 2, 3], choices=[1, 2, 3],
                         help="memory models to run")
@@ -413,10 +421,26 @@ def build_parser() -> argparse.ArgumentParser:
                         help=f"learners among {', '.join(LEARNER_NAMES + EXTRA_LEARNER_NAMES)}"
                              f" and {CONTEXT_LEARNER_NAME} (the context model)")
     parser.add_argument("--seed", type=natural, default=DEFAULT_SEED, help="master random seed")
-    parser.add_argument("--maps", type=natural, default=DEFAULT_TEST_MAPS, help="random test maps")
-    parser.add_argument("--steps", type=natural, default=DEFAULT_STEPS, help="steps per trace")
-    parser.add_argument("--obstacles", type=natural, default=DEFAULT_OBSTACLES,
-                        help="obstacles per random map")
+    parser.add_argument("--world", choices=["grid", "diff_drive"], default="grid",
+                        help="grid (the paper's) or diff_drive (the continuous world, "
+                             "docs/diff_drive.md)")
+    parser.add_argument("--maps", type=natural,
+                        help=f"random test maps (default {DEFAULT_TEST_MAPS}; diff_drive: "
+                             f"held-out worlds, default 20)")
+    parser.add_argument("--steps", type=natural,
+                        help=f"steps per trace (default {DEFAULT_STEPS}; diff_drive: test "
+                             f"traces and rollouts, default 1500; training stays 3000)")
+    parser.add_argument("--obstacles", type=natural,
+                        help=f"obstacles per random map (default {DEFAULT_OBSTACLES}; "
+                             f"diff_drive 25 rectangles)")
+    parser.add_argument("--training-steps", type=natural,
+                        help="diff_drive: steps of each of the 36 training runs (default 3000, "
+                             "the bags')")
+    parser.add_argument("--alphabet", metavar="PRESET|FILE",
+                        help="diff_drive: observation alphabet (default: the diff_drive preset)")
+    parser.add_argument("--commands", choices=["alphabet", "demonstrator"], default="alphabet",
+                        help="diff_drive: the (v, w) a clone sends per action: the alphabet's "
+                             "(as the clone node) or the strategy's mean training command")
     parser.add_argument("--json", type=Path, metavar="PATH", help="also write the tables here")
     parser.add_argument("--plots", type=Path, metavar="DIR", help="write heatmaps here")
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
@@ -425,8 +449,17 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
-    if args.maps < 1 or args.steps < 3:
+    if (args.maps is not None and args.maps < 1) or (args.steps is not None and args.steps < 3):
         raise LfoError("--maps must be at least 1 and --steps at least 3")
+    if args.world == "diff_drive":
+        from lfo_cloner import diff_drive
+        return diff_drive.main(args)
+    if args.alphabet is not None or args.commands != "alphabet" or args.training_steps:
+        raise LfoError("--alphabet, --commands and --training-steps apply to --world "
+                       "diff_drive only")
+    args.maps = DEFAULT_TEST_MAPS if args.maps is None else args.maps
+    args.steps = DEFAULT_STEPS if args.steps is None else args.steps
+    args.obstacles = DEFAULT_OBSTACLES if args.obstacles is None else args.obstacles
     started = time.perf_counter()
     results = run_experiment(args.models, args.seed, args.maps, args.steps, args.obstacles,
                              args.learners, progress=not args.quiet)

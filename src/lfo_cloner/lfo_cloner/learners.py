@@ -416,8 +416,14 @@ class PNN(Learner):
 
     def class_scores(self, features: np.ndarray) -> np.ndarray:
         """s_c(x) for feature rows x: shape (len(features), |Y|)."""
-        d2 = ((np.asarray(features, float)[:, None, :] - self.patterns_[None]) ** 2).sum(-1)
-        return np.exp(-d2 / (2 * self.sigma ** 2)) @ self.pattern_counts_
+        features = np.asarray(features, float)
+        out = np.empty((len(features), self.pattern_counts_.shape[1]))
+        rows = max(1, 4_000_000 // max(1, self.patterns_.size))   # bound the (rows, P, d) block
+        for start in range(0, len(features), rows):
+            block = features[start:start + rows]
+            d2 = ((block[:, None, :] - self.patterns_[None]) ** 2).sum(-1)
+            out[start:start + rows] = np.exp(-d2 / (2 * self.sigma ** 2)) @ self.pattern_counts_
+        return out
 
     def predict_features(self, features):
         return np.argmax(self.class_scores(features), axis=1)

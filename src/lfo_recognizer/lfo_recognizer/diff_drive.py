@@ -77,6 +77,8 @@ class BatchObserver:
         # sees them: a beam on a sector's edge falls where it falls for the recognizer
         self.membership = alphabet.membership(N_BEAMS, float(np.float32(ANGLE_MIN)),
                                               float(np.float32(ANGLE_INCREMENT)))
+        self.beams = [np.flatnonzero(self.membership[:, i])
+                      for i in range(self.membership.shape[1])]
         levels = [s.levels for s in alphabet.sectors]
         self.radix = np.cumprod([1] + levels[:-1]).astype(np.int64)
         width = max(len(s.thresholds) for s in alphabet.sectors)
@@ -88,7 +90,9 @@ class BatchObserver:
 
     def percepts(self, ranges: np.ndarray) -> np.ndarray:
         r = np.asarray(ranges, dtype=np.float64)
-        minima = np.where(self.membership[None], r[:, :, None], np.inf).min(axis=1)  # (n, S)
+        # the nearest reading of each sector's beams (+inf for a sector without beams)
+        minima = np.stack([r[:, beams].min(axis=1) if beams.size else np.full(len(r), np.inf)
+                           for beams in self.beams], axis=1)                  # (n, S)
         levels = (minima[:, :, None] <= self.thresholds[None]).sum(axis=2)
         return levels @ self.radix
 
