@@ -52,6 +52,7 @@ from lfo_recognizer.recognition import (
     DEFAULT_SEED,
     DEFAULT_STEPS,
     DEFAULT_TEST_MAPS,
+    VALIDATION_STREAMS,
     derive_seeds,
     test_maps,
     test_traces,
@@ -107,7 +108,8 @@ def run_experiment(models: Sequence[int] = (1, 2, 3), seed: int = DEFAULT_SEED,
                    n_maps: int = DEFAULT_TEST_MAPS, steps: int = DEFAULT_STEPS,
                    obstacles: int = DEFAULT_OBSTACLES,
                    learners: Sequence[str] = DEFAULT_LEARNERS,
-                   progress: bool = False) -> dict[int, CloningTables]:
+                   progress: bool = False, validation_maps: int = 20
+                   ) -> dict[int, CloningTables]:
     """Train, test and roll out every learner for every strategy and memory model."""
     with_context = any(str(n).upper() == CONTEXT_LEARNER_NAME for n in learners)
     learners = [make_learner(name).name for name in learners
@@ -130,8 +132,8 @@ def run_experiment(models: Sequence[int] = (1, 2, 3), seed: int = DEFAULT_SEED,
     ref_x = np.tile(test.percepts, (n_l, 1))
     ref_y = np.tile(test.actions, (n_l, 1))
     bar.set_postfix_str(f"{CONTEXT_LEARNER_NAME}: fitting, predicting, rollouts")
-    context = (_context_run(train, maps, test, steps, seed, n_maps) if with_context
-               else None)
+    context = (_context_run(train, maps, test, steps, seed, n_maps, validation_maps)
+               if with_context else None)
     results = {}
     for model in models:
         bar.set_postfix_str(f"Model {model}: fitting")
@@ -182,21 +184,101 @@ def accuracy_tables(tables: np.ndarray, percepts: np.ndarray, actions: np.ndarra
     return tuple(out)
 
 
-def _context_run(train, maps, test, steps: int, seed: int, n_maps: int) -> dict:
-    """Fit the context clone of every strategy, predict along the test traces and roll it
+def rollout_candidates(base: dict) -> list[dict]:
+    """The CTX clone's rollout settings tried on validation maps: adaptive counts as for
+    recognition (``base['adapt']``) or none (adapt = 0: the clone does not learn from its own
+    actions), with the contexts as selected for recognition or with the percept x moved to the
+    front of the back-off chain (an unseen context then still keeps the percept)."""
+    contexts = tuple(base["contexts"])
+    orders = [contexts] + ([("x",) + tuple(c for c in contexts if c != "x")]
+                           if "x" in contexts and contexts[0] != "x" else [])
+    return [{**base, "contexts": list(order), "adapt": adapt}
+            for order in orders for adapt in dict.fromkeys((float(base["adapt"]), 0.0))]
+
+
+def select_rollout_settings(train: dict, base: dict, rollout, reference, n_worlds: int,
+                            models: Sequence[int], sizes: tuple[int, int] = (16, 4),
+                            alphabet=None) -> tuple[dict, list[dict]]:
+    """The candidate (:func:`rollout_candidates`) whose rollouts have the lowest mean H on the
+    validation set, averaged over the sampled and argmax clones, the memory models and the
+    strategies. ``rollout(policy_models, greedy)`` runs one clone per model and validation
+    world (model-major: strategy s of candidate k is model k * 6 + s; ``reference`` is
+    strategy-major); candidates sharing contexts run in one batch. Returns (chosen settings,
+    trail)."""
+    candidates = rollout_candidates(base)
+    n_s = len(STRATEGY_NAMES)
+    h = {}
+    for order in dict.fromkeys(tuple(c["contexts"]) for c in candidates):
+        group = [k for k, c in enumerate(candidates) if tuple(c["contexts"]) == order]
+        clones = [ContextCloner(order, alphabet=alphabet,
+                                **{p: v for p, v in candidates[k].items() if p != "contexts"})
+                  .fit(train[s]).model_ for k in group for s in STRATEGY_NAMES]
+        ref_x = np.tile(reference.percepts, (len(group), 1))
+        ref_y = np.tile(reference.actions, (len(group), 1))
+        for greedy in (False, True):
+            run = rollout(clones, greedy)
+            for model in models:
+                values = mc_distance(run.percepts, run.actions, ref_x, ref_y, model,
+                                     n_percepts=sizes[0], n_actions=sizes[1])
+                for i, k in enumerate(group):
+                    h[(k, greedy, model)] = float(
+                        values[i * n_s * n_worlds:(i + 1) * n_s * n_worlds].mean())
+    trail = [{"settings": c,
+              "mean_h": float(np.mean([h[(k, g, m)] for g in (False, True) for m in models])),
+              "mean_h_per_model": {str(m): round((h[(k, False, m)] + h[(k, True, m)]) / 2, 6)
+                                   for m in models}}
+             for k, c in enumerate(candidates)]
+    best = min(trail, key=lambda t: t["mean_h"])
+    return best["settings"], trail
+
+
+def grid_validation(seed: int, steps: int, n_maps: int = 20, obstacles: int = DEFAULT_OBSTACLES):
+    """The validation maps and reference traces of the grid (seed streams of
+    :data:`~lfo_recognizer.recognition.VALIDATION_STREAMS`, disjoint from the test maps), and a
+    rollout function for :func:`select_rollout_settings`."""
+    map_stream, agent_stream = VALIDATION_STREAMS
+    maps = test_maps(seed, n_maps, obstacles, stream=map_stream)
+    reference = test_traces(maps, steps, derive_seeds(seed, 1, stream=agent_stream)[0])
+    n_s = len(STRATEGY_NAMES)
+    seeds = derive_seeds(seed, n_s * n_maps, stream=agent_stream + 10)
+
+    def rollout(models, greedy):          # the same maps and seeds for every candidate
+        k = len(models) // n_s
+        return simulate(list(maps) * n_s * k, ContextPolicy(models, np.repeat(
+            np.arange(len(models)), n_maps), greedy), steps, seeds * k)
+
+    record = {"seed": seed, "map_stream": map_stream, "agent_stream": agent_stream,
+              "maps": n_maps, "steps": steps}
+    return reference, rollout, record
+
+
+def _context_run(train, maps, test, steps: int, seed: int, n_maps: int,
+                 validation_maps: int = 20) -> dict:
+    """Fit the context clone of every strategy, predict along the test traces (the default
+    settings, as for recognition), choose its rollout settings on validation maps and roll it
     out (sampled and argmax) once: none of it depends on the memory model."""
     clones = [ContextCloner().fit(train[s]) for s in STRATEGY_NAMES]
     n_s = len(STRATEGY_NAMES)
     proba = np.concatenate([np.stack(c.predict_proba((test.percepts[s * n_maps:(s + 1) * n_maps],
                                                       test.actions[s * n_maps:(s + 1) * n_maps])))
                             for s, c in enumerate(clones)])              # (s*map, m, |Y|)
-    groups = np.repeat(np.arange(n_s), n_maps)
-    seeds = derive_seeds(seed, n_s * n_maps, stream=CONTEXT_ROLLOUT_STREAM)
-    rollouts = [simulate(list(maps) * n_s, ContextPolicy([c.model_ for c in clones], groups,
-                                                         greedy), steps, seeds)
-                for greedy in (False, True)]
     params = {k: v for k, v in vars(clones[0]).items() if not k.endswith("_")}
     params["contexts"] = list(params["contexts"])
+    params.pop("alphabet", None)
+    reference, validation_rollout, record = grid_validation(seed, steps, validation_maps)
+    chosen, trail = select_rollout_settings(train, params, validation_rollout, reference,
+                                            validation_maps, (1, 2, 3))
+    actors = [ContextCloner(tuple(chosen["contexts"]),
+                            **{k: v for k, v in chosen.items() if k != "contexts"})
+              .fit(train[s]).model_ for s in STRATEGY_NAMES]
+    groups = np.repeat(np.arange(n_s), n_maps)
+    seeds = derive_seeds(seed, n_s * n_maps, stream=CONTEXT_ROLLOUT_STREAM)
+    rollouts = [simulate(list(maps) * n_s, ContextPolicy(actors, groups, greedy), steps, seeds)
+                for greedy in (False, True)]
+    params["rollout"] = chosen
+    params["rollout_selection"] = {"validation": record, "criterion":
+                                   "lowest mean H over sampled and argmax clones, memory "
+                                   "models and strategies", "trail": trail}
     return {"proba": proba, "rollouts": rollouts, "test": test, "params": params}
 
 
@@ -436,6 +518,9 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--training-steps", type=natural,
                         help="diff_drive: steps of each of the 36 training runs (default 3000, "
                              "the bags')")
+    parser.add_argument("--validation-maps", type=natural,
+                        help="validation maps (worlds) on which the CTX clone's rollout "
+                             "settings are chosen (default 20; diff_drive 4)")
     parser.add_argument("--alphabet", metavar="PRESET|FILE",
                         help="diff_drive: observation alphabet (default: the diff_drive preset)")
     parser.add_argument("--commands", choices=["alphabet", "demonstrator"], default="alphabet",
@@ -462,7 +547,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     args.obstacles = DEFAULT_OBSTACLES if args.obstacles is None else args.obstacles
     started = time.perf_counter()
     results = run_experiment(args.models, args.seed, args.maps, args.steps, args.obstacles,
-                             args.learners, progress=not args.quiet)
+                             args.learners, progress=not args.quiet,
+                             validation_maps=args.validation_maps or 20)
     elapsed = time.perf_counter() - started
     config = {"seed": args.seed, "maps": args.maps, "steps": args.steps,
               "obstacles": args.obstacles, "learners": results[args.models[0]].learners

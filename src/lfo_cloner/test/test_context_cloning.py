@@ -132,3 +132,35 @@ def test_clone_policy_file_can_be_a_context_model(train, tmp_path):
 def test_experiment_needs_a_table_learner_beside_ctx():
     with pytest.raises(LfoError, match="at least one"):
         run_experiment(models=(1,), n_maps=1, steps=20, learners=["ctx"])
+
+
+def test_rollout_settings_are_chosen_by_validation_h(train):
+    """The candidates (adapt as for recognition or 0; contexts as selected or x first), the
+    choice = the lowest mean validation H, and the batched evaluation of candidates sharing
+    contexts equals evaluating one candidate alone."""
+    from lfo_cloner.experiment import (
+        grid_validation,
+        rollout_candidates,
+        select_rollout_settings,
+    )
+    from lfo_cloner.metrics import mc_distance
+    from roomba_sim.strategies import STRATEGY_NAMES
+
+    base = {"contexts": ["recency", "x", "parity"], "strength": 0.5, "adapt": 0.3,
+            "population": 0.3, "run_cap": 8}
+    candidates = rollout_candidates(base)
+    assert [(c["contexts"], c["adapt"]) for c in candidates] == [
+        (["recency", "x", "parity"], 0.3), (["recency", "x", "parity"], 0.0),
+        (["x", "recency", "parity"], 0.3), (["x", "recency", "parity"], 0.0)]
+    assert rollout_candidates({**base, "contexts": ["x", "y1"], "adapt": 0.0}) == [
+        {**base, "contexts": ["x", "y1"], "adapt": 0.0}]
+    reference, rollout, record = grid_validation(7, 200, n_maps=2)
+    assert record["map_stream"] != 0          # not the test maps' stream
+    chosen, trail = select_rollout_settings(train, base, rollout, reference, 2, (1, 3))
+    assert len(trail) == 4 and chosen == min(trail, key=lambda t: t["mean_h"])["settings"]
+    alone = [ContextCloner(("x", "recency", "parity"), adapt=0.0).fit(train[s]).model_
+             for s in STRATEGY_NAMES]
+    h = np.mean([mc_distance(r.percepts, r.actions, reference.percepts, reference.actions, m)
+                 .mean() for r in (rollout(alone, False), rollout(alone, True))
+                 for m in (1, 3)])
+    assert trail[3]["mean_h"] == pytest.approx(h, abs=1e-12)
