@@ -78,6 +78,9 @@ DEFAULT_TEST_WORLDS = 20
 DEFAULT_STEPS = 1500
 #: randomness streams (the recognition experiment's diff-drive streams are 20-24)
 ROLLOUT_STREAM, ACCURACY_STREAM, CONTEXT_ROLLOUT_STREAM, CONTEXT_ACCURACY_STREAM = 30, 31, 32, 33
+VALIDATION_ROLLOUT_STREAM = 34
+#: validation worlds on which the CTX clone's rollout settings are chosen
+DEFAULT_VALIDATION_WORLDS = 4
 COMMAND_MODES = ("alphabet", "demonstrator")
 STUCK_RADIUS = ROBOT_RADIUS
 #: The CTX clone's contexts and hyper-parameters: those the recognition experiment selected
@@ -162,7 +165,8 @@ def run_diff_drive(models: Sequence[int] = (1, 2, 3), seed: int = DEFAULT_SEED,
                    learners: Sequence[str] = ("PFA", "DT", "PNN", "KNN", "RProp", "NB",
                                               CONTEXT_LEARNER_NAME),
                    alphabet: Alphabet | str = "diff_drive", commands: str = "alphabet",
-                   training_steps: int = TRAINING_STEPS, progress: bool = False
+                   training_steps: int = TRAINING_STEPS, progress: bool = False,
+                   validation_worlds: int = DEFAULT_VALIDATION_WORLDS
                    ) -> tuple[dict[int, CloningTables], dict]:
     """Tables 4-6 of every learner and memory model on the diff-drive world; and timings."""
     alphabet = load_alphabet(alphabet)
@@ -200,6 +204,18 @@ def run_diff_drive(models: Sequence[int] = (1, 2, 3), seed: int = DEFAULT_SEED,
             (test.percepts[s * n_worlds:(s + 1) * n_worlds],
              test.actions[s * n_worlds:(s + 1) * n_worlds]))) for s, c in enumerate(clones)])
     timing["fit_and_accuracy_s"] = round(time.perf_counter() - t0, 2)
+    if with_context:     # the CTX clone's rollout settings, chosen on validation worlds
+        t0 = time.perf_counter()
+        ctx_params = _context_params(clones[0])
+        chosen, selection = select_diff_drive_rollout(train, ctx_params, seed, steps,
+                                                      validation_worlds, alphabet, cmd,
+                                                      progress)
+        ctx_params["rollout"] = chosen
+        ctx_params["rollout_selection"] = selection
+        actors = [ContextCloner(tuple(chosen["contexts"]), alphabet=alphabet,
+                                **{k: v for k, v in chosen.items() if k != "contexts"})
+                  .fit(train[s]) for s in STRATEGY_NAMES]
+        timing["ctx_rollout_selection_s"] = round(time.perf_counter() - t0, 2)
 
     # one batch of robots: per model the distinct table clones, then CTX sampled and argmax
     policies, agent_worlds, agent_seeds, agent_cmd, blocks = [], [], [], [], {}
@@ -219,7 +235,7 @@ def run_diff_drive(models: Sequence[int] = (1, 2, 3), seed: int = DEFAULT_SEED,
         ctx_groups = np.repeat(np.arange(n_s), n_worlds)
         for greedy in (False, True):
             blocks[("ctx", greedy)] = (len(agent_worlds), None, None)
-            policies.append(ContextPolicy([c.model_ for c in clones], ctx_groups, greedy))
+            policies.append(ContextPolicy([c.model_ for c in actors], ctx_groups, greedy))
             agent_worlds += list(worlds) * n_s
             agent_seeds += ctx_seeds
             agent_cmd += list(ctx_groups)
@@ -253,7 +269,7 @@ def run_diff_drive(models: Sequence[int] = (1, 2, 3), seed: int = DEFAULT_SEED,
         collisions[model] = collision_share[agents].reshape(n_l, n_s, n_worlds).mean(axis=2).T
         ctx = None
         if with_context:
-            run = {"proba": proba, "test": test, "params": _context_params(clones[0]),
+            run = {"proba": proba, "test": test, "params": ctx_params,
                    "rollouts": [block(blocks[("ctx", g)][0], n_s * n_worlds)
                                 for g in (False, True)]}
             ctx = _context_columns(run, model, seed, n_worlds, h, sizes,
@@ -268,6 +284,43 @@ def run_diff_drive(models: Sequence[int] = (1, 2, 3), seed: int = DEFAULT_SEED,
     return results, info
 
 
+def select_diff_drive_rollout(train: dict, base: dict, seed: int, steps: int, n_worlds: int,
+                              alphabet: Alphabet, commands: np.ndarray, progress: bool = False
+                              ) -> tuple[dict, dict]:
+    """The grid's rule (:func:`lfo_cloner.experiment.select_rollout_settings`) on diff-drive
+    validation worlds (:func:`lfo_recognizer.diff_drive.validation_runs`: seeds disjoint from
+    the test and training worlds) with ``steps``-step reference runs; returns (chosen
+    settings, record with the trail)."""
+    from lfo_cloner.experiment import rollout_candidates, select_rollout_settings
+    from lfo_recognizer.diff_drive import validation_runs
+
+    reference, record = validation_runs(n_worlds, steps, seed, alphabet)
+    worlds = [random_world(w) for w in record["world_seeds"]]
+    n_s = len(STRATEGY_NAMES)
+    seeds = derive_seeds(seed, n_s * n_worlds, stream=VALIDATION_ROLLOUT_STREAM)
+    strategy_of = np.repeat(np.arange(n_s), n_worlds)
+
+    orders = {tuple(c["contexts"]) for c in rollout_candidates(base)}
+    bar = tqdm(total=2 * len(orders) * steps,           # sampled and argmax per order
+               desc="CTX rollout settings (validation)", unit="step", disable=not progress,
+               file=sys.stderr)
+
+    def rollout(models, greedy):          # the same worlds and seeds for every candidate
+        k = len(models) // n_s
+        policy = ContextPolicy(models, np.repeat(np.arange(len(models)), n_worlds), greedy)
+        return continuous_rollout(list(worlds) * n_s * k, policy, steps, seeds * k, alphabet,
+                                  commands, np.tile(strategy_of, k), bar)
+
+    chosen, trail = select_rollout_settings(train, base, rollout, reference, n_worlds,
+                                            (1, 2, 3), (alphabet.n_percepts,
+                                                        alphabet.n_actions), alphabet)
+    bar.close()
+    record = {**{k: v for k, v in record.items() if k != "world_seeds"},
+              "world_seeds": record["world_seeds"], "rollout_stream": VALIDATION_ROLLOUT_STREAM}
+    return chosen, {"validation": record, "criterion": "lowest mean H over sampled and argmax "
+                    "clones, memory models and strategies", "trail": trail}
+
+
 def _world_seeds(seed: int, n_worlds: int) -> list[int]:
     from lfo_recognizer.diff_drive import test_world_seeds
     return test_world_seeds(seed, n_worlds)
@@ -275,6 +328,7 @@ def _world_seeds(seed: int, n_worlds: int) -> list[int]:
 
 def _context_params(clone: ContextCloner) -> dict:
     params = {k: v for k, v in vars(clone).items() if not k.endswith("_") and k != "alphabet"}
+    params["strength"], params["adapt"] = float(params["strength"]), float(params["adapt"])
     params["contexts"] = list(params["contexts"])
     return params
 
@@ -333,7 +387,9 @@ def main(args) -> int:
         raise LfoError("--training-steps must be at least 3")
     results, info = run_diff_drive(args.models, args.seed, n_worlds, steps, obstacles,
                                    args.learners, alphabet, args.commands, training_steps,
-                                   progress=not args.quiet)
+                                   progress=not args.quiet,
+                                   validation_worlds=args.validation_maps
+                                   or DEFAULT_VALIDATION_WORLDS)
     elapsed = time.perf_counter() - started
     first = results[args.models[0]]
     config = {"world": "diff_drive", "seed": args.seed, "worlds": n_worlds, "maps": n_worlds,
@@ -345,6 +401,12 @@ def main(args) -> int:
                                          else ""),
               "seconds": round(elapsed, 2)}
     print(format_diff_drive(results, info, config))
+    if first.context is not None:
+        chosen = first.context.params["rollout"]
+        record = first.context.params["rollout_selection"]["validation"]
+        print(f"CTX rollout settings, chosen on {record['worlds']} validation worlds x "
+              f"{record['steps']} steps (lowest mean H; trail in the JSON): contexts "
+              f"{' < '.join(chosen['contexts'])}, adapt {chosen['adapt']:g}\n")
     print(f"_computed in {elapsed:.2f} s_")
     if args.json:
         try:

@@ -21,6 +21,7 @@ from lfo_cloner.metrics import mc_distance
 from lfo_cloner.rollout import TablePolicy
 from lfo_recognizer.alphabets import load_alphabet
 from lfo_recognizer.diff_drive import test_runs as held_out_runs
+from lfo_recognizer.diff_drive import test_world_seeds as held_out_world_seeds
 from lfo_recognizer.diff_drive import training_runs
 from roomba_sim.commands import FORWARD, TURN_LEFT
 from roomba_sim.diff_drive import random_world
@@ -91,6 +92,11 @@ def test_tiny_experiment_json_and_a_trivially_clonable_strategy(tmp_path):
         assert np.array(m["accuracy"]).shape == (6, 3)
         assert np.array(m["mc_distance_per_map"]).shape == (6, 3, 2)
         assert np.array(m["winners"]).sum(axis=1) == pytest.approx([2.0] * 6, abs=1e-3)
+    params = doc["models"]["1"]["context"]["params"]
+    selection = params["rollout_selection"]
+    assert len(selection["trail"]) == 4
+    assert params["rollout"] == min(selection["trail"], key=lambda t: t["mean_h"])["settings"]
+    assert not set(selection["validation"]["world_seeds"]) & set(held_out_world_seeds(2016, 1000))
     crash = STRATEGY_NAMES.index("CRASH")
     reference = held_out_runs(2, 40)
     rows = slice(crash * 2, crash * 2 + 2)
