@@ -18,6 +18,10 @@ percepts, 7 (v, ω) actions).
   strategy, the mean training command of each bin (a bin the strategy never used gets the
   alphabet's). H (Eq. 8) compares the clone's symbols with the strategy's test trace on the
   same world.
+* **CTX**: predictions (Table 4) with the contexts and hyper-parameters the recognition
+  experiment selected on diff-drive validation worlds; rollout settings chosen by the grid's
+  rule (:func:`lfo_cloner.experiment.select_rollout_settings`) on diff-drive validation
+  worlds (:func:`select_diff_drive_rollout`).
 * **Stuck** clones: those whose position stays within ``STUCK_RADIUS`` (the robot's radius) of
   where they were half-way through the run, i.e. that turn in place or push against an
   obstacle for the whole second half.

@@ -16,11 +16,18 @@ table, so it has its own path). It is the same for every memory model (its conte
 own); per model it is scored on that model's steps and its rollouts' H uses that model's
 observations. Table 4 gets ``CTX`` (sampled), ``CTX (argmax)`` and ``CTX, E[Eq. 6]``; Table 5
 ``CTX`` (sampled rollouts) and ``CTX (argmax)``; Table 6 the maps each would win against the
-table learners (the table learners' own Table 6 is computed without it, as before).
+table learners (the table learners' own Table 6 is computed without it, as before). Its
+predictions use the recognition settings; its rollouts use settings chosen on validation maps
+(:func:`select_rollout_settings` over :func:`rollout_candidates`, on :func:`grid_validation`'s
+maps, seeds disjoint from the test maps), recorded in the JSON.
+
+``--world diff_drive`` runs the same tables on the continuous world
+(:mod:`lfo_cloner.diff_drive`).
 
 Example::
 
     ros2 run lfo_cloner experiment --json cloning.json --plots plots/
+    ros2 run lfo_cloner experiment --world diff_drive --json diff_drive_cloning.json
 """
 
 from __future__ import annotations
