@@ -1,10 +1,12 @@
-"""Why the context clone (CTX) predicts well but rolls out badly: diagnostics on the
-*validation* maps (seed streams disjoint from the cloning test maps; nothing here is used to
-choose anything in Tables 4-6).
+"""Why the context clone (CTX) with the recognition settings predicts well but rolls out
+badly: diagnostics on the *validation* maps (seed streams disjoint from the cloning test
+maps). The experiment now chooses CTX's rollout settings on validation maps itself
+(``lfo_cloner.experiment.select_rollout_settings``: the percept-first back-off wins).
 
-Per strategy, for the CTX clone as shipped (the context model's defaults), CTX without
-adaptation to its own rollout (adapt = 0) and the Model 3 DT: the share of rollout steps that
-are blocked moves, the stuck runs (no move in the second half) and the mean Model 3 H.
+Per strategy, for the CTX clone with the recognition settings (the context model's
+defaults), CTX without adaptation to its own rollout (adapt = 0) and the Model 3 DT: the
+share of rollout steps that are blocked moves, the stuck runs (no move in the second half)
+and the mean Model 3 H.
 
     PYTHONPATH=src/roomba_sim:src/lfo_recognizer:src/lfo_cloner \\
         .venv/bin/python tools/ctx_clone_diagnostics.py
