@@ -16,11 +16,18 @@ table, so it has its own path). It is the same for every memory model (its conte
 own); per model it is scored on that model's steps and its rollouts' H uses that model's
 observations. Table 4 gets ``CTX`` (sampled), ``CTX (argmax)`` and ``CTX, E[Eq. 6]``; Table 5
 ``CTX`` (sampled rollouts) and ``CTX (argmax)``; Table 6 the maps each would win against the
-table learners (the table learners' own Table 6 is computed without it, as before).
+table learners (the table learners' own Table 6 is computed without it, as before). Its
+predictions use the recognition settings; its rollouts use settings chosen on validation maps
+(:func:`select_rollout_settings` over :func:`rollout_candidates`, on :func:`grid_validation`'s
+maps, seeds disjoint from the test maps), recorded in the JSON.
+
+``--world diff_drive`` runs the same tables on the continuous world
+(:mod:`lfo_cloner.diff_drive`).
 
 Example::
 
     ros2 run lfo_cloner experiment --json cloning.json --plots plots/
+    ros2 run lfo_cloner experiment --world diff_drive --json diff_drive_cloning.json
 """
 
 from __future__ import annotations
@@ -52,6 +59,7 @@ from lfo_recognizer.recognition import (
     DEFAULT_SEED,
     DEFAULT_STEPS,
     DEFAULT_TEST_MAPS,
+    VALIDATION_STREAMS,
     derive_seeds,
     test_maps,
     test_traces,
@@ -107,7 +115,8 @@ def run_experiment(models: Sequence[int] = (1, 2, 3), seed: int = DEFAULT_SEED,
                    n_maps: int = DEFAULT_TEST_MAPS, steps: int = DEFAULT_STEPS,
                    obstacles: int = DEFAULT_OBSTACLES,
                    learners: Sequence[str] = DEFAULT_LEARNERS,
-                   progress: bool = False) -> dict[int, CloningTables]:
+                   progress: bool = False, validation_maps: int = 20
+                   ) -> dict[int, CloningTables]:
     """Train, test and roll out every learner for every strategy and memory model."""
     with_context = any(str(n).upper() == CONTEXT_LEARNER_NAME for n in learners)
     learners = [make_learner(name).name for name in learners
@@ -130,8 +139,8 @@ def run_experiment(models: Sequence[int] = (1, 2, 3), seed: int = DEFAULT_SEED,
     ref_x = np.tile(test.percepts, (n_l, 1))
     ref_y = np.tile(test.actions, (n_l, 1))
     bar.set_postfix_str(f"{CONTEXT_LEARNER_NAME}: fitting, predicting, rollouts")
-    context = (_context_run(train, maps, test, steps, seed, n_maps) if with_context
-               else None)
+    context = (_context_run(train, maps, test, steps, seed, n_maps, validation_maps)
+               if with_context else None)
     results = {}
     for model in models:
         bar.set_postfix_str(f"Model {model}: fitting")
@@ -140,29 +149,8 @@ def run_experiment(models: Sequence[int] = (1, 2, 3), seed: int = DEFAULT_SEED,
         bar.update()
         bar.set_postfix_str(f"Model {model}: accuracy")
         rng = np.random.default_rng(derive_seeds(seed, 1, stream=ACCURACY_STREAM)[0] + model)
-        test_groups = np.arange(n_s).repeat(n_maps)
-        accuracy = np.empty((n_s, n_l))
-        expected = np.empty((n_s, n_l))
-        argmax = np.empty((n_s, n_l))
-        tied = np.empty((n_s, n_l))
-        for li in range(n_l):
-            own = tables[li * n_s:(li + 1) * n_s]
-            sampled = predictive_accuracy(own, test.percepts, test.actions, model, rng,
-                                          groups=test_groups)
-            exact = predictive_accuracy(own, test.percepts, test.actions, model,
-                                        groups=test_groups)
-            # the most probable action: for the PFA the argmax of #(q, a), since the
-            # smoothing adds the same pseudo-count to every action of a state
-            best = predictive_accuracy(one_hot_argmax(own.reshape(-1, own.shape[-1]))
-                                       .reshape(own.shape), test.percepts, test.actions, model,
-                                       groups=test_groups)
-            ties = np.isclose(own, own.max(axis=-1, keepdims=True), rtol=0, atol=1e-12)
-            shared = predictive_accuracy(ties / ties.sum(axis=-1, keepdims=True),
-                                         test.percepts, test.actions, model, groups=test_groups)
-            accuracy[:, li] = sampled.reshape(n_s, n_maps).mean(axis=1)
-            expected[:, li] = exact.reshape(n_s, n_maps).mean(axis=1)
-            argmax[:, li] = best.reshape(n_s, n_maps).mean(axis=1)
-            tied[:, li] = shared.reshape(n_s, n_maps).mean(axis=1)
+        accuracy, expected, argmax, tied = accuracy_tables(tables, test.percepts, test.actions,
+                                                           model, n_l, n_maps, rng)
         bar.update()
         bar.set_postfix_str(f"Model {model}: rollouts")
         clones = simulate(grids, TablePolicy(tables, model, groups), steps, rollout_seeds)
@@ -177,31 +165,139 @@ def run_experiment(models: Sequence[int] = (1, 2, 3), seed: int = DEFAULT_SEED,
     return results
 
 
-def _context_run(train, maps, test, steps: int, seed: int, n_maps: int) -> dict:
-    """Fit the context clone of every strategy, predict along the test traces and roll it
+def accuracy_tables(tables: np.ndarray, percepts: np.ndarray, actions: np.ndarray, model: int,
+                    n_learners: int, n_maps: int, rng: np.random.Generator
+                    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Table 4 of every learner: (strategy, learner) arrays of the sampled Eq. 6, its
+    expectation, the argmax's and the argmax's with ties drawn uniformly. ``tables`` is
+    (learner * n_s + strategy, |Q|, |Y|); test trace s * n_maps + i is strategy s on map i."""
+    n_s = len(tables) // n_learners
+    test_groups = np.arange(n_s).repeat(n_maps)
+    out = [np.empty((n_s, n_learners)) for _ in range(4)]
+    for li in range(n_learners):
+        own = tables[li * n_s:(li + 1) * n_s]
+        sampled = predictive_accuracy(own, percepts, actions, model, rng, groups=test_groups)
+        exact = predictive_accuracy(own, percepts, actions, model, groups=test_groups)
+        # the most probable action: for the PFA the argmax of #(q, a), since the
+        # smoothing adds the same pseudo-count to every action of a state
+        best = predictive_accuracy(one_hot_argmax(own.reshape(-1, own.shape[-1]))
+                                   .reshape(own.shape), percepts, actions, model,
+                                   groups=test_groups)
+        ties = np.isclose(own, own.max(axis=-1, keepdims=True), rtol=0, atol=1e-12)
+        shared = predictive_accuracy(ties / ties.sum(axis=-1, keepdims=True), percepts,
+                                     actions, model, groups=test_groups)
+        for column, values in zip(out, (sampled, exact, best, shared)):
+            column[:, li] = values.reshape(n_s, n_maps).mean(axis=1)
+    return tuple(out)
+
+
+def rollout_candidates(base: dict) -> list[dict]:
+    """The CTX clone's rollout settings tried on validation maps: adaptive counts as for
+    recognition (``base['adapt']``) or none (adapt = 0: the clone does not learn from its own
+    actions), with the contexts as selected for recognition or with the percept x moved to the
+    front of the back-off chain (an unseen context then still keeps the percept)."""
+    contexts = tuple(base["contexts"])
+    orders = [contexts] + ([("x",) + tuple(c for c in contexts if c != "x")]
+                           if "x" in contexts and contexts[0] != "x" else [])
+    return [{**base, "contexts": list(order), "adapt": adapt}
+            for order in orders for adapt in dict.fromkeys((float(base["adapt"]), 0.0))]
+
+
+def select_rollout_settings(train: dict, base: dict, rollout, reference, n_worlds: int,
+                            models: Sequence[int], sizes: tuple[int, int] = (16, 4),
+                            alphabet=None) -> tuple[dict, list[dict]]:
+    """The candidate (:func:`rollout_candidates`) whose rollouts have the lowest mean H on the
+    validation set, averaged over the sampled and argmax clones, the memory models and the
+    strategies. ``rollout(policy_models, greedy)`` runs one clone per model and validation
+    world (model-major: strategy s of candidate k is model k * 6 + s; ``reference`` is
+    strategy-major); candidates sharing contexts run in one batch. Returns (chosen settings,
+    trail)."""
+    candidates = rollout_candidates(base)
+    n_s = len(STRATEGY_NAMES)
+    h = {}
+    for order in dict.fromkeys(tuple(c["contexts"]) for c in candidates):
+        group = [k for k, c in enumerate(candidates) if tuple(c["contexts"]) == order]
+        clones = [ContextCloner(order, alphabet=alphabet,
+                                **{p: v for p, v in candidates[k].items() if p != "contexts"})
+                  .fit(train[s]).model_ for k in group for s in STRATEGY_NAMES]
+        ref_x = np.tile(reference.percepts, (len(group), 1))
+        ref_y = np.tile(reference.actions, (len(group), 1))
+        for greedy in (False, True):
+            run = rollout(clones, greedy)
+            for model in models:
+                values = mc_distance(run.percepts, run.actions, ref_x, ref_y, model,
+                                     n_percepts=sizes[0], n_actions=sizes[1])
+                for i, k in enumerate(group):
+                    h[(k, greedy, model)] = float(
+                        values[i * n_s * n_worlds:(i + 1) * n_s * n_worlds].mean())
+    trail = [{"settings": c,
+              "mean_h": float(np.mean([h[(k, g, m)] for g in (False, True) for m in models])),
+              "mean_h_per_model": {str(m): round((h[(k, False, m)] + h[(k, True, m)]) / 2, 6)
+                                   for m in models}}
+             for k, c in enumerate(candidates)]
+    best = min(trail, key=lambda t: t["mean_h"])
+    return best["settings"], trail
+
+
+def grid_validation(seed: int, steps: int, n_maps: int = 20, obstacles: int = DEFAULT_OBSTACLES):
+    """The validation maps and reference traces of the grid (seed streams of
+    :data:`~lfo_recognizer.recognition.VALIDATION_STREAMS`, disjoint from the test maps), and a
+    rollout function for :func:`select_rollout_settings`."""
+    map_stream, agent_stream = VALIDATION_STREAMS
+    maps = test_maps(seed, n_maps, obstacles, stream=map_stream)
+    reference = test_traces(maps, steps, derive_seeds(seed, 1, stream=agent_stream)[0])
+    n_s = len(STRATEGY_NAMES)
+    seeds = derive_seeds(seed, n_s * n_maps, stream=agent_stream + 10)
+
+    def rollout(models, greedy):          # the same maps and seeds for every candidate
+        k = len(models) // n_s
+        return simulate(list(maps) * n_s * k, ContextPolicy(models, np.repeat(
+            np.arange(len(models)), n_maps), greedy), steps, seeds * k)
+
+    record = {"seed": seed, "map_stream": map_stream, "agent_stream": agent_stream,
+              "maps": n_maps, "steps": steps}
+    return reference, rollout, record
+
+
+def _context_run(train, maps, test, steps: int, seed: int, n_maps: int,
+                 validation_maps: int = 20) -> dict:
+    """Fit the context clone of every strategy, predict along the test traces (the default
+    settings, as for recognition), choose its rollout settings on validation maps and roll it
     out (sampled and argmax) once: none of it depends on the memory model."""
     clones = [ContextCloner().fit(train[s]) for s in STRATEGY_NAMES]
     n_s = len(STRATEGY_NAMES)
     proba = np.concatenate([np.stack(c.predict_proba((test.percepts[s * n_maps:(s + 1) * n_maps],
                                                       test.actions[s * n_maps:(s + 1) * n_maps])))
                             for s, c in enumerate(clones)])              # (s*map, m, |Y|)
-    groups = np.repeat(np.arange(n_s), n_maps)
-    seeds = derive_seeds(seed, n_s * n_maps, stream=CONTEXT_ROLLOUT_STREAM)
-    rollouts = [simulate(list(maps) * n_s, ContextPolicy([c.model_ for c in clones], groups,
-                                                         greedy), steps, seeds)
-                for greedy in (False, True)]
     params = {k: v for k, v in vars(clones[0]).items() if not k.endswith("_")}
     params["contexts"] = list(params["contexts"])
+    params.pop("alphabet", None)
+    reference, validation_rollout, record = grid_validation(seed, steps, validation_maps)
+    chosen, trail = select_rollout_settings(train, params, validation_rollout, reference,
+                                            validation_maps, (1, 2, 3))
+    actors = [ContextCloner(tuple(chosen["contexts"]),
+                            **{k: v for k, v in chosen.items() if k != "contexts"})
+              .fit(train[s]).model_ for s in STRATEGY_NAMES]
+    groups = np.repeat(np.arange(n_s), n_maps)
+    seeds = derive_seeds(seed, n_s * n_maps, stream=CONTEXT_ROLLOUT_STREAM)
+    rollouts = [simulate(list(maps) * n_s, ContextPolicy(actors, groups, greedy), steps, seeds)
+                for greedy in (False, True)]
+    params["rollout"] = chosen
+    params["rollout_selection"] = {"validation": record, "criterion":
+                                   "lowest mean H over sampled and argmax clones, memory "
+                                   "models and strategies", "trail": trail}
     return {"proba": proba, "rollouts": rollouts, "test": test, "params": params}
 
 
 def _context_columns(run: dict, model: int, seed: int, n_maps: int,
-                     h_learners: np.ndarray) -> ContextColumns:
+                     h_learners: np.ndarray, sizes: tuple[int, int] = (16, 4),
+                     accuracy_stream: int = CONTEXT_ACCURACY_STREAM,
+                     stuck=stuck_agents) -> ContextColumns:
     """Table 4-6 columns of the context clone for one memory model (``h_learners``: the
     table learners' H per (strategy, learner, map), for the maps each mode would win)."""
     n_s = len(STRATEGY_NAMES)
     test = run["test"]
-    rng = np.random.default_rng(derive_seeds(seed, 1, stream=CONTEXT_ACCURACY_STREAM)[0] + model)
+    rng = np.random.default_rng(derive_seeds(seed, 1, stream=accuracy_stream)[0] + model)
 
     def per_strategy(values: np.ndarray) -> np.ndarray:
         return values.reshape(n_s, n_maps).mean(axis=1)
@@ -209,16 +305,16 @@ def _context_columns(run: dict, model: int, seed: int, n_maps: int,
     sampled = per_strategy(accuracy_from_proba(run["proba"], test.actions, model, rng))
     expected = per_strategy(accuracy_from_proba(run["proba"], test.actions, model))
     argmax = per_strategy(accuracy_from_proba(run["proba"], test.actions, model, greedy=True))
-    h = np.stack([mc_distance(r.percepts, r.actions, test.percepts, test.actions, model)
-                  .reshape(n_s, n_maps) for r in run["rollouts"]])        # (mode, s, map)
+    h = np.stack([mc_distance(r.percepts, r.actions, test.percepts, test.actions, model,
+                              n_percepts=sizes[0], n_actions=sizes[1]).reshape(n_s, n_maps)
+                  for r in run["rollouts"]])                              # (mode, s, map)
     # the points each mode would take if it competed with the table learners (alone)
     winners = np.stack([winner_distribution(np.concatenate([h_learners, h[mode][:, None]],
                                                            axis=1))[:, -1]
                         for mode in range(2)])
-    stuck = np.stack([stuck_agents(r).reshape(n_s, n_maps).sum(axis=1)
-                      for r in run["rollouts"]])
+    stuck_runs = np.stack([stuck(r).reshape(n_s, n_maps).sum(axis=1) for r in run["rollouts"]])
     return ContextColumns(run["params"], sampled, expected, argmax, h.mean(axis=2), winners,
-                          h, stuck)
+                          h, stuck_runs)
 
 
 def _paper(table: dict, model: int, learners: Sequence[str]) -> np.ndarray:
@@ -404,7 +500,8 @@ def plot_tables(results: dict[int, CloningTables], directory: Path) -> list[Path
 def build_parser() -> argparse.ArgumentParser:
     parser = cli.ArgumentParser(
         prog="experiment", description=__doc__.split("\n")[0],
-        epilog="example: ros2 run lfo_cloner experiment --json cloning.json --plots plots/",
+        epilog="example: ros2 run lfo_cloner experiment --json cloning.json --plots plots/; "
+               "ros2 run lfo_cloner experiment --world diff_drive --json diff_drive_cloning.json",
         formatter_class=argparse.ArgumentDefaultsHelpFormatter)
     parser.add_argument("--models", type=int, nargs="+", default=[1, 2, 3], choices=[1, 2, 3],
                         help="memory models to run")
@@ -413,10 +510,29 @@ def build_parser() -> argparse.ArgumentParser:
                         help=f"learners among {', '.join(LEARNER_NAMES + EXTRA_LEARNER_NAMES)}"
                              f" and {CONTEXT_LEARNER_NAME} (the context model)")
     parser.add_argument("--seed", type=natural, default=DEFAULT_SEED, help="master random seed")
-    parser.add_argument("--maps", type=natural, default=DEFAULT_TEST_MAPS, help="random test maps")
-    parser.add_argument("--steps", type=natural, default=DEFAULT_STEPS, help="steps per trace")
-    parser.add_argument("--obstacles", type=natural, default=DEFAULT_OBSTACLES,
-                        help="obstacles per random map")
+    parser.add_argument("--world", choices=["grid", "diff_drive"], default="grid",
+                        help="grid (the paper's) or diff_drive (the continuous world, "
+                             "docs/diff_drive.md)")
+    parser.add_argument("--maps", type=natural,
+                        help=f"random test maps (default {DEFAULT_TEST_MAPS}; diff_drive: "
+                             f"held-out worlds, default 20)")
+    parser.add_argument("--steps", type=natural,
+                        help=f"steps per trace (default {DEFAULT_STEPS}; diff_drive: test "
+                             f"traces and rollouts, default 1500; training stays 3000)")
+    parser.add_argument("--obstacles", type=natural,
+                        help=f"obstacles per random map (default {DEFAULT_OBSTACLES}; "
+                             f"diff_drive 25 rectangles)")
+    parser.add_argument("--training-steps", type=natural,
+                        help="diff_drive: steps of each of the 36 training runs (default 3000, "
+                             "the bags')")
+    parser.add_argument("--validation-maps", type=natural,
+                        help="validation maps (worlds) on which the CTX clone's rollout "
+                             "settings are chosen (default 20; diff_drive 4)")
+    parser.add_argument("--alphabet", metavar="PRESET|FILE",
+                        help="diff_drive: observation alphabet (default: the diff_drive preset)")
+    parser.add_argument("--commands", choices=["alphabet", "demonstrator"], default="alphabet",
+                        help="diff_drive: the (v, w) a clone sends per action: the alphabet's "
+                             "(as the clone node) or the strategy's mean training command")
     parser.add_argument("--json", type=Path, metavar="PATH", help="also write the tables here")
     parser.add_argument("--plots", type=Path, metavar="DIR", help="write heatmaps here")
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
@@ -425,11 +541,21 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
-    if args.maps < 1 or args.steps < 3:
+    if (args.maps is not None and args.maps < 1) or (args.steps is not None and args.steps < 3):
         raise LfoError("--maps must be at least 1 and --steps at least 3")
+    if args.world == "diff_drive":
+        from lfo_cloner import diff_drive
+        return diff_drive.main(args)
+    if args.alphabet is not None or args.commands != "alphabet" or args.training_steps:
+        raise LfoError("--alphabet, --commands and --training-steps apply to --world "
+                       "diff_drive only")
+    args.maps = DEFAULT_TEST_MAPS if args.maps is None else args.maps
+    args.steps = DEFAULT_STEPS if args.steps is None else args.steps
+    args.obstacles = DEFAULT_OBSTACLES if args.obstacles is None else args.obstacles
     started = time.perf_counter()
     results = run_experiment(args.models, args.seed, args.maps, args.steps, args.obstacles,
-                             args.learners, progress=not args.quiet)
+                             args.learners, progress=not args.quiet,
+                             validation_maps=args.validation_maps or 20)
     elapsed = time.perf_counter() - started
     config = {"seed": args.seed, "maps": args.maps, "steps": args.steps,
               "obstacles": args.obstacles, "learners": results[args.models[0]].learners
