@@ -90,8 +90,8 @@ STUCK_RADIUS = ROBOT_RADIUS
 #: The CTX clone's contexts and hyper-parameters: those the recognition experiment selected
 #: on diff-drive validation worlds (docs/results/diff_drive_recognition.json,
 #: "context_selection"; seeds disjoint from the test worlds; a test checks they agree).
-DIFF_DRIVE_CONTEXTS = ("y1", "d2", "parity", "d1", "x")
-DIFF_DRIVE_CONTEXT_PARAMS = {"strength": 2.0, "adapt": 1.0, "population": 0.3}
+DIFF_DRIVE_CONTEXTS = ("y1", "d3", "run_long", "parity")
+DIFF_DRIVE_CONTEXT_PARAMS = {"strength": 1.0, "adapt": 1.0, "population": 0.5}
 
 
 def command_table(alphabet: Alphabet, mode: str = "alphabet",
