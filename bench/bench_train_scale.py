@@ -139,9 +139,13 @@ def main() -> int:
     parser.add_argument("--full", action="store_true",
                         help="both modes at 72 ... 1440 bags (several minutes)")
     parser.add_argument("--workers", type=int, default=2)
+    parser.add_argument("--bags", type=int, nargs="+", metavar="N",
+                        help="these sizes, both modes (e.g. --bags 72 720)")
     args = parser.parse_args()
     serial_sizes = [72, 144, 288, 432, 576, 720, 1440] if args.full else [72, 144, 288]
     worker_sizes = serial_sizes if args.full else [72, 288]
+    if args.bags:
+        serial_sizes = worker_sizes = sorted(set(args.bags))
     judged = 720                               # the size of the throughput target
     per_bag = messages_per_bag()
 
