@@ -21,10 +21,17 @@ decides, the action given the history, and scores a trace T = (x_1, y_1) .. (x_m
 * ``run_log2`` the length of y_{t-1}'s run on a log scale: its bit length (1; 2-3; 4-7; ..),
   capped at 8 (≥ 128 steps); 0 at t = 1                                            (9)
 * ``prev_run_log2`` the same of the run before it (the run of ``d1``); 0 if none     (9)
+* ``parity3`` (t − the step the third most recently used action was last used) mod 2, i.e.
+  one plus the length of the stretch made of y_{t-1} and ``d1`` only (``parity`` is that of
+  y_{t-1}'s run); 2 if fewer than three actions were used                            (3):
+  the zigzag's turn phase (its sweep direction flips at every step that is not a sweep move:
+  ``parity`` counts one side step's run, ``parity3`` a left-right pair of them)
 
-The last two see runs far longer than ``run_cap`` (a continuous robot's lane is hundreds of
-steps); they are candidates of the diff-drive selection (:data:`DIFF_DRIVE_FEATURES`), not of
-the grid's (:data:`FEATURES`, whose committed selection predates them).
+``run_log2`` and ``prev_run_log2`` see runs far longer than ``run_cap`` (a continuous robot's
+lane is hundreds of steps); they are candidates of the diff-drive selection
+(:data:`DIFF_DRIVE_FEATURES`), not of the grid's. ``parity3`` is a candidate of the grid
+selection (:data:`GRID_FEATURES`), added after the committed default was chosen; the
+selection does not take it (docs/recognition.md).
 
 A model uses an ordered list of features f_1..f_K; level k's context is c_k = (f_1..f_k), so
 the levels form a back-off chain from coarse to fine.
@@ -89,6 +96,10 @@ FEATURES = ("x", "y1", "x1", "d1", "d2", "run", "parity", "recency")
 #: longer-history features (see the module doc); the diff-drive experiment's candidates
 LONG_RUN_FEATURES = ("run_log2", "prev_run_log2")
 DIFF_DRIVE_FEATURES = FEATURES + LONG_RUN_FEATURES
+#: the turn-phase feature (see the module doc); a candidate of the grid selection
+PHASE_FEATURES = ("parity3",)
+GRID_FEATURES = FEATURES + PHASE_FEATURES
+ALL_FEATURES = FEATURES + LONG_RUN_FEATURES + PHASE_FEATURES
 #: bit lengths of a run length are capped here (runs of ≥ 2**(LOG2_CAP - 1) steps share one)
 LOG2_CAP = 8
 #: The contexts and hyper-parameters greedy forward selection chose on the grid validation
@@ -112,11 +123,11 @@ def feature_sizes(contexts: Sequence[str], n_percepts: int, n_actions: int,
     sizes = {"x": n_percepts, "y1": n_actions + 1, "x1": n_percepts + 1, "d1": n_actions + 1,
              "d2": n_actions + 1, "run": run_cap + 1, "parity": 3,
              "recency": math.factorial(n_actions), "run_log2": LOG2_CAP + 1,
-             "prev_run_log2": LOG2_CAP + 1}
+             "prev_run_log2": LOG2_CAP + 1, "parity3": 3}
     unknown = [c for c in contexts if c not in sizes]
     if unknown:
         raise ContextError(f"unknown context feature {unknown[0]!r}; choose from "
-                           f"{', '.join(DIFF_DRIVE_FEATURES)}")
+                           f"{', '.join(ALL_FEATURES)}")
     if len(set(contexts)) != len(contexts) or not contexts:
         raise ContextError(f"contexts {list(contexts)} must be distinct and not empty")
     return [sizes[c] for c in contexts]
@@ -152,7 +163,7 @@ def parse_context_params(text: str) -> dict[str, float]:
 
 def trace_features(percepts: np.ndarray, actions: np.ndarray, n_percepts: int, n_actions: int,
                    run_cap: int = DEFAULT_RUN_CAP) -> dict[str, np.ndarray]:
-    """Every feature of :data:`DIFF_DRIVE_FEATURES` at every step, for (n, m) or (m,)
+    """Every feature of :data:`ALL_FEATURES` at every step, for (n, m) or (m,)
     arrays."""
     x = np.atleast_2d(np.asarray(percepts, dtype=np.int64))
     y = np.atleast_2d(np.asarray(actions, dtype=np.int64))
@@ -189,7 +200,13 @@ def trace_features(percepts: np.ndarray, actions: np.ndarray, n_percepts: int, n
     last = np.stack([np.maximum.accumulate(np.where(y == a, j, -1), axis=1)
                      for a in range(n_actions)], axis=2)                  # (n, m, A)
     last = np.concatenate([np.full((n, 1, n_actions), -1), last[:, :-1]], axis=1)
-    feats["recency"] = lehmer_code(np.argsort(-last, axis=2, kind="stable"))
+    order = np.argsort(-last, axis=2, kind="stable")
+    feats["recency"] = lehmer_code(order)
+    if n_actions >= 3:
+        third = np.take_along_axis(last, order[:, :, 2:3], axis=2)[:, :, 0]
+        feats["parity3"] = np.where(third >= 0, (j[None, :] - third) % 2, 2)
+    else:
+        feats["parity3"] = np.full((n, m), 2, np.int64)
     return feats
 
 
@@ -351,7 +368,7 @@ class ContextModel:
 
     Parameters
     ----------
-    contexts : ordered feature names (coarse to fine) from :data:`FEATURES`.
+    contexts : ordered feature names (coarse to fine) from :data:`ALL_FEATURES`.
     strength : β of the Witten–Bell interpolation (mass given to the parent per distinct action).
     adapt : w, the weight of the scored trace's own past counts (0 = no adaptation).
     population : μ, the weight of the population's prediction in each level's parent
@@ -790,17 +807,25 @@ class ContextHistory:
         self.previous = 0                              # length of the run before y1's
         self.order = list(range(self.n_actions))      # actions, most recently used first
         self._recency = lehmer_rank(self.order)
+        self.steps = 0
+        self.last_use = [-1] * self.n_actions          # step of each action's last use
+        self._parity3_used = "parity3" in self.contexts
 
     def key(self, percept: int) -> int:
         values = {"x": percept, "y1": self.y1, "x1": self.x1, "d1": self.d1, "d2": self.d2,
                   "run": min(self.length, self.run_cap),
                   "parity": self.length % 2 if self.length else 2, "recency": self._recency,
                   "run_log2": min(self.length.bit_length(), LOG2_CAP),
-                  "prev_run_log2": min(self.previous.bit_length(), LOG2_CAP)}
+                  "prev_run_log2": min(self.previous.bit_length(), LOG2_CAP),
+                  "parity3": self._parity3() if self._parity3_used else 0}
         key = 0
         for name, size in zip(self.contexts, self.sizes):
             key = key * size + values[name]
         return key
+
+    def _parity3(self) -> int:
+        third = self.last_use[self.order[2]] if self.n_actions >= 3 else -1
+        return (self.steps - third) % 2 if third >= 0 else 2
 
     def push(self, percept: int, action: int) -> None:
         if self.length and action == self.y1:
@@ -811,6 +836,8 @@ class ContextHistory:
                 self.previous = self.length
             self.length = 1
         self.x1, self.y1 = percept, action
+        self.last_use[action] = self.steps
+        self.steps += 1
         if self.order[0] != action:
             self.order.remove(action)
             self.order.insert(0, action)

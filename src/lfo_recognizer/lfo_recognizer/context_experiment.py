@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from lfo_recognizer.cli import markdown_table
-from lfo_recognizer.context import context_log_proba
+from lfo_recognizer.context import GRID_FEATURES, context_log_proba
 from lfo_recognizer.context_select import GRID, Selection, fit_models, select
 from lfo_recognizer.paper_tables import TABLE3_CONFUSION
 from lfo_recognizer.recognition import (
@@ -138,7 +138,7 @@ def run_context(train: dict[str, list[Trace]], test: BatchResult, n_maps: int, s
 
 def stages(ablation: bool) -> int:
     """Progress-bar steps :func:`run_context` reports (an upper bound for the selection)."""
-    n_features = 8
+    n_features = len(GRID_FEATURES)
     selection = sum(range(n_features - 4, n_features + 1)) + int(np.prod(
         [len(v) for v in GRID.values()]))
     return selection + 1 + (5 if ablation else 0)

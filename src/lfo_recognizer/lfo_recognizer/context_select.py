@@ -27,7 +27,7 @@ from itertools import product
 
 import numpy as np
 
-from lfo_recognizer.context import FEATURES, ContextModel, context_risks
+from lfo_recognizer.context import GRID_FEATURES, ContextModel, context_risks
 from lfo_recognizer.traces import Trace
 
 #: the hyper-parameter grid searched after the contexts
@@ -74,7 +74,7 @@ def validation_loss(models: Sequence[ContextModel], traces: Sequence[Trace],
 
 
 def select(train: dict[str, list[Trace]], validation: dict[str, list[Trace]],
-           candidates: Sequence[str] = FEATURES, tol: float = 1e-3, max_levels: int = 5,
+           candidates: Sequence[str] = GRID_FEATURES, tol: float = 1e-3, max_levels: int = 5,
            grid: dict = GRID, progress=None) -> Selection:
     """Greedy forward selection of contexts, then the hyper-parameter grid (see module doc)."""
     names = list(train)

@@ -106,6 +106,24 @@ def test_long_run_features_cap_and_stream():
         history.push(0, int(y[t]))
 
 
+def test_parity3_by_hand_and_stream():
+    # DOWN DOWN RIGHT LEFT LEFT RIGHT (codes 1 1 3 2 2 3): the third most recently used action
+    # is DOWN from t = 4 on, last used at step 1, so parity3 = (t - 1) mod 2; 2 before three
+    # distinct actions were used
+    y = np.array([1, 1, 3, 2, 2, 3, 2])
+    f = trace_features(np.zeros(len(y), np.int64), y, 16, 4)
+    assert f["parity3"][0].tolist() == [2, 2, 2, 2, 1, 0, 1]
+    assert trace_features(np.zeros(3, np.int64), np.array([0, 1, 0]), 2, 2)[
+        "parity3"][0].tolist() == [2, 2, 2]
+    model = ContextModel(("recency", "parity3", "x"), adapt=0.5).fit(
+        Trace(np.zeros(len(y), np.int64), y))
+    history = ContextHistory(model)
+    keys = context_keys(f, model.contexts, model.sizes_)[0]
+    for t in range(len(y)):
+        assert history.key(0) == keys[t]
+        history.push(0, int(y[t]))
+
+
 @pytest.fixture(scope="module")
 def train():
     return training_traces(steps=400)
