@@ -23,7 +23,12 @@ The threshold is chosen first on validation runs (seeds of their own): the small
 with at most 2 % false alarms there. Then the test runs are reported once.
 Targets (issue 8): detection >= 95 %, median delay <= 100 steps, false alarms <= 5 %.
 
-Usage: ``python bench/bench_switch.py [--runs 100] [--evidence fixed|adaptive] [--margin 2]``
+``--strengths NAME=VALUE,..``: per-behaviour strengths (as ``train --label NAME
+--context-params strength=VALUE`` writes them), e.g. the recognition experiment's selection
+``RND_ZIGZAG=1``.
+
+Usage: ``python bench/bench_switch.py [--runs 100] [--evidence fixed|adaptive] [--margin 2]
+[--strengths RND_ZIGZAG=1]``
 (about 20 s on the 2-core machine).
 """
 
@@ -167,10 +172,22 @@ def main() -> int:
     parser.add_argument("--margin", type=float, default=DEFAULT_MARGIN,
                         help=f"nats a look-alike must lead before a correction "
                              f"({DEFAULT_MARGIN:g}; 1e9 = no corrections)")
+    parser.add_argument("--strengths", default="", metavar="NAME=VALUE,..",
+                        help="per-behaviour strengths (default: the model default for all)")
     args = parser.parse_args()
+    strengths = {}
+    for item in filter(None, (i.strip() for i in args.strengths.split(","))):
+        name, _, value = item.partition("=")
+        try:
+            strengths[name.strip().upper()] = float(value)
+        except ValueError:
+            parser.error(f"--strengths {item!r}: use NAME=VALUE")
+        if name.strip().upper() not in STRATEGY_NAMES or not strengths[name.strip().upper()] > 0:
+            parser.error(f"--strengths {item!r}: NAME is one of {', '.join(STRATEGY_NAMES)} "
+                         f"and VALUE > 0")
     adaptive = args.evidence == "adaptive"
     started = time.perf_counter()
-    models = fit_models(training_traces(STEPS, SEED), DEFAULT_CONTEXTS,
+    models = fit_models(training_traces(STEPS, SEED), DEFAULT_CONTEXTS, strengths,
                         adapt=args.adapt)
     labels = [m.label for m in models]
     scored = {}

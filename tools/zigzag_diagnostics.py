@@ -67,6 +67,9 @@ def main() -> int:
                         help="context features, coarse to fine (the default model's)")
     parser.add_argument("--params", default="", help="strength=..,adapt=..,population=.. "
                         "(default: the model defaults)")
+    parser.add_argument("--strengths", default="", metavar="NAME=VALUE,..",
+                        help="per-behaviour strengths, e.g. RND_ZIGZAG=1 (the experiment's "
+                             "selection)")
     args = parser.parse_args()
     if args.maps < 1:
         parser.error("--maps must be at least 1")
@@ -74,18 +77,24 @@ def main() -> int:
         contexts = parse_contexts(args.contexts)
         params = {"strength": DEFAULT_STRENGTH, "adapt": DEFAULT_ADAPT,
                   "population": DEFAULT_POPULATION, **parse_context_params(args.params)}
+        strengths = {k.strip().upper(): float(v) for k, _, v in
+                     (i.partition("=") for i in args.strengths.split(",") if i.strip())}
     except ValueError as exc:
         parser.error(str(exc))
+    if not set(strengths) <= set(STRATEGY_NAMES) or min(strengths.values(), default=1) <= 0:
+        parser.error(f"--strengths: NAME=VALUE with NAME one of {', '.join(STRATEGY_NAMES)} "
+                     f"and VALUE > 0")
     train = training_traces(DEFAULT_STEPS, DEFAULT_SEED)
     validation, _ = validation_set(DEFAULT_SEED, args.maps, DEFAULT_STEPS)
-    models = fit_models(train, contexts, **params)
+    models = fit_models(train, contexts, strengths, **params)
     zig, rnd = STRATEGY_NAMES.index("ZIGZAG"), STRATEGY_NAMES.index("RND_ZIGZAG")
     traces = [t for name in STRATEGY_NAMES for t in validation[name]]
     rows = context_log_proba(models, traces)
     winners = np.array([int(np.argmax(r.sum(axis=1))) for r in rows]).reshape(
         len(STRATEGY_NAMES), args.maps)
     rates = (winners == np.arange(len(STRATEGY_NAMES))[:, None]).mean(axis=1)
-    print(f"contexts {' < '.join(contexts)}, {params}, {args.maps} validation maps")
+    print(f"contexts {' < '.join(contexts)}, {params}, strengths {strengths or 'all equal'}, "
+          f"{args.maps} validation maps")
     print("recognition rate: " + ", ".join(f"{n} {r:.2f}" for n, r in zip(STRATEGY_NAMES,
                                                                            rates)))
     sums: Counter = Counter()

@@ -31,6 +31,8 @@ from roomba_sim.strategies import STRATEGY_NAMES
 from roomba_sim.world import DEFAULT_OBSTACLES
 
 DEFAULT_VALIDATION_MAPS = 15
+#: maps of the per-behaviour strength step (the first 15 are the selection's; same streams)
+DEFAULT_REFINE_MAPS = 40
 
 
 @dataclass
@@ -95,41 +97,52 @@ def evaluate(models, test: BatchResult, n_maps: int) -> tuple[np.ndarray, np.nda
     return confusion, decision_steps(log_proba, truth).reshape(k, n_maps)
 
 
-def ablation_variants(selection: Selection) -> list[tuple[str, tuple[str, ...], dict]]:
-    """(name, contexts, params) of the selected model with one ingredient taken out."""
-    contexts, params = selection.contexts, selection.params
+def ablation_variants(selection: Selection
+                      ) -> list[tuple[str, tuple[str, ...], dict, dict]]:
+    """(name, contexts, params, per-behaviour strengths) of the selected model with one
+    ingredient taken out."""
+    contexts, params, own = selection.contexts, selection.params, selection.strengths
     fewer = tuple(c for c in contexts if c != "recency") if "recency" in contexts \
         else contexts[:-1]
     variants = [
-        ("selected model", contexts, params),
-        ("no adaptive counts (adapt 0)", contexts, {**params, "adapt": 0.0}),
-        ("no population prior (population 0)", contexts, {**params, "population": 0.0}),
-        ("fixed first-order context (x only)", ("x",), params),
-        (f"without '{'recency' if 'recency' in contexts else contexts[-1]}'", fewer, params),
-        ("near-uniform smoothing (strength 100)", contexts, {**params, "strength": 100.0}),
+        ("selected model", contexts, params, own),
+        ("no adaptive counts (adapt 0)", contexts, {**params, "adapt": 0.0}, own),
+        ("no population prior (population 0)", contexts, {**params, "population": 0.0}, own),
+        ("fixed first-order context (x only)", ("x",), params, own),
+        (f"without '{'recency' if 'recency' in contexts else contexts[-1]}'", fewer, params,
+         own),
+        ("near-uniform smoothing (strength 100)", contexts, {**params, "strength": 100.0}, {}),
     ]
+    if own:
+        variants.append(("one strength for every behaviour", contexts, params, {}))
     return [v for v in variants if v[1]]
 
 
 def run_context(train: dict[str, list[Trace]], test: BatchResult, n_maps: int, seed: int,
                 steps: int, validation_maps: int = DEFAULT_VALIDATION_MAPS,
-                ablation: bool = True, bar=None) -> ContextResult:
+                ablation: bool = True, bar=None, refine_maps: int = DEFAULT_REFINE_MAPS
+                ) -> ContextResult:
     """Select on validation, fit on the training maps, report the test set once."""
     validation, record = validation_set(seed, validation_maps, steps)
-    selection = select(train, validation, progress=bar)
-    models = fit_models(train, selection.contexts, **selection.params)
+    refine_maps = max(refine_maps, validation_maps)
+    refine, refine_record = validation_set(seed, refine_maps, steps)
+    record["refine_maps"] = refine_maps
+    record["refine_map_seeds"] = refine_record["map_seeds"]
+    selection = select(train, validation, progress=bar, refine=refine)
+    models = fit_models(train, selection.contexts, selection.strengths, **selection.params)
     confusion, decisions = evaluate(models, test, n_maps)
     if bar is not None:
         bar.update()
     result = ContextResult(confusion, decisions, selection, record)
     if ablation:
-        for name, contexts, params in ablation_variants(selection):
+        for name, contexts, params, own in ablation_variants(selection):
             if name == "selected model":
                 diag = np.diag(confusion)
             else:
-                diag = np.diag(evaluate(fit_models(train, contexts, **params), test, n_maps)[0])
+                diag = np.diag(evaluate(fit_models(train, contexts, own, **params), test,
+                                        n_maps)[0])
             result.ablation.append({"variant": name, "contexts": list(contexts), **params,
-                                    "diagonal": diag.round(6).tolist(),
+                                    "strengths": own, "diagonal": diag.round(6).tolist(),
                                     "mean": round(float(diag.mean()), 6)})
             if bar is not None:
                 bar.update()
@@ -141,7 +154,8 @@ def stages(ablation: bool) -> int:
     n_features = len(GRID_FEATURES)
     selection = sum(range(n_features - 4, n_features + 1)) + int(np.prod(
         [len(v) for v in GRID.values()]))
-    return selection + 1 + (5 if ablation else 0)
+    refine = 2 * 6                                   # step 3: two factors per behaviour
+    return selection + refine + 1 + (6 if ablation else 0)
 
 
 def format_context(result: ContextResult, pfa: dict[int, RecognitionTables],
@@ -159,7 +173,11 @@ def format_context(result: ContextResult, pfa: dict[int, RecognitionTables],
            f"disjoint from the test maps) by greedy forward selection on the recogniser's "
            f"log-loss: contexts {' < '.join(sel.contexts)}; strength {sel.params['strength']:g}, "
            f"adapt {sel.params['adapt']:g}, population {sel.params['population']:g} "
-           f"(validation log-loss {sel.log_loss:.4f} nats, {sel.errors} errors).\n",
+           f"(validation log-loss {sel.log_loss:.4f} nats, {sel.errors} errors); "
+           f"per-behaviour strengths on {val.get('refine_maps', 0)} validation maps: "
+           + (", ".join(f"{k} {v:g}" for k, v in sel.strengths.items()) or "none changed")
+           + (f" (log-loss {sel.refine_log_loss:.4f} nats)" if sel.refine_log_loss is not None
+              else "") + ".\n",
            "#### Table 3, context model: confusion (recognised row, true column)\n",
            markdown_table(header, rows),
            f"\nMean recognition rate: {result.diagonal.mean():.3f}\n"]

@@ -22,6 +22,7 @@ from tqdm import tqdm
 from lfo_recognizer import cli
 from lfo_recognizer.cli import markdown_table, natural, run_tool
 from lfo_recognizer.context_experiment import (
+    DEFAULT_REFINE_MAPS,
     DEFAULT_VALIDATION_MAPS,
     ContextResult,
     context_json,
@@ -199,6 +200,10 @@ def build_parser() -> argparse.ArgumentParser:
                         help="validation maps (default distribution, own seeds) on which the "
                              "context model's contexts and hyper-parameters are chosen "
                              f"(default {DEFAULT_VALIDATION_MAPS}; diff_drive 12 worlds)")
+    parser.add_argument("--refine-maps", type=natural, default=DEFAULT_REFINE_MAPS,
+                        help="grid: validation maps (a superset of the above) on which each "
+                             "behaviour's own strength is refined "
+                             f"(default {DEFAULT_REFINE_MAPS})")
     parser.add_argument("--no-ablation", action="store_true",
                         help="skip the context model's ablation table")
     parser.add_argument("--concatenate", action="store_true",
@@ -236,7 +241,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     test = test_traces(test_maps(args.seed, args.maps, args.obstacles, args.obstacle_size),
                        args.steps, args.seed)
     context = run_context(training_traces(args.steps, args.seed), test, args.maps, args.seed,
-                          args.steps, args.validation_maps, not args.no_ablation, bar)
+                          args.steps, args.validation_maps, not args.no_ablation, bar,
+                          args.refine_maps)
     bar.close()
     elapsed = time.perf_counter() - started
     config = {"seed": args.seed, "maps": args.maps, "steps": args.steps,

@@ -135,6 +135,21 @@ def models(train):
                       population=0.3)
 
 
+def test_per_behaviour_strengths_score_separably(train, observed):
+    # fit_models' per-behaviour strengths, and step 3's shortcut: one model's log-likelihoods
+    # do not depend on the other models' parameters (each has its own population chain)
+    contexts = ("recency", "x", "parity")
+    params = {"strength": 0.5, "adapt": 0.3, "population": 0.3}
+    models = fit_models(train, contexts, {"RND_ZIGZAG": 1.0}, **params)
+    assert [m.strength for m in models] == [0.5] * 5 + [1.0]
+    together = context_risks(models, observed)
+    alone = ContextModel(contexts, label="RND_ZIGZAG", **{**params, "strength": 1.0}).fit(
+        train["RND_ZIGZAG"], background=models[0].population_counts_)
+    np.testing.assert_allclose(together[5], context_risks([alone], observed)[0], atol=1e-12)
+    same = fit_models(train, contexts, **params)
+    np.testing.assert_allclose(together[:5], context_risks(same, observed)[:5], atol=1e-12)
+
+
 @pytest.fixture(scope="module")
 def observed():
     result = recognition.test_traces(recognition.test_maps(n_maps=1), steps=250)

@@ -151,6 +151,10 @@ def test_experiment_cli_json_has_the_tables(tmp_path, capsys):
     validation = data["config"]["validation"]
     assert validation["disjoint_from_test_maps"] and validation["map_seeds"]
     assert data["context"]["selection"]["contexts"]
+    assert isinstance(data["context"]["selection"]["strengths"], dict)
+    assert validation["refine_maps"] >= len(validation["map_seeds"])
+    assert validation["refine_map_seeds"][:len(validation["map_seeds"])] == \
+        validation["map_seeds"]
     assert "Table 3, context model" in printed
 
 
