@@ -42,8 +42,10 @@ in context c, n(c) = Σ_a n(c, a) and u(c) the number of distinct actions seen i
     P_k(a | c_k) = (n(c_k, a) + β u(c_k) P_{k-1}(a)) / (n(c_k) + β u(c_k))
     (P_k = P_{k-1} if n(c_k) = 0),
 
-with β = ``strength``. A context that always saw the same action gets P = n / (n + β) for it
-(confident after a few visits), unlike Laplace's (n + |Q|) / (n + |Q||Σ|).
+with β = ``strength`` (each model's own: behaviours may differ, see
+:mod:`lfo_recognizer.context_select` step 3). A context that always saw the same action
+gets P = n / (n + β) for it (confident after a few visits), unlike Laplace's
+(n + |Q|) / (n + |Q||Σ|).
 
 **Population prior.** The parent of level k mixes the level below with the same chain fitted on
 all behaviours' training data (the population, whose own base is uniform):
