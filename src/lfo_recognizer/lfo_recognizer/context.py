@@ -27,13 +27,21 @@ decides, the action given the history, and scores a trace T = (x_1, y_1) .. (x_m
   ``run`` with a memory of seconds rather than grid moves (a timed 10-step turn or a 25-step
   manoeuvre of a continuous robot ends at a known count)
 
+* ``parity3`` (t − the step the third most recently used action was last used) mod 2, i.e.
+  one plus the length of the stretch made of y_{t-1} and ``d1`` only (``parity`` is that of
+  y_{t-1}'s run); 2 if fewer than three actions were used                            (3):
+  the zigzag's turn phase (its sweep direction flips at every step that is not a sweep move:
+  ``parity`` counts one side step's run, ``parity3`` a left-right pair of them)
+
 ``prev2_run_log2`` and ``d3`` reach three runs back: at the end of a long run they still see
 how the run-change before it was made (e.g. whether a manoeuvre between two turns ran its
 full length), which ``d1``/``prev_run_log2`` alone do not.
 
-The last two see runs far longer than ``run_cap`` (a continuous robot's lane is hundreds of
-steps); they are candidates of the diff-drive selection (:data:`DIFF_DRIVE_FEATURES`), not of
-the grid's (:data:`FEATURES`, whose committed selection predates them).
+``run_log2``, ``prev_run_log2`` and the three-runs-back features see runs far longer than
+``run_cap`` (a continuous robot's lane is hundreds of steps); they are candidates of the diff-drive selection
+(:data:`DIFF_DRIVE_FEATURES`), not of the grid's. ``parity3`` is a candidate of the grid
+selection (:data:`GRID_FEATURES`), added after the committed default was chosen; the
+selection does not take it (docs/recognition.md).
 
 A model uses an ordered list of features f_1..f_K; level k's context is c_k = (f_1..f_k), so
 the levels form a back-off chain from coarse to fine.
@@ -44,8 +52,10 @@ in context c, n(c) = Σ_a n(c, a) and u(c) the number of distinct actions seen i
     P_k(a | c_k) = (n(c_k, a) + β u(c_k) P_{k-1}(a)) / (n(c_k) + β u(c_k))
     (P_k = P_{k-1} if n(c_k) = 0),
 
-with β = ``strength``. A context that always saw the same action gets P = n / (n + β) for it
-(confident after a few visits), unlike Laplace's (n + |Q|) / (n + |Q||Σ|).
+with β = ``strength`` (each model's own: behaviours may differ, see
+:mod:`lfo_recognizer.context_select` step 3). A context that always saw the same action
+gets P = n / (n + β) for it (confident after a few visits), unlike Laplace's
+(n + |Q|) / (n + |Q||Σ|).
 
 **Population prior.** The parent of level k mixes the level below with the same chain fitted on
 all behaviours' training data (the population, whose own base is uniform):
@@ -102,6 +112,10 @@ DEEP_RUN_FEATURES = ("prev2_run_log2", "d3", "run_long")
 #: the cap of ``run_long``
 LONG_RUN_CAP = 32
 DIFF_DRIVE_FEATURES = FEATURES + LONG_RUN_FEATURES + DEEP_RUN_FEATURES
+#: the turn-phase feature (see the module doc); a candidate of the grid selection
+PHASE_FEATURES = ("parity3",)
+GRID_FEATURES = FEATURES + PHASE_FEATURES
+ALL_FEATURES = FEATURES + LONG_RUN_FEATURES + DEEP_RUN_FEATURES + PHASE_FEATURES
 #: bit lengths of a run length are capped here (runs of ≥ 2**(LOG2_CAP - 1) steps share one)
 LOG2_CAP = 8
 #: The contexts and hyper-parameters greedy forward selection chose on the grid validation
@@ -126,11 +140,11 @@ def feature_sizes(contexts: Sequence[str], n_percepts: int, n_actions: int,
              "d2": n_actions + 1, "run": run_cap + 1, "parity": 3,
              "recency": math.factorial(n_actions), "run_log2": LOG2_CAP + 1,
              "prev_run_log2": LOG2_CAP + 1, "prev2_run_log2": LOG2_CAP + 1,
-             "d3": n_actions + 1, "run_long": LONG_RUN_CAP + 1}
+             "d3": n_actions + 1, "run_long": LONG_RUN_CAP + 1, "parity3": 3}
     unknown = [c for c in contexts if c not in sizes]
     if unknown:
         raise ContextError(f"unknown context feature {unknown[0]!r}; choose from "
-                           f"{', '.join(DIFF_DRIVE_FEATURES)}")
+                           f"{', '.join(ALL_FEATURES)}")
     if len(set(contexts)) != len(contexts) or not contexts:
         raise ContextError(f"contexts {list(contexts)} must be distinct and not empty")
     return [sizes[c] for c in contexts]
@@ -166,7 +180,7 @@ def parse_context_params(text: str) -> dict[str, float]:
 
 def trace_features(percepts: np.ndarray, actions: np.ndarray, n_percepts: int, n_actions: int,
                    run_cap: int = DEFAULT_RUN_CAP) -> dict[str, np.ndarray]:
-    """Every feature of :data:`DIFF_DRIVE_FEATURES` at every step, for (n, m) or (m,)
+    """Every feature of :data:`ALL_FEATURES` at every step, for (n, m) or (m,)
     arrays."""
     x = np.atleast_2d(np.asarray(percepts, dtype=np.int64))
     y = np.atleast_2d(np.asarray(actions, dtype=np.int64))
@@ -211,7 +225,13 @@ def trace_features(percepts: np.ndarray, actions: np.ndarray, n_percepts: int, n
     last = np.stack([np.maximum.accumulate(np.where(y == a, j, -1), axis=1)
                      for a in range(n_actions)], axis=2)                  # (n, m, A)
     last = np.concatenate([np.full((n, 1, n_actions), -1), last[:, :-1]], axis=1)
-    feats["recency"] = lehmer_code(np.argsort(-last, axis=2, kind="stable"))
+    order = np.argsort(-last, axis=2, kind="stable")
+    feats["recency"] = lehmer_code(order)
+    if n_actions >= 3:
+        third = np.take_along_axis(last, order[:, :, 2:3], axis=2)[:, :, 0]
+        feats["parity3"] = np.where(third >= 0, (j[None, :] - third) % 2, 2)
+    else:
+        feats["parity3"] = np.full((n, m), 2, np.int64)
     return feats
 
 
@@ -373,7 +393,7 @@ class ContextModel:
 
     Parameters
     ----------
-    contexts : ordered feature names (coarse to fine) from :data:`FEATURES`.
+    contexts : ordered feature names (coarse to fine) from :data:`ALL_FEATURES`.
     strength : β of the Witten–Bell interpolation (mass given to the parent per distinct action).
     adapt : w, the weight of the scored trace's own past counts (0 = no adaptation).
     population : μ, the weight of the population's prediction in each level's parent
@@ -814,6 +834,9 @@ class ContextHistory:
         self.previous2 = 0                             # length of the run before that
         self.order = list(range(self.n_actions))      # actions, most recently used first
         self._recency = lehmer_rank(self.order)
+        self.steps = 0
+        self.last_use = [-1] * self.n_actions          # step of each action's last use
+        self._parity3_used = "parity3" in self.contexts
 
     def key(self, percept: int) -> int:
         values = {"x": percept, "y1": self.y1, "x1": self.x1, "d1": self.d1, "d2": self.d2,
@@ -822,11 +845,16 @@ class ContextHistory:
                   "run_log2": min(self.length.bit_length(), LOG2_CAP),
                   "prev_run_log2": min(self.previous.bit_length(), LOG2_CAP),
                   "prev2_run_log2": min(self.previous2.bit_length(), LOG2_CAP),
-                  "d3": self.d3, "run_long": min(self.length, LONG_RUN_CAP)}
+                  "d3": self.d3, "run_long": min(self.length, LONG_RUN_CAP),
+                  "parity3": self._parity3() if self._parity3_used else 0}
         key = 0
         for name, size in zip(self.contexts, self.sizes):
             key = key * size + values[name]
         return key
+
+    def _parity3(self) -> int:
+        third = self.last_use[self.order[2]] if self.n_actions >= 3 else -1
+        return (self.steps - third) % 2 if third >= 0 else 2
 
     def push(self, percept: int, action: int) -> None:
         if self.length and action == self.y1:
@@ -837,6 +865,8 @@ class ContextHistory:
                 self.previous2, self.previous = self.previous, self.length
             self.length = 1
         self.x1, self.y1 = percept, action
+        self.last_use[action] = self.steps
+        self.steps += 1
         if self.order[0] != action:
             self.order.remove(action)
             self.order.insert(0, action)

@@ -147,6 +147,24 @@ def test_deep_run_features_stream_equals_batch():
         history.push(int(x[t]), int(y[t]))
 
 
+def test_parity3_by_hand_and_stream():
+    # DOWN DOWN RIGHT LEFT LEFT RIGHT (codes 1 1 3 2 2 3): the third most recently used action
+    # is DOWN from t = 4 on, last used at step 1, so parity3 = (t - 1) mod 2; 2 before three
+    # distinct actions were used
+    y = np.array([1, 1, 3, 2, 2, 3, 2])
+    f = trace_features(np.zeros(len(y), np.int64), y, 16, 4)
+    assert f["parity3"][0].tolist() == [2, 2, 2, 2, 1, 0, 1]
+    assert trace_features(np.zeros(3, np.int64), np.array([0, 1, 0]), 2, 2)[
+        "parity3"][0].tolist() == [2, 2, 2]
+    model = ContextModel(("recency", "parity3", "x"), adapt=0.5).fit(
+        Trace(np.zeros(len(y), np.int64), y))
+    history = ContextHistory(model)
+    keys = context_keys(f, model.contexts, model.sizes_)[0]
+    for t in range(len(y)):
+        assert history.key(0) == keys[t]
+        history.push(0, int(y[t]))
+
+
 @pytest.fixture(scope="module")
 def train():
     return training_traces(steps=400)
@@ -156,6 +174,21 @@ def train():
 def models(train):
     return fit_models(train, ("recency", "x", "parity"), strength=0.5, adapt=0.3,
                       population=0.3)
+
+
+def test_per_behaviour_strengths_score_separably(train, observed):
+    # fit_models' per-behaviour strengths, and step 3's shortcut: one model's log-likelihoods
+    # do not depend on the other models' parameters (each has its own population chain)
+    contexts = ("recency", "x", "parity")
+    params = {"strength": 0.5, "adapt": 0.3, "population": 0.3}
+    models = fit_models(train, contexts, {"RND_ZIGZAG": 1.0}, **params)
+    assert [m.strength for m in models] == [0.5] * 5 + [1.0]
+    together = context_risks(models, observed)
+    alone = ContextModel(contexts, label="RND_ZIGZAG", **{**params, "strength": 1.0}).fit(
+        train["RND_ZIGZAG"], background=models[0].population_counts_)
+    np.testing.assert_allclose(together[5], context_risks([alone], observed)[0], atol=1e-12)
+    same = fit_models(train, contexts, **params)
+    np.testing.assert_allclose(together[:5], context_risks(same, observed)[:5], atol=1e-12)
 
 
 @pytest.fixture(scope="module")
