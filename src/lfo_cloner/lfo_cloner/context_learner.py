@@ -41,10 +41,12 @@ from lfo_recognizer.context import (
     DEFAULT_POPULATION,
     DEFAULT_RUN_CAP,
     DEFAULT_STRENGTH,
+    LONG_RUN_CAP,
     ContextModel,
     LevelTables,
     context_keys,
     lehmer_code,
+    log2_bucket,
     trace_features,
 )
 from lfo_recognizer.traces import as_traces, first_state_index
@@ -52,8 +54,57 @@ from roomba_sim.batch import Policy
 from roomba_sim.errors import LfoError
 
 CONTEXT_LEARNER_NAME = "CTX"
-#: dense per-agent count arrays larger than this (entries) are refused (see ContextPolicy)
-MAX_DENSE_ENTRIES = 50_000_000
+#: a level's per-agent test-stream counts are a dense (agents, contexts, |Y|) array up to this
+#: many entries, and one row per visited (agent, context) beyond (see AgentCounts)
+MAX_DENSE_ENTRIES = 8_000_000
+
+
+class AgentCounts:
+    """Each agent's counts of its own actions per context of one back-off level.
+
+    Dense when ``n_agents * n_contexts * n_actions <= dense_limit`` (the grid's contexts);
+    otherwise one row per (agent, context) actually visited, found through a dictionary (a
+    diff-drive chain such as ``x < y1 < d3 < run_long < parity`` has 152,064 contexts, which
+    a rollout visits a few hundred of per agent). Both give the same counts.
+    """
+
+    def __init__(self, n_agents: int, n_contexts: int, n_actions: int,
+                 dense_limit: int = MAX_DENSE_ENTRIES):
+        self.n_contexts = n_contexts
+        if n_agents * n_contexts * n_actions <= dense_limit:
+            self.dense: np.ndarray | None = np.zeros((n_agents, n_contexts, n_actions), np.int64)
+            return
+        self.dense = None
+        self.slots: dict[int, int] = {}
+        self.rows = np.zeros((max(64, 4 * n_agents), n_actions), np.int64)
+
+    def get(self, agents: np.ndarray, contexts: np.ndarray) -> np.ndarray:
+        """(n, |Y|) counts of agent i in context c_i."""
+        if self.dense is not None:
+            return self.dense[agents, contexts]
+        keys = (agents * self.n_contexts + contexts).tolist()
+        slots = np.fromiter((self.slots.get(k, -1) for k in keys), np.int64, len(keys))
+        out = self.rows[np.maximum(slots, 0)]
+        out[slots < 0] = 0
+        return out
+
+    def add(self, agents: np.ndarray, contexts: np.ndarray, actions: np.ndarray) -> None:
+        """Count action a_i of agent i in context c_i (agents distinct)."""
+        if self.dense is not None:
+            self.dense[agents, contexts, actions] += 1
+            return
+        keys = (agents * self.n_contexts + contexts).tolist()
+        slots = np.empty(len(keys), np.int64)
+        for i, key in enumerate(keys):
+            slot = self.slots.get(key)
+            if slot is None:
+                slot = self.slots[key] = len(self.slots)
+            slots[i] = slot
+        if len(self.slots) > len(self.rows):
+            grown = np.zeros((2 * len(self.slots), self.rows.shape[1]), np.int64)
+            grown[:len(self.rows)] = self.rows
+            self.rows = grown
+        self.rows[slots, actions] += 1
 
 
 class ContextCloner:
@@ -219,8 +270,9 @@ class ContextPolicy(Policy):
         model serves every agent).
     greedy : act by the most probable action (ties: lowest code) instead of sampling.
 
-    The per-agent test-stream counts are dense arrays over every context of every level
-    (n agents × prod(feature sizes) × |Y|; 600 agents × 1152 × 4 with the default contexts).
+    The per-agent test-stream counts of each level are an :class:`AgentCounts`: dense
+    (n agents × prod(feature sizes) × |Y|; 600 agents × 1152 × 4 with the grid's default
+    contexts) while that is small, one row per visited context beyond.
     """
 
     def __init__(self, models: Sequence[ContextModel], groups: np.ndarray | None = None,
@@ -254,29 +306,39 @@ class ContextPolicy(Policy):
         if groups.shape != (n_agents,):
             raise LfoError(f"{n_agents} agents but {groups.size} model groups; give one group "
                            f"index per agent")
-        entries = n_agents * sum(t.shape[1] for t in self.own_) * self.n_actions_
-        if entries > MAX_DENSE_ENTRIES:
-            raise LfoError(f"{n_agents} agents with contexts {list(self.contexts)} need "
-                           f"{entries} count entries; roll out fewer agents at a time")
         self.groups_ = groups
         none = self.n_actions_
         self.x1_ = np.full(n_agents, self.n_percepts_, np.int64)
         self.y1_ = np.full(n_agents, none, np.int64)
         self.d1_ = np.full(n_agents, none, np.int64)
         self.d2_ = np.full(n_agents, none, np.int64)
+        self.d3_ = np.full(n_agents, none, np.int64)
         self.length_ = np.zeros(n_agents, np.int64)
+        self.previous_ = np.zeros(n_agents, np.int64)       # length of d1's run
+        self.previous2_ = np.zeros(n_agents, np.int64)      # length of d2's run
         self.last_use_ = np.full((n_agents, self.n_actions_), -1, np.int64)
         self.t_ = 0
-        self.test_ = [np.zeros((n_agents, t.shape[1], self.n_actions_), np.int64)
-                      for t in self.own_]
+        self.test_ = [AgentCounts(n_agents, t.shape[1], self.n_actions_) for t in self.own_]
 
     def keys(self, percepts: np.ndarray) -> np.ndarray:
-        """The finest context c_K of every agent for this step's percepts."""
+        """The finest context c_K of every agent for this step's percepts (every feature of
+        :data:`lfo_recognizer.context.ALL_FEATURES`, as ``ContextHistory.key`` gives it)."""
         length = self.length_
+        order = np.argsort(-self.last_use_, axis=1, kind="stable")
         values = {"x": percepts, "y1": self.y1_, "x1": self.x1_, "d1": self.d1_, "d2": self.d2_,
-                  "run": np.minimum(length, self.run_cap),
+                  "d3": self.d3_, "run": np.minimum(length, self.run_cap),
                   "parity": np.where(length > 0, length % 2, 2),
-                  "recency": lehmer_code(np.argsort(-self.last_use_, axis=1, kind="stable"))}
+                  "recency": lehmer_code(order),
+                  "run_log2": log2_bucket(length),
+                  "prev_run_log2": log2_bucket(self.previous_),
+                  "prev2_run_log2": log2_bucket(self.previous2_),
+                  "run_long": np.minimum(length, LONG_RUN_CAP)}
+        if "parity3" in self.contexts:
+            if self.n_actions_ >= 3:
+                third = np.take_along_axis(self.last_use_, order[:, 2:3], axis=1)[:, 0]
+                values["parity3"] = np.where(third >= 0, (self.t_ - third) % 2, 2)
+            else:
+                values["parity3"] = np.full(length.shape, 2, np.int64)
         return context_keys(values, self.contexts, self.sizes)
 
     @property
@@ -294,7 +356,7 @@ class ContextPolicy(Policy):
             c = key // divisor
             contexts.append(c)
             counts = self.own_[k][g, c]
-            seen = self.test_[k][agents, c]
+            seen = self.test_[k].get(agents, c)
             adapt = self.adapt_[g][:, None]
             n_ca = counts + adapt * seen
             n_c = counts.sum(axis=1) + adapt[:, 0] * seen.sum(axis=1)
@@ -318,11 +380,14 @@ class ContextPolicy(Policy):
         """Record each agent's step (x_t, y_t): adaptive counts, then the history."""
         agents = np.arange(actions.size)
         for k, c in enumerate(contexts):
-            self.test_[k][agents, c, actions] += 1
+            self.test_[k].add(agents, c, actions)
         same = (self.length_ > 0) & (actions == self.y1_)
         change = ~same & (self.length_ > 0)
+        self.d3_ = np.where(change, self.d2_, self.d3_)
         self.d2_ = np.where(change, self.d1_, self.d2_)
         self.d1_ = np.where(change, self.y1_, self.d1_)
+        self.previous2_ = np.where(change, self.previous_, self.previous2_)
+        self.previous_ = np.where(change, self.length_, self.previous_)
         self.length_ = np.where(same, self.length_ + 1, 1)
         self.x1_, self.y1_ = percepts.copy(), actions.copy()
         self.last_use_[agents, actions] = self.t_

@@ -194,11 +194,12 @@ def accuracy_tables(tables: np.ndarray, percepts: np.ndarray, actions: np.ndarra
 def rollout_candidates(base: dict) -> list[dict]:
     """The CTX clone's rollout settings tried on validation maps: adaptive counts as for
     recognition (``base['adapt']``) or none (adapt = 0: the clone does not learn from its own
-    actions), with the contexts as selected for recognition or with the percept x moved to the
-    front of the back-off chain (an unseen context then still keeps the percept)."""
+    actions), with the contexts as selected for recognition or with the percept x at the front
+    of the back-off chain, moved there or added if the selection did not use it (an unseen
+    context then still keeps the percept)."""
     contexts = tuple(base["contexts"])
     orders = [contexts] + ([("x",) + tuple(c for c in contexts if c != "x")]
-                           if "x" in contexts and contexts[0] != "x" else [])
+                           if contexts[0] != "x" else [])
     return [{**base, "contexts": list(order), "adapt": adapt}
             for order in orders for adapt in dict.fromkeys((float(base["adapt"]), 0.0))]
 

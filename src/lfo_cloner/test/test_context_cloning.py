@@ -76,6 +76,46 @@ def test_rollout_policy_reproduces_context_stream_choose(train, strategy, greedy
         stream.update(x, chosen)
 
 
+def test_policy_keys_equal_the_stream_history_for_every_feature():
+    """Every feature the recognizer knows (grid and diff-drive candidates) gives the rollout
+    policy the context keys ContextHistory gives the stream, agent by agent."""
+    from lfo_recognizer.context import ALL_FEATURES, ContextHistory
+    rng = np.random.default_rng(5)
+    n_agents, steps = 3, 400
+    y = [np.repeat(rng.integers(0, 4, 60), rng.integers(1, 45, 60))[:steps]
+         for _ in range(n_agents)]
+    x = [rng.integers(0, 16, steps) for _ in range(n_agents)]
+    for start in range(0, len(ALL_FEATURES), 3):                 # key sizes stay small
+        contexts = tuple(ALL_FEATURES[start:start + 3])
+        model = ContextCloner(contexts=contexts).fit([Trace(x[0], y[0])]).model_
+        policy = ContextPolicy([model])
+        policy.reset(n_agents)
+        histories = [ContextHistory(model) for _ in range(n_agents)]
+        for t in range(steps):
+            percepts = np.array([x[i][t] for i in range(n_agents)])
+            actions = np.array([y[i][t] for i in range(n_agents)])
+            expected = [h.key(int(p)) for h, p in zip(histories, percepts)]
+            assert policy.keys(percepts).tolist() == expected, (contexts, t)
+            policy.update(percepts, actions, [policy.keys(percepts) // d
+                                              for d in policy.divisors])
+            for h, p, a in zip(histories, percepts, actions):
+                h.push(int(p), int(a))
+
+
+def test_agent_counts_sparse_equals_dense():
+    from lfo_cloner.context_learner import AgentCounts
+    rng = np.random.default_rng(2)
+    dense, sparse = AgentCounts(5, 40, 3), AgentCounts(5, 40, 3, dense_limit=0)
+    assert dense.dense is not None and sparse.dense is None
+    agents = np.arange(5)
+    for _ in range(300):                   # rows grow past the first allocation (64)
+        c, a = rng.integers(0, 40, 5), rng.integers(0, 3, 5)
+        assert np.array_equal(dense.get(agents, c), sparse.get(agents, c))
+        dense.add(agents, c, a)
+        sparse.add(agents, c, a)
+    assert np.array_equal(dense.dense.sum(axis=(0, 1)), sparse.rows.sum(axis=0))
+
+
 def test_policy_agents_keep_their_own_state(train):
     """Two agents of one batch act as each would alone (no shared history or counts)."""
     learners = [ContextCloner().fit(train[s]) for s in ("RND_WALK", "ZIGZAG")]

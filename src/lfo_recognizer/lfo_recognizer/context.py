@@ -38,10 +38,10 @@ how the run-change before it was made (e.g. whether a manoeuvre between two turn
 full length), which ``d1``/``prev_run_log2`` alone do not.
 
 ``run_log2``, ``prev_run_log2`` and the three-runs-back features see runs far longer than
-``run_cap`` (a continuous robot's lane is hundreds of steps); they are candidates of the diff-drive selection
-(:data:`DIFF_DRIVE_FEATURES`), not of the grid's. ``parity3`` is a candidate of the grid
-selection (:data:`GRID_FEATURES`), added after the committed default was chosen; the
-selection does not take it (docs/recognition.md).
+``run_cap`` (a continuous robot's lane is hundreds of steps); they are candidates of the
+diff-drive selection (:data:`DIFF_DRIVE_FEATURES`), not of the grid's. ``parity3`` is a
+candidate of the grid selection (:data:`GRID_FEATURES`), added after the committed default
+was chosen; the selection does not take it (docs/recognition.md).
 
 A model uses an ordered list of features f_1..f_K; level k's context is c_k = (f_1..f_k), so
 the levels form a back-off chain from coarse to fine.
