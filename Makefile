@@ -30,10 +30,18 @@ install/.built: $(VENV)/.installed $(SOURCES)
 demo: install/.built
 	$(ENV) $(BIN)/python -m lfo_recognizer.demo
 
+# The two experiments run side by side, one per core: recognition in the foreground (its
+# progress bar and tables), cloning behind it (its tables printed when both are done; its
+# progress and errors in out/cloning.log). Either failing fails the target.
 experiment: install/.built
 	mkdir -p out
-	$(ENV) install/lfo_recognizer/lib/lfo_recognizer/experiment --json out/recognition.json --plots out
-	$(ENV) install/lfo_cloner/lib/lfo_cloner/experiment --json out/cloning.json --plots out
+	@$(ENV) { install/lfo_cloner/lib/lfo_cloner/experiment --json out/cloning.json --plots out \
+	    > out/cloning.txt 2> out/cloning.log & cloning=$$!; \
+	    install/lfo_recognizer/lib/lfo_recognizer/experiment --json out/recognition.json \
+	    --plots out | tee out/recognition.txt; recognition=$${PIPESTATUS[0]}; \
+	    wait $$cloning; code=$$?; cat out/cloning.txt; \
+	    if [ $$code -ne 0 ]; then tail -5 out/cloning.log; fi; \
+	    [ $$recognition -eq 0 ] && [ $$code -eq 0 ]; }
 
 test: install/.built
 	$(ENV) $(BIN)/python -m pytest

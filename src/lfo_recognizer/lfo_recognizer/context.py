@@ -759,9 +759,13 @@ def context_log_proba(models: Sequence[ContextModel], traces, adaptive: bool = T
                      or m.population_counts_.table.keys() == first.population_counts_.table.keys()
                      and all(np.array_equal(v, first.population_counts_.table[c])
                              for c, v in m.population_counts_.table.items())
-                     for m in models) and len({m.strength for m in models}) == 1
+                     for m in models)
     pop = union_tables([m.population_levels_ for m in (models[:1] if shared_pop else models)])
     strength = np.array([m.strength for m in models], np.float64)
+    # one population chain per distinct strength when the population is shared (models that
+    # differ only in their own strength share it), else one per model
+    pop_strength, pop_column = (np.unique(strength, return_inverse=True) if shared_pop
+                                else (strength, np.arange(len(models))))
     adapt = np.array([m.adapt if adaptive else 0.0 for m in models], np.float64)
     mix = np.array([m.population for m in models], np.float64)
     out: list[np.ndarray] = []
@@ -779,9 +783,10 @@ def context_log_proba(models: Sequence[ContextModel], traces, adaptive: bool = T
                          first.contexts, first.sizes_) for t in chunk])
         level_keys = [keys // d for d in first.divisors_]
         uniform = np.full((keys.size, len(models)), 1.0 / first.n_actions_)
-        n_pop = 1 if shared_pop else len(models)
-        priors = _chain(pop, level_keys, ys, ids, strength[:n_pop], adapt[:n_pop] * 0,
-                        uniform[:, :n_pop])
+        n_pop = pop_strength.size
+        priors = [p[:, pop_column] for p in
+                  _chain(pop, level_keys, ys, ids, pop_strength, np.zeros(n_pop),
+                         uniform[:, :n_pop])]
         log_p = np.log(_chain(own, level_keys, ys, ids, strength, adapt, uniform, priors,
                               mix)[-1]).T
         out.extend(np.split(log_p, np.cumsum(lengths)[:-1], axis=1))

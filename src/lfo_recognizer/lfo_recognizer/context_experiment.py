@@ -85,9 +85,12 @@ def decision_steps(log_proba: Sequence[np.ndarray], truth: np.ndarray) -> np.nda
     return out
 
 
-def evaluate(models, test: BatchResult, n_maps: int) -> tuple[np.ndarray, np.ndarray]:
-    """(confusion (recognised, true), decision steps (true, map)) of ``models`` on the test."""
-    traces = [Trace(x, y) for x, y in zip(test.percepts, test.actions)]
+def evaluate(models, test: BatchResult | list[Trace], n_maps: int
+             ) -> tuple[np.ndarray, np.ndarray]:
+    """(confusion (recognised, true), decision steps (true, map)) of ``models`` on the test
+    (pass the same list of traces to every call: their context features are computed once)."""
+    traces = test if isinstance(test, list) else [
+        Trace(x, y) for x, y in zip(test.percepts, test.actions)]
     k = len(models)
     log_proba = context_log_proba(models, traces)
     totals = np.stack([r.sum(axis=1) for r in log_proba], axis=1)          # (M, traces)
@@ -130,6 +133,7 @@ def run_context(train: dict[str, list[Trace]], test: BatchResult, n_maps: int, s
     record["refine_map_seeds"] = refine_record["map_seeds"]
     selection = select(train, validation, progress=bar, refine=refine)
     models = fit_models(train, selection.contexts, selection.strengths, **selection.params)
+    test = [Trace(x, y) for x, y in zip(test.percepts, test.actions)]
     confusion, decisions = evaluate(models, test, n_maps)
     if bar is not None:
         bar.update()
