@@ -30,6 +30,8 @@ the cloning test maps. The model file is the context model's own (``lfo-context`
 
 from __future__ import annotations
 
+import itertools
+import math
 from collections.abc import Sequence
 
 import numpy as np
@@ -57,6 +59,8 @@ CONTEXT_LEARNER_NAME = "CTX"
 #: a level's per-agent test-stream counts are a dense (agents, contexts, |Y|) array up to this
 #: many entries, and one row per visited (agent, context) beyond (see AgentCounts)
 MAX_DENSE_ENTRIES = 8_000_000
+#: the recency feature steps by a table of A! x A codes up to this many orders (else sorts)
+MAX_RECENCY_TABLE = 40_320
 
 
 class AgentCounts:
@@ -268,7 +272,9 @@ class ContextPolicy(Policy):
     models : fitted context models sharing contexts and alphabet (e.g. one per strategy).
     groups : (n,) index into ``models`` of each agent (default: agent i uses model i; a single
         model serves every agent).
-    greedy : act by the most probable action (ties: lowest code) instead of sampling.
+    greedy : act by the most probable action (ties: lowest code) instead of sampling; one flag
+        for all, or one per model (the agents of a model act by its flag; a model may be listed
+        twice, once sampled and once greedy).
 
     The per-agent test-stream counts of each level are an :class:`AgentCounts`: dense
     (n agents × prod(feature sizes) × |Y|; 600 agents × 1152 × 4 with the grid's default
@@ -276,7 +282,7 @@ class ContextPolicy(Policy):
     """
 
     def __init__(self, models: Sequence[ContextModel], groups: np.ndarray | None = None,
-                 greedy: bool = False):
+                 greedy: bool | Sequence[bool] = False):
         self.models = list(models)
         first = self.models[0]
         for m in self.models:
@@ -285,6 +291,11 @@ class ContextPolicy(Policy):
                     first.contexts, first.n_percepts_, first.n_actions_, first.run_cap):
                 raise LfoError("context models of one policy must share contexts and alphabet")
         self.greedy = greedy
+        flags = np.asarray(greedy, dtype=bool)
+        if flags.ndim > 1 or (flags.ndim == 1 and flags.size != len(self.models)):
+            raise LfoError(f"{flags.size} greedy flags for {len(self.models)} models; give "
+                           f"one flag or one per model")
+        self.greedy_ = np.broadcast_to(flags, (len(self.models),))
         self.groups = None if groups is None else np.asarray(groups, dtype=np.int64)
         self.n_actions_ = first.n_actions_
         self.n_percepts_ = first.n_percepts_
@@ -318,17 +329,22 @@ class ContextPolicy(Policy):
         self.previous2_ = np.zeros(n_agents, np.int64)      # length of d2's run
         self.last_use_ = np.full((n_agents, self.n_actions_), -1, np.int64)
         self.t_ = 0
+        # the recency code steps through a table of A! x A codes (no sort a step) when small
+        self.recency_next_ = (recency_transitions(self.n_actions_) if "recency" in self.contexts
+                              and math.factorial(self.n_actions_) <= MAX_RECENCY_TABLE else None)
+        self.recency_ = np.zeros(n_agents, np.int64)            # the identity order's code
         self.test_ = [AgentCounts(n_agents, t.shape[1], self.n_actions_) for t in self.own_]
 
     def keys(self, percepts: np.ndarray) -> np.ndarray:
         """The finest context c_K of every agent for this step's percepts (every feature of
         :data:`lfo_recognizer.context.ALL_FEATURES`, as ``ContextHistory.key`` gives it)."""
         length = self.length_
-        order = np.argsort(-self.last_use_, axis=1, kind="stable")
+        order = (np.argsort(-self.last_use_, axis=1, kind="stable")
+                 if "parity3" in self.contexts or self.recency_next_ is None else None)
         values = {"x": percepts, "y1": self.y1_, "x1": self.x1_, "d1": self.d1_, "d2": self.d2_,
                   "d3": self.d3_, "run": np.minimum(length, self.run_cap),
                   "parity": np.where(length > 0, length % 2, 2),
-                  "recency": lehmer_code(order),
+                  "recency": self.recency_ if order is None else lehmer_code(order),
                   "run_log2": log2_bucket(length),
                   "prev_run_log2": log2_bucket(self.previous_),
                   "prev2_run_log2": log2_bucket(self.previous2_),
@@ -368,10 +384,13 @@ class ContextPolicy(Policy):
     def act(self, percepts: np.ndarray, uniforms: np.ndarray) -> np.ndarray:
         percepts = np.asarray(percepts, dtype=np.int64)
         p, contexts = self.predict_proba(percepts)
-        if self.greedy:
+        greedy = self.greedy_[self.groups_]
+        if greedy.all():
             actions = np.argmax(p, axis=1)
         else:
             actions = np.minimum(sample_like_choice(p, uniforms), self.n_actions_ - 1)
+            if greedy.any():
+                actions = np.where(greedy, np.argmax(p, axis=1), actions)
         self.update(percepts, actions, contexts)
         return actions
 
@@ -391,4 +410,17 @@ class ContextPolicy(Policy):
         self.length_ = np.where(same, self.length_ + 1, 1)
         self.x1_, self.y1_ = percepts.copy(), actions.copy()
         self.last_use_[agents, actions] = self.t_
+        if self.recency_next_ is not None:
+            self.recency_ = self.recency_next_[self.recency_, actions]
         self.t_ += 1
+
+
+def recency_transitions(n_actions: int) -> np.ndarray:
+    """(A!, A): the Lehmer code of the actions ordered by last use after action a, from the
+    order with code r (a moves to the front; the others keep their order)."""
+    perms = np.array(list(itertools.permutations(range(n_actions))), dtype=np.int64)
+    out = np.empty((len(perms), n_actions), np.int64)
+    for a in range(n_actions):
+        rest = perms[perms != a].reshape(len(perms), n_actions - 1)
+        out[:, a] = lehmer_code(np.concatenate([np.full((len(perms), 1), a), rest], axis=1))
+    return out

@@ -305,7 +305,7 @@ def select_diff_drive_rollout(train: dict, base: dict, seed: int, steps: int, n_
     strategy_of = np.repeat(np.arange(n_s), n_worlds)
 
     orders = {tuple(c["contexts"]) for c in rollout_candidates(base)}
-    bar = tqdm(total=2 * len(orders) * steps,           # sampled and argmax per order
+    bar = tqdm(total=len(orders) * steps,           # sampled and argmax together per order
                desc="CTX rollout settings (validation)", unit="step", disable=not progress,
                file=sys.stderr)
 

@@ -65,7 +65,7 @@ from lfo_recognizer.recognition import (
     test_traces,
     training_traces,
 )
-from roomba_sim.batch import simulate
+from roomba_sim.batch import BatchResult, simulate
 from roomba_sim.errors import LfoError
 from roomba_sim.strategies import STRATEGY_NAMES
 from roomba_sim.world import DEFAULT_OBSTACLES
@@ -211,8 +211,9 @@ def select_rollout_settings(train: dict, base: dict, rollout, reference, n_world
     validation set, averaged over the sampled and argmax clones, the memory models and the
     strategies. ``rollout(policy_models, greedy)`` runs one clone per model and validation
     world (model-major: strategy s of candidate k is model k * 6 + s; ``reference`` is
-    strategy-major); candidates sharing contexts run in one batch. Returns (chosen settings,
-    trail)."""
+    strategy-major), acting greedily where ``greedy`` (one flag per model) says; candidates
+    sharing contexts run in one batch, sampled and argmax together. Returns (chosen
+    settings, trail)."""
     candidates = rollout_candidates(base)
     n_s = len(STRATEGY_NAMES)
     h = {}
@@ -221,16 +222,16 @@ def select_rollout_settings(train: dict, base: dict, rollout, reference, n_world
         clones = [ContextCloner(order, alphabet=alphabet,
                                 **{p: v for p, v in candidates[k].items() if p != "contexts"})
                   .fit(train[s]).model_ for k in group for s in STRATEGY_NAMES]
-        ref_x = np.tile(reference.percepts, (len(group), 1))
-        ref_y = np.tile(reference.actions, (len(group), 1))
-        for greedy in (False, True):
-            run = rollout(clones, greedy)
-            for model in models:
-                values = mc_distance(run.percepts, run.actions, ref_x, ref_y, model,
-                                     n_percepts=sizes[0], n_actions=sizes[1])
-                for i, k in enumerate(group):
-                    h[(k, greedy, model)] = float(
-                        values[i * n_s * n_worlds:(i + 1) * n_s * n_worlds].mean())
+        # one batch: the sampled clones of every candidate, then the same clones greedy
+        run = rollout(clones + clones, [False] * len(clones) + [True] * len(clones))
+        ref_x = np.tile(reference.percepts, (2 * len(group), 1))
+        ref_y = np.tile(reference.actions, (2 * len(group), 1))
+        for model in models:
+            values = mc_distance(run.percepts, run.actions, ref_x, ref_y, model,
+                                 n_percepts=sizes[0], n_actions=sizes[1])
+            for block, (greedy, k) in enumerate((g, k) for g in (False, True) for k in group):
+                h[(k, greedy, model)] = float(
+                    values[block * n_s * n_worlds:(block + 1) * n_s * n_worlds].mean())
     trail = [{"settings": c,
               "mean_h": float(np.mean([h[(k, g, m)] for g in (False, True) for m in models])),
               "mean_h_per_model": {str(m): round((h[(k, False, m)] + h[(k, True, m)]) / 2, 6)
@@ -279,10 +280,13 @@ def _context_run(train, maps, test, steps: int, seed: int, n_maps: int,
     actors = [ContextCloner(tuple(chosen["contexts"]),
                             **{k: v for k, v in chosen.items() if k != "contexts"})
               .fit(train[s]).model_ for s in STRATEGY_NAMES]
-    groups = np.repeat(np.arange(n_s), n_maps)
     seeds = derive_seeds(seed, n_s * n_maps, stream=CONTEXT_ROLLOUT_STREAM)
-    rollouts = [simulate(list(maps) * n_s, ContextPolicy(actors, groups, greedy), steps, seeds)
-                for greedy in (False, True)]
+    # sampled and argmax in one batch (agents are independent: the same runs as two batches)
+    both = simulate(list(maps) * n_s * 2, ContextPolicy(actors + actors, np.repeat(
+        np.arange(2 * n_s), n_maps), [False] * n_s + [True] * n_s), steps, seeds * 2)
+    half = n_s * n_maps
+    rollouts = [BatchResult(both.percepts[sl], both.actions[sl], both.positions[sl])
+                for sl in (slice(0, half), slice(half, 2 * half))]
     params["rollout"] = chosen
     params["rollout_selection"] = {"validation": record, "criterion":
                                    "lowest mean H over sampled and argmax clones, memory "
@@ -489,8 +493,10 @@ def plot_tables(results: dict[int, CloningTables], directory: Path) -> list[Path
                 for (m, n), value in np.ndenumerate(matrix):
                     label = "–" if np.isnan(value) else (f"{value:.1f}" if hi == 100
                                                          else f"{value:.2f}")
+                    # inside the axes, so out of the layout (its bounding boxes are costly)
                     ax.text(n, m, label, ha="center", va="center", fontsize=7,
-                            color="white" if (value - lo) / (hi - lo) < 0.5 else "black")
+                            color="white" if (value - lo) / (hi - lo) < 0.5 else "black",
+                            in_layout=False)
         path = directory / f"cloning_model{model}.png"
         fig.savefig(path, dpi=100)
         plt.close(fig)

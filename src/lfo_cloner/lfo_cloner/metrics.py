@@ -93,12 +93,13 @@ def predictive_accuracy(tables: np.ndarray, percepts, actions, model: int,
                        f"least {off + 1} steps")
     q = memory_states(x, y, model, n_x, n_y)
     target = y[:, off:]
-    rows = tables[np.asarray(groups)[:, None], q]                       # (n, steps, 4)
+    g = np.asarray(groups)[:, None]
     if rng is None:
-        acc = np.take_along_axis(rows, target[..., None], axis=-1)[..., 0].mean(axis=1)
-    else:
-        predicted = sample_actions(rows, rng.random(q.shape))
-        acc = (predicted == target).mean(axis=1)
+        acc = tables[g, q, target].mean(axis=1)                         # P(y_t | q_t)
+    else:   # sample_actions on the gathered rows: the rows of the tables' cumulative sums
+        cumulative = np.cumsum(tables, axis=-1)[g, q]                   # (n, steps, |Y|)
+        drawn = (rng.random(q.shape)[..., None] >= cumulative).sum(axis=-1)
+        acc = (np.minimum(drawn, n_y - 1) == target).mean(axis=1)
     return float(acc[0]) if single else acc
 
 

@@ -13,7 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from roomba_sim.strategies import UNIFORM_BUCKETS, Strategy, make_strategy
-from roomba_sim.world import MOVES, N_PERCEPTS, Grid, batch_percepts, percept_map
+from roomba_sim.world import MOVES, N_PERCEPTS, Grid, percept_map
 
 
 @dataclass
@@ -63,20 +63,32 @@ def simulate(grids: Sequence[Grid], policy: Policy, steps: int, seeds: Sequence[
              starts: np.ndarray | None = None) -> BatchResult:
     """Run ``policy`` for ``steps`` steps on one agent per grid, all at once."""
     n = len(grids)
-    occupied = np.stack([g.occupied for g in grids]) if n else np.zeros((0, 1, 1), bool)
+    # the distinct maps once each; every cell's percept, looked up by flat cell index
+    # (batch_percepts' values off the border, where agents never stand: it is walled)
+    distinct = {id(g): i for i, g in reversed(list(enumerate(grids)))}
+    first = sorted(set(distinct.values()))
+    slot = {i: k for k, i in enumerate(first)}
+    which = np.array([slot[distinct[id(g)]] for g in grids], dtype=np.int64)
+    height, width = grids[0].shape if n else (1, 1)
+    cells = (percept_map(np.stack([grids[i].occupied for i in first])).reshape(-1) if n
+             else np.zeros(1, np.int64))
     pos = (np.array([g.start for g in grids], dtype=np.int64).reshape(n, 2)
            if starts is None else np.asarray(starts, dtype=np.int64).copy())
-    uniforms = agent_uniforms(seeds, steps)
-    percepts = np.empty((n, steps), dtype=np.int64)
-    actions = np.empty((n, steps), dtype=np.int64)
-    positions = np.empty((n, steps, 2), dtype=np.int64)
+    flat = which * (height * width) + pos[:, 0] * width + pos[:, 1]
+    step = MOVES[:, 0] * width + MOVES[:, 1]
+    uniforms = np.ascontiguousarray(agent_uniforms(seeds, steps).T)     # (steps, n)
+    percepts = np.empty((steps, n), dtype=np.int64)
+    actions = np.empty((steps, n), dtype=np.int64)
+    cell_trace = np.empty((steps, n), dtype=np.int64)
     policy.reset(n)
     for t in range(steps):
-        x = batch_percepts(occupied, pos[:, 0], pos[:, 1])
-        y = np.asarray(policy.act(x, uniforms[:, t]), dtype=np.int64)
-        percepts[:, t], actions[:, t], positions[:, t] = x, y, pos
-        moving = ((x >> y) & 1) == 0
-        pos = pos + MOVES[y] * moving[:, None]
+        x = cells[flat]
+        y = np.asarray(policy.act(x, uniforms[t]), dtype=np.int64)
+        percepts[t], actions[t], cell_trace[t] = x, y, flat
+        flat = flat + step[y] * (((x >> y) & 1) == 0)
+    within = cell_trace.T % (height * width)
+    positions = np.stack([within // width, within % width], axis=-1)
+    percepts, actions = np.ascontiguousarray(percepts.T), np.ascontiguousarray(actions.T)
     return BatchResult(percepts=percepts, actions=actions, positions=positions)
 
 
