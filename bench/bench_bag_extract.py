@@ -31,7 +31,7 @@ def best(fn, repeat: int) -> tuple[float, object]:
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("bags", nargs="*", type=Path, default=[ROOT / "bags"])
-    parser.add_argument("--repeat", type=int, default=3)
+    parser.add_argument("--repeat", type=int, default=1)
     args = parser.parse_args()
 
     from rosbags.rosbag2 import Reader

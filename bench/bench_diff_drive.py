@@ -12,7 +12,7 @@ Same run both ways: one world (``--seed``), one strategy and seed, ``--steps`` s
 Both runs must end in the same pose (the node pipeline reproduces the in-process run).
 Exits 1 when DDS / raw < ``--bar`` (default 0.6) or the poses differ.
 
-Usage (after `make`): .venv/bin/python bench/bench_diff_drive.py [--steps 800] [--bar 0.6]
+Usage (after `make`): .venv/bin/python bench/bench_diff_drive.py [--steps 600] [--bar 0.6]
 """
 
 from __future__ import annotations
@@ -91,7 +91,7 @@ def dds_rate(world_seed: int, strategy: str, seed: int, steps: int,
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0],
                                      epilog="example: .venv/bin/python bench/bench_diff_drive.py")
-    parser.add_argument("--steps", type=int, default=800)
+    parser.add_argument("--steps", type=int, default=600)
     parser.add_argument("--world-seed", type=int, default=3)
     parser.add_argument("--strategy", default="RND_CRASH")
     parser.add_argument("--seed", type=int, default=7, help="the strategy's seed")

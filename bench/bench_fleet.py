@@ -28,8 +28,8 @@ process, summed per robot (the shared recognizer's divided by the number of robo
 at the end, then one line per (stress, layout) run. Every process is started in its own
 session and ended (SIGINT, then SIGKILL) whatever happens.
 
-Usage (after ``make``): ``python bench/bench_fleet.py`` (6 robots x 300 steps, both layouts,
-about 40 s on 2 idle cores); ``--full`` is the issue's figure: 10 robots x 1500 steps, both
+Usage (after ``make``): ``python bench/bench_fleet.py`` (3 robots x 300 steps, both layouts,
+about 25 s on 2 idle cores); ``--full`` is the issue's figure: 10 robots x 1500 steps, both
 layouts, without and with ``--stress 2`` (about 5 minutes). Options: ``[--robots N]
 [--steps N] [--layout one|ten|both] [--stress K ...] [--strategies ...] [--json PATH]
 [--logs DIR]``. Prints Markdown tables; exits 1 unless, in every run, every robot observed
@@ -383,7 +383,7 @@ def main(argv=None) -> int:
         description=__doc__.split("\n\n")[0],
         epilog="example: python bench/bench_fleet.py --full --json out/fleet.json",
         formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--robots", type=int, default=6)
+    parser.add_argument("--robots", type=int, default=3)
     parser.add_argument("--steps", type=int, default=300)
     parser.add_argument("--layout", choices=(*LAYOUTS, "both"), default="both",
                         help="ten: a recognize per robot; one: one for the fleet (both)")

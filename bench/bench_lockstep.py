@@ -101,7 +101,7 @@ def stop(proc: subprocess.Popen) -> None:
 
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--steps", type=int, default=5000, help="round trips / steps to time")
+    parser.add_argument("--steps", type=int, default=2000, help="round trips / steps to time")
     args = parser.parse_args()
     env = dict(os.environ, ROS_DOMAIN_ID=str(os.getpid() % 100 + 120),
                ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST", PYTHONUNBUFFERED="1")

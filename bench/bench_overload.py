@@ -16,8 +16,8 @@ Method (one ``recognize`` process, 6 Model-1 PFAs, ``score:=policy``, ``stale_af
    must have grown by exactly 1500 and no drop count may have grown;
 5. SIGINT: exit code 0.
 
-Usage: ``python bench/bench_overload.py [--sustained N] [--seconds 3] [--factor 10]``
-(after ``make``; about 25 s, 12 s with ``--sustained``; ``--full``: 10 s of overload, the
+Usage: ``python bench/bench_overload.py [--sustained N] [--seconds 2] [--factor 10]``
+(after ``make``; about 25 s, 10 s with ``--sustained``; ``--full``: 10 s of overload, the
 documented figure). Prints a table of the figures.
 """
 
@@ -236,8 +236,10 @@ def main() -> int:
                         help="recognize's sustainable pairs/s (default: measure it; 0: "
                              "offer as fast as possible)")
     parser.add_argument("--factor", type=float, default=10.0, help="overload factor (10)")
-    parser.add_argument("--seconds", type=float, default=3.0, help="overload duration (3)")
-    parser.add_argument("--full", action="store_true", help="the documented size: --seconds 10")
+    parser.add_argument("--seconds", type=float, default=2.0, help="overload duration (2)")
+    parser.add_argument("--full", action="store_true",
+                        help="the documented size: --seconds 10, 5 bisection steps of 1.5 s "
+                             "(default: 2 of 1 s)")
     parser.add_argument("--normal", type=float, default=500.0,
                         help="pairs/s of the warm-up and recovery phases (500)")
     args = parser.parse_args()
@@ -246,7 +248,8 @@ def main() -> int:
     sustained = args.sustained
     if sustained is None:
         print("measuring the sustainable rate (zero-loss bisection)", flush=True)
-        sustained = measure_sustained()
+        sustained = (measure_sustained() if args.full
+                     else measure_sustained(duration=1.0, steps=2))
     rate = sustained * args.factor
     print(f"sustainable {sustained:.0f} pairs/s; offering {rate:.0f} pairs/s for "
           f"{args.seconds:g} s" if rate else "offering pairs as fast as possible", flush=True)

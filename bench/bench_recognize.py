@@ -28,10 +28,11 @@ Method (every trial is its own receiver process, so trials can never be merged):
    ``--warmup`` samples are discarded, p50/p99 of cmd_vel publish -> risk receipt are
    reported (an upper bound of recognize's publish -> publish: it includes one more hop).
 
-Usage: ``python bench/bench_recognize.py [--duration 1] [--steps 4] [--sweeps 1]
+Usage: ``python bench/bench_recognize.py [--duration 1] [--steps 2] [--sweeps 1]
 [--context] [--baseline DIR]`` (after ``make``; under a minute on an idle 2-core machine;
-``--full``: ``--duration 2 --steps 6 --samples 2000 --warmup 300``, the documented figures,
-about two minutes). Other DDS traffic on the machine makes single trials noisy: compare the
+``--full``: ``--duration 2 --steps 6 --samples 2000 --warmup 300 --latency-rates
+200,1000``, the documented figures, about two minutes). Other DDS traffic on the machine
+makes single trials noisy: compare the
 ratio, not the absolute rates, and repeat (``--sweeps``). ``--context`` also bisects
 ``method:=context`` (the default) beside ``method:=pfa`` and reports context / pfa (target
 >= 0.8). ``--baseline DIR`` bisects a third receiver in the same interleaving: the
@@ -419,11 +420,11 @@ def main() -> int:
     parser.add_argument("--low", type=float, default=500, help="lowest rate, pairs/s (500)")
     parser.add_argument("--high", type=float, default=12000,
                         help="highest rate, pairs/s (12000)")
-    parser.add_argument("--steps", type=int, default=4, help="bisection steps (4)")
+    parser.add_argument("--steps", type=int, default=2, help="bisection steps (2)")
     parser.add_argument("--sweeps", type=int, default=1,
                         help="repeat the bisection (1; 0: latency only)")
-    parser.add_argument("--latency-rates", default="200,1000",
-                        help="pairs/s of the latency runs (200,1000)")
+    parser.add_argument("--latency-rates", default="1000",
+                        help="pairs/s of the latency runs (1000; --full: 200,1000)")
     parser.add_argument("--samples", type=int, default=500, help="latency samples (500)")
     parser.add_argument("--warmup", type=int, default=200,
                         help="latency samples discarded first (200)")
@@ -441,6 +442,7 @@ def main() -> int:
     args = parser.parse_args()
     if args.full:
         args.duration, args.steps, args.samples, args.warmup = 2.0, 6, 2000, 300
+        args.latency_rates = "200,1000"
     kinds = (("raw", "recognize") + (("context",) if args.context else ())
              + (("baseline",) if args.baseline else ()))
     env = private_domain()

@@ -27,9 +27,9 @@ Targets (issue 8): detection >= 95 %, median delay <= 100 steps, false alarms <=
 --context-params strength=VALUE`` writes them), e.g. the recognition experiment's selection
 ``RND_ZIGZAG=1``.
 
-Usage: ``python bench/bench_switch.py [--runs 100] [--evidence fixed|adaptive] [--margin 2]
-[--strengths RND_ZIGZAG=1]``
-(about 20 s on the 2-core machine).
+Usage: ``python bench/bench_switch.py [--runs 25 | --full (100 runs)]
+[--evidence fixed|adaptive] [--margin 2] [--strengths RND_ZIGZAG=1]``
+(about 20 s on the 2-core machine; --full, the documented figures, about a minute).
 """
 
 from __future__ import annotations
@@ -162,7 +162,9 @@ def score(alarms_switch, second, at, alarms_still):
 
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--runs", type=int, default=100, help="runs of each kind (100)")
+    parser.add_argument("--runs", type=int, default=25, help="runs of each kind (25)")
+    parser.add_argument("--full", action="store_true",
+                        help="the documented size: 100 runs of each kind")
     parser.add_argument("--adapt", type=float, default=DEFAULT_ADAPT,
                         help="the models' adaptive-count weight (default: the model default, "
                              "as recognize uses it; 0 = no adaptation)")
@@ -175,6 +177,8 @@ def main() -> int:
     parser.add_argument("--strengths", default="", metavar="NAME=VALUE,..",
                         help="per-behaviour strengths (default: the model default for all)")
     args = parser.parse_args()
+    if args.full:
+        args.runs = 100
     strengths = {}
     for item in filter(None, (i.strip() for i in args.strengths.split(","))):
         name, _, value = item.partition("=")

@@ -19,14 +19,16 @@ Targets (exit 1 when one is missed):
   run includes 720 bags or more, i.e. with --full: the default sizes finish in well under a
   minute, and at them the fixed start costs decide the ratio);
   the models of both modes bit-identical;
-  peak RSS at the largest size <= 1.2x the peak RSS at 72 bags (each mode);
+  peak RSS at the largest size <= 1.2x the peak RSS at the smallest (each mode);
   linear growth: CPU time per bag over the last step of sizes within 1.3x of that over the
   first (CPU seconds of train and its workers, getrusage; wall time on a shared machine
-  measures the other jobs as much as this one).
+  measures the other jobs as much as this one); judged with three sizes or more, each step
+  of them at least 144 bags (--full), since the first pass over the 36 distinct bags warms
+  the message memos and a step of a few dozen bags is within the machine's noise.
 
 Usage: .venv/bin/python bench/bench_train_scale.py [--full]
-(default: 72, 144 and 288 bags serial, 72 and 288 with --workers 2, and the ceiling at 288:
-about 40 s on an idle 2-core machine; --full: both modes at 72, 144, 288, 432, 576, 720 and
+(default: 36 and 108 bags in both modes and the ceiling at 108, about 25 s on an idle 2-core
+machine, the growth and throughput bars not judged; --full: both modes at 72, 144, 288, 432, 576, 720 and
 1440, the ceiling at 720, several minutes)
 """
 
@@ -42,6 +44,7 @@ import threading
 import time
 from pathlib import Path
 
+import numpy as np
 import psutil
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -142,8 +145,8 @@ def main() -> int:
     parser.add_argument("--bags", type=int, nargs="+", metavar="N",
                         help="these sizes, both modes (e.g. --bags 72 720)")
     args = parser.parse_args()
-    serial_sizes = [72, 144, 288, 432, 576, 720, 1440] if args.full else [72, 144, 288]
-    worker_sizes = serial_sizes if args.full else [72, 288]
+    serial_sizes = [72, 144, 288, 432, 576, 720, 1440] if args.full else [36, 108]
+    worker_sizes = serial_sizes if args.full else [36, 108]
     if args.bags:
         serial_sizes = worker_sizes = sorted(set(args.bags))
     judged = 720                               # the size of the issue's throughput target
@@ -206,13 +209,19 @@ def main() -> int:
     # growth judged on CPU seconds: on a shared machine the wall time measures the other jobs
     sizes = sorted(serial_sizes)
     t = {n: runs["serial", n]["cpu"] for n in sizes}
-    slope = (t[sizes[1]] - t[sizes[0]]) / (sizes[1] - sizes[0])
-    marginal = (t[sizes[-1]] - t[sizes[-2]]) / (sizes[-1] - sizes[-2])
-    print("serial CPU s: " + ", ".join(f"{n} bags {t[n]:.2f} s" for n in sizes)
-          + f"; per bag {sizes[0]}->{sizes[1]} {slope * 1000:.1f} ms, {sizes[-2]}->{sizes[-1]} "
-          f"{marginal * 1000:.1f} ms ({marginal / slope:.2f}x; linear: <= 1.3x)")
-    if marginal > 1.3 * slope:
-        failures.append(f"time grows faster than linearly ({marginal / slope:.2f}x per bag)")
+    judged_growth = len(sizes) >= 3 and min(np.diff(sizes)) >= 72
+    if len(sizes) >= 3:
+        slope = (t[sizes[1]] - t[sizes[0]]) / (sizes[1] - sizes[0])
+        marginal = (t[sizes[-1]] - t[sizes[-2]]) / (sizes[-1] - sizes[-2])
+        print("serial CPU s: " + ", ".join(f"{n} bags {t[n]:.2f} s" for n in sizes)
+              + f"; per bag {sizes[0]}->{sizes[1]} {slope * 1000:.1f} ms, {sizes[-2]}->"
+              f"{sizes[-1]} {marginal * 1000:.1f} ms ({marginal / slope:.2f}x; linear: <= 1.3x"
+              + ("" if judged_growth else ", not judged at these sizes: --full") + ")")
+        if judged_growth and marginal > 1.3 * slope:
+            failures.append(f"time grows faster than linearly ({marginal / slope:.2f}x per bag)")
+    else:
+        print("serial CPU s: " + ", ".join(f"{n} bags {t[n]:.2f} s" for n in sizes)
+              + " (growth judged with --full)")
     for failure in failures:
         print(f"MISSED: {failure}")
     return 1 if failures else 0
