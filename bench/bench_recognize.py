@@ -28,7 +28,7 @@ Method (every trial is its own receiver process, so trials can never be merged):
    ``--warmup`` samples are discarded, p50/p99 of cmd_vel publish -> risk receipt are
    reported (an upper bound of recognize's publish -> publish: it includes one more hop).
 
-Usage: ``python bench/bench_recognize.py [--duration 1] [--steps 2] [--sweeps 1]
+Usage: ``python bench/bench_recognize.py [--duration 0.75] [--steps 2] [--sweeps 1]
 [--context] [--baseline DIR]`` (after ``make``; under a minute on an idle 2-core machine;
 ``--full``: ``--duration 2 --steps 6 --samples 2000 --warmup 300 --latency-rates
 200,1000``, the documented figures, about two minutes). Other DDS traffic on the machine
@@ -415,8 +415,8 @@ def latency(pub: Publisher, env, models: Path, rates: list[float], samples: int,
 
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--duration", type=float, default=1.0,
-                        help="seconds of traffic per trial (1; pairs = rate x duration)")
+    parser.add_argument("--duration", type=float, default=0.75,
+                        help="seconds of traffic per trial (0.75; pairs = rate x duration)")
     parser.add_argument("--low", type=float, default=500, help="lowest rate, pairs/s (500)")
     parser.add_argument("--high", type=float, default=12000,
                         help="highest rate, pairs/s (12000)")

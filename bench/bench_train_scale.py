@@ -27,9 +27,9 @@ Targets (exit 1 when one is missed):
   the message memos and a step of a few dozen bags is within the machine's noise.
 
 Usage: .venv/bin/python bench/bench_train_scale.py [--full]
-(default: 36 and 108 bags in both modes and the ceiling at 108, about 25 s on an idle 2-core
-machine, the growth and throughput bars not judged; --full: both modes at 72, 144, 288, 432, 576, 720 and
-1440, the ceiling at 720, several minutes)
+(default: 36 and 72 bags in both modes and the ceiling at 72, about 20 s on an idle 2-core
+machine, the growth and throughput bars not judged; --full: both modes at 72, 144, 288, 432,
+576, 720 and 1440, the ceiling at 720, several minutes)
 """
 
 from __future__ import annotations
@@ -145,8 +145,8 @@ def main() -> int:
     parser.add_argument("--bags", type=int, nargs="+", metavar="N",
                         help="these sizes, both modes (e.g. --bags 72 720)")
     args = parser.parse_args()
-    serial_sizes = [72, 144, 288, 432, 576, 720, 1440] if args.full else [36, 108]
-    worker_sizes = serial_sizes if args.full else [36, 108]
+    serial_sizes = [72, 144, 288, 432, 576, 720, 1440] if args.full else [36, 72]
+    worker_sizes = serial_sizes if args.full else [36, 72]
     if args.bags:
         serial_sizes = worker_sizes = sorted(set(args.bags))
     judged = 720                               # the size of the issue's throughput target
