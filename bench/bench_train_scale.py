@@ -14,7 +14,8 @@ Also measured: the machine's own ceiling for two processes, the same map step
 reach here. Two CPU-bound processes on this VM's 2 vCPUs each run slower than one alone, so
 this ceiling is below 2x.
 
-Targets (exit 1 when one is missed):
+Targets (exit 1 when one is missed; the judged size runs twice in each mode, serial,
+workers, serial, workers, and the ratio is that of the summed times):
   --workers 2 >= 1.6x the serial throughput at 720 bags (ratio from one run; judged when the
   run includes 720 bags or more, i.e. with --full: the default sizes finish in well under a
   minute, and at them the fixed start costs decide the ratio);
@@ -164,6 +165,13 @@ def main() -> int:
                 runs["serial", n] = run_train(n, Path(tmp) / f"s{n}", None)
             if n in worker_sizes:
                 runs["workers", n] = run_train(n, Path(tmp) / f"w{n}", args.workers)
+        # the judged size once more in each mode (serial, workers, serial, workers): this
+        # machine's speed drifts by up to 1.5x within minutes, and the ratio of the summed
+        # times of an ABAB pair cancels a linear drift
+        again = {}
+        if judged in worker_sizes and judged in serial_sizes:
+            again["serial"] = run_train(judged, Path(tmp) / "s-again", None)
+            again["workers"] = run_train(judged, Path(tmp) / "w-again", args.workers)
     ceiling = process_ceiling(min(judged, max(worker_sizes)), args.workers)
     load_after = os.getloadavg()
 
@@ -183,6 +191,16 @@ def main() -> int:
     at = judged if judged in worker_sizes else big
     serial, parallel = runs["serial", at], runs["workers", at]
     ratio = serial["seconds"] / parallel["seconds"]
+    if again:
+        pair = (serial["seconds"] + again["serial"]["seconds"]) / (
+            parallel["seconds"] + again["workers"]["seconds"])
+        print(f"at {at} bags, serial / workers / serial / workers: "
+              + " / ".join(f"{r['seconds']:.2f}" for r in (serial, parallel, again["serial"],
+                                                           again["workers"]))
+              + f" s; the first pair {ratio:.2f}x, the second "
+              f"{again['serial']['seconds'] / again['workers']['seconds']:.2f}x, "
+              f"summed {pair:.2f}x (the judged figure)")
+        ratio = pair
     print(f"throughput at {at} bags: serial {messages(at) / serial['seconds']:.0f} msg/s, "
           f"--workers {args.workers} {messages(at) / parallel['seconds']:.0f} msg/s: "
           f"{ratio:.2f}x (target >= 1.6x at {judged} bags"
