@@ -18,7 +18,18 @@ _interrupted_code = 130
 
 
 def _exit_interrupted(signum, frame):
-    raise SystemExit(_interrupted_code)
+    # Only active while the tool or node is imported, when nothing has started: exit at once.
+    # An exception raised here can be caught by the module being imported and re-reported
+    # (rclpy wraps a failed import of its C extension in a troubleshooting traceback, seen
+    # once with a Ctrl-C 0.3 s after the start of `record`).
+    import os
+    import sys
+    for stream in (sys.stdout, sys.stderr):
+        try:
+            stream.flush()
+        except (OSError, ValueError, AttributeError):
+            pass
+    os._exit(_interrupted_code)
 
 
 _signal.signal(_signal.SIGINT, _exit_interrupted)
