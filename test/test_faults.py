@@ -30,6 +30,7 @@ import yaml
 from conftest import wait_for
 from geometry_msgs.msg import TwistStamped
 from rclpy.qos import QoSProfile, ReliabilityPolicy
+from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import LaserScan
 from std_msgs.msg import Float64MultiArray
 from test_live_recognition import models, rclpy_node  # noqa: F401  (fixtures)
@@ -78,61 +79,71 @@ def assert_clean_exit(processes, proc, sig, what: str) -> str:
 
 
 class Witness:
-    """Everything on scan / cmd_vel / recognize/risk (arrival order, monotonic times)."""
+    """Everything on scan / cmd_vel / recognize/risk (arrival order, monotonic times).
+
+    Its subscriptions take the serialized messages and decode them only when asked: on a
+    loaded machine a witness that deserialized and discretized 600 messages a second in this
+    process fell more than the writers' 1000-message history behind and lost some.
+    """
 
     def __init__(self, node, extra_cmd_topic: str | None = None):
         self.node = node
         self.lock = threading.Lock()
-        self.scans: list[tuple[float, int, int | None]] = []      # (t, stamp, percept)
-        self.cmds: list[tuple[float, int, int | None]] = []       # (t, stamp, action)
-        self.risks: list[tuple[float, list[float]]] = []
+        self.scans: list[tuple[float, bytes]] = []       # (arrival, serialized LaserScan)
+        self.cmds: list[tuple[float, bytes]] = []        # (arrival, serialized TwistStamped)
+        self.raw_risks: list[tuple[float, bytes]] = []
         self.extra = 0
         self.subs = [
-            node.create_subscription(LaserScan, "scan", self._on_scan, DEEP),
-            node.create_subscription(TwistStamped, "cmd_vel", self._on_cmd, DEEP),
-            node.create_subscription(Float64MultiArray, "recognize/risk", self._on_risk, DEEP),
+            node.create_subscription(LaserScan, "scan", self._keeper(self.scans), DEEP,
+                                     raw=True),
+            node.create_subscription(TwistStamped, "cmd_vel", self._keeper(self.cmds), DEEP,
+                                     raw=True),
+            node.create_subscription(Float64MultiArray, "recognize/risk",
+                                     self._keeper(self.raw_risks), DEEP, raw=True),
         ]
         if extra_cmd_topic:
             self.subs.append(node.create_subscription(
                 TwistStamped, extra_cmd_topic, lambda _: setattr(self, "extra", self.extra + 1),
-                DEEP))
+                DEEP, raw=True))
 
-    def _on_scan(self, msg):
-        try:
-            percept = discretize_scan(msg)
-        except ValueError:
-            percept = None
-        with self.lock:
-            self.scans.append((time.monotonic(), stamp_to_ns(msg.header.stamp), percept))
-
-    def _on_cmd(self, msg):
-        try:
-            action = twist_to_action(msg)
-        except ValueError:
-            action = None
-        with self.lock:
-            self.cmds.append((time.monotonic(), stamp_to_ns(msg.header.stamp), action))
-
-    def _on_risk(self, msg):
-        with self.lock:
-            self.risks.append((time.monotonic(), list(msg.data)))
+    def _keeper(self, into: list):
+        def keep(buf: bytes):
+            with self.lock:
+                into.append((time.monotonic(), buf))
+        return keep
 
     def n_risks(self) -> int:
         with self.lock:
-            return len(self.risks)
+            return len(self.raw_risks)
+
+    def risks(self) -> list[list[float]]:
+        """Every risk heard, in arrival order."""
+        with self.lock:
+            raw = [buf for _, buf in self.raw_risks]
+        return [list(deserialize_message(buf, Float64MultiArray).data) for buf in raw]
 
     def observations(self, after: float = -1.0):
         """Stamp-paired (percept, action) of the scans and commands received after ``after``
         (monotonic), in stamp order, as recognize pairs them."""
         with self.lock:
-            scans = [(s, p) for t, s, p in self.scans if t > after and p is not None]
-            cmds = [(s, a) for t, s, a in self.cmds if t > after and a is not None]
+            scans = [buf for t, buf in self.scans if t > after]
+            cmds = [buf for t, buf in self.cmds if t > after]
         pairer = ObservationPairer(stamped=True, pair_timeout=None, max_pending=None)
         out = []
-        for stamp, percept in scans:
-            out += pairer.add_scan(percept, stamp)
-        for stamp, action in cmds:
-            out += pairer.add_command(action, stamp)
+        for buf in scans:
+            msg = deserialize_message(buf, LaserScan)
+            try:
+                percept = discretize_scan(msg)
+            except ValueError:
+                continue
+            out += pairer.add_scan(percept, stamp_to_ns(msg.header.stamp))
+        for buf in cmds:
+            msg = deserialize_message(buf, TwistStamped)
+            try:
+                action = twist_to_action(msg)
+            except ValueError:
+                continue
+            out += pairer.add_command(action, stamp_to_ns(msg.header.stamp))
         out += pairer.flush()
         return sorted(out, key=lambda o: o.stamp_ns)
 
@@ -142,10 +153,30 @@ class Witness:
 
 
 def offline_risk(pfas, observations) -> list[float]:
+    return prefix_risks(pfas, observations)[-1]
+
+
+def prefix_risks(pfas, observations) -> list[list[float]]:
+    """The risk after each observation, scored offline as recognize streams them."""
     stream = RiskStream(pfas, score="policy")
+    risks = []
     for obs in observations:
         stream.update(obs.percept, obs.action)
-    return stream.risk.tolist()
+        risks.append(stream.risk.tolist())
+    return risks
+
+
+def unmatched_risks(heard: list[list[float]], expected: list[list[float]]) -> int:
+    """How many ``heard`` risks are not, in order, among ``expected`` (0: a subsequence)."""
+    position = 0
+    for i, risk in enumerate(heard):
+        while position < len(expected) and not np.allclose(risk, expected[position],
+                                                           rtol=1e-9, atol=0):
+            position += 1
+        if position == len(expected):
+            return len(heard) - i
+        position += 1
+    return 0
 
 
 def load_pfas(models_dir):
@@ -272,8 +303,8 @@ def test_kill_and_restart_under_recognize(processes, models, rclpy_node, victim)
         after = witness.n_risks() - before
         post = witness.observations(after=restarted_at)
         assert len(post) == after, (len(post), after)
-        with witness.lock:
-            first_after, last = witness.risks[before][1], witness.risks[-1][1]
+        heard_risks = witness.risks()
+        first_after, last = heard_risks[before], heard_risks[-1]
         # the restarted trace alone, scored offline, is what recognize streamed
         np.testing.assert_allclose(first_after, offline_risk(pfas, post[:1]), rtol=1e-9)
         np.testing.assert_allclose(last, offline_risk(pfas, post), rtol=1e-9)
@@ -319,8 +350,8 @@ def test_recognize_started_after_the_robot(processes, models, rclpy_node):  # no
         assert 0 < heard <= scored, (heard, scored)
         everything = witness.observations()
         assert len(everything) > joined + scored - 5
-        with witness.lock:
-            first_heard, last = witness.risks[0][1], witness.risks[-1][1]
+        heard_risks = witness.risks()
+        last = heard_risks[-1]
         # what recognize scored is a contiguous run ending at the stream's end; the witness may
         # have paired a final step or two that recognize could not (the sim was stopped)
         ends = [end for end in range(len(everything), len(everything) - 4, -1)
@@ -329,9 +360,13 @@ def test_recognize_started_after_the_robot(processes, models, rclpy_node):  # no
         assert ends, (f"recognize's last risk is not that of any tail of the stream: "
                       f"{summary}; witness paired {len(everything)}, joined {joined}")
         tail = everything[ends[0] - scored:ends[0]]
-        np.testing.assert_allclose(first_heard, offline_risk(pfas, tail[:scored - heard + 1]),
-                                   rtol=1e-9)
-        print(f"\njoined after {joined} steps; scored {scored}; {summary.split(': ', 1)[1]}")
+        # every risk heard is, in order, that of a growing prefix of the tail: on a loaded
+        # machine our own subscriber may lose a risk in transit (the publisher keeps the last
+        # few), never may recognize publish one that is not the tail's
+        assert unmatched_risks(heard_risks, prefix_risks(pfas, tail)) == 0, (
+            f"heard {heard} risks, not all of them the tail's prefixes: {summary}")
+        print(f"\njoined after {joined} steps; scored {scored}, heard {heard}; "
+              f"{summary.split(': ', 1)[1]}")
     finally:
         witness.close()
 

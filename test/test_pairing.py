@@ -195,6 +195,49 @@ def test_a_scan_never_answered_is_given_up_after_the_timeout(episode):
     assert pairer.stats.unpaired_scans == 1 and pairer.pending == 0
 
 
+def test_in_order_topics_give_up_a_skipped_scan_at_once(episode):
+    """in_order (recognize's default): the command of step 1 arriving shows that scan 0 will
+    never be answered, so nothing waits pair_timeout behind it, and the result is the same."""
+    clock = FakeClock()
+    pairer = ObservationPairer(stamped=True, pair_timeout=1.0, clock=clock, in_order=True)
+    out = feed(pairer, episode[0][3])
+    for stamp, _, action, scan in episode[1:50]:
+        clock.now += 0.01
+        out += feed(pairer, scan)
+        out += feed(pairer, make_command(stamp, action))
+    assert [o.stamp_ns for o in out] == [s for s, *_ in episode[1:50]]
+    assert pairer.stats.unpaired_scans == 1 and pairer.pending == 0
+
+
+def test_in_order_topics_joined_mid_stream(episode):
+    """Joining a running robot, cmd_vel matched first: the commands of scans sent before the
+    scan subscription matched are given up when the first later scan comes, not after 10 s."""
+    pairer = ObservationPairer(stamped=True, in_order=True)
+    out = []
+    for stamp, _, action, _ in episode[:5]:               # their scans were never received
+        out += feed(pairer, make_command(stamp, action))
+    for stamp, _, action, scan in episode[5:20]:
+        out += feed(pairer, scan)
+        out += feed(pairer, make_command(stamp, action))
+    assert [(o.stamp_ns, o.percept, o.action) for o in out] == [
+        (s, x, y) for s, x, y, _ in episode[5:20]]
+    assert pairer.stats.unpaired_commands == 5 and pairer.pending == 0
+
+
+@pytest.mark.parametrize("shuffle_seed", range(5))
+def test_in_order_topics_interleaved_pair_exactly(episode, shuffle_seed):
+    """Each topic in order, either up to 6 messages ahead: in_order changes nothing."""
+    scans = [scan for *_, scan in episode]
+    commands = [make_command(stamp, action) for stamp, _, action, _ in episode]
+    pairer = ObservationPairer(stamped=True, in_order=True)
+    out = []
+    for msg in interleave(scans, commands, random.Random(shuffle_seed)):
+        out += feed(pairer, msg)
+    assert [(o.stamp_ns, o.percept, o.action) for o in out] == [
+        (s, x, y) for s, x, y, _ in episode]
+    assert pairer.stats.unpaired_scans == pairer.stats.unpaired_commands == 0
+
+
 def test_one_topic_delayed_2_s_loses_nothing(episode):
     """Every command arrives 2 s after its scan (100 scans in between at 50 Hz): with
     pair_timeout 3 s every step is paired, in stamp order, and nothing is counted lost."""

@@ -50,6 +50,7 @@ from lfo_cloner.experiment import (
     _context_columns,
     accuracy_tables,
     format_tables,
+    split_context_learner,
     tables_to_json,
 )
 from lfo_cloner.learners import make_learner
@@ -174,12 +175,7 @@ def run_diff_drive(models: Sequence[int] = (1, 2, 3), seed: int = DEFAULT_SEED,
                    ) -> tuple[dict[int, CloningTables], dict]:
     """Tables 4-6 of every learner and memory model on the diff-drive world; and timings."""
     alphabet = load_alphabet(alphabet)
-    with_context = any(str(n).upper() == CONTEXT_LEARNER_NAME for n in learners)
-    learners = [make_learner(name).name for name in learners
-                if str(name).upper() != CONTEXT_LEARNER_NAME]
-    if not learners:
-        raise LfoError(f"{CONTEXT_LEARNER_NAME} is compared with the table learners; give at "
-                       f"least one other learner beside it")
+    learners, with_context = split_context_learner(learners)
     n_s, n_l, sizes = len(STRATEGY_NAMES), len(learners), (alphabet.n_percepts,
                                                             alphabet.n_actions)
     timing: dict[str, float] = {}
@@ -379,7 +375,7 @@ def diff_drive_json(results: dict[int, CloningTables], info: dict, config: dict)
 
 def main(args) -> int:
     """``experiment --world diff_drive`` (the parsed arguments of lfo_cloner.experiment)."""
-    import json
+    from lfo_recognizer.cli import write_json
 
     n_worlds = args.maps or DEFAULT_TEST_WORLDS
     steps = args.steps or DEFAULT_STEPS
@@ -413,10 +409,5 @@ def main(args) -> int:
               f"{' < '.join(chosen['contexts'])}, adapt {chosen['adapt']:g}\n")
     print(f"_computed in {elapsed:.2f} s_")
     if args.json:
-        try:
-            args.json.write_text(json.dumps(diff_drive_json(results, info, config), indent=1)
-                                 + "\n")
-        except OSError as exc:
-            raise LfoError(f"cannot write {args.json} ({exc.strerror}); choose a writable "
-                           f"path") from None
+        write_json(args.json, diff_drive_json(results, info, config))
     return 0

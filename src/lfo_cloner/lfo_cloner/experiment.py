@@ -33,7 +33,6 @@ Example::
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 import time
 from collections.abc import Sequence
@@ -54,7 +53,7 @@ from lfo_cloner.metrics import mc_distance, predictive_accuracy, winner_distribu
 from lfo_cloner.paper_tables import TABLE4_ACCURACY, TABLE5_MC_DISTANCE, TABLE6_WINNERS
 from lfo_cloner.rollout import TablePolicy, stuck_agents
 from lfo_recognizer import cli
-from lfo_recognizer.cli import markdown_table, natural, run_tool
+from lfo_recognizer.cli import markdown_table, natural, run_tool, write_json
 from lfo_recognizer.recognition import (
     DEFAULT_SEED,
     DEFAULT_STEPS,
@@ -111,6 +110,17 @@ class CloningTables:
     context: ContextColumns | None = None   # the CTX columns, when it was run
 
 
+def split_context_learner(learners: Sequence[str]) -> tuple[list[str], bool]:
+    """The table learners' canonical names, and whether CTX was asked for beside them."""
+    with_context = any(str(n).upper() == CONTEXT_LEARNER_NAME for n in learners)
+    tables = [make_learner(name).name for name in learners
+              if str(name).upper() != CONTEXT_LEARNER_NAME]
+    if not tables:
+        raise LfoError(f"{CONTEXT_LEARNER_NAME} is compared with the table learners; give at "
+                       f"least one of {', '.join(LEARNER_NAMES + EXTRA_LEARNER_NAMES)} beside it")
+    return tables, with_context
+
+
 def run_experiment(models: Sequence[int] = (1, 2, 3), seed: int = DEFAULT_SEED,
                    n_maps: int = DEFAULT_TEST_MAPS, steps: int = DEFAULT_STEPS,
                    obstacles: int = DEFAULT_OBSTACLES,
@@ -118,12 +128,7 @@ def run_experiment(models: Sequence[int] = (1, 2, 3), seed: int = DEFAULT_SEED,
                    progress: bool = False, validation_maps: int = 20
                    ) -> dict[int, CloningTables]:
     """Train, test and roll out every learner for every strategy and memory model."""
-    with_context = any(str(n).upper() == CONTEXT_LEARNER_NAME for n in learners)
-    learners = [make_learner(name).name for name in learners
-                if str(name).upper() != CONTEXT_LEARNER_NAME]
-    if not learners:
-        raise LfoError(f"{CONTEXT_LEARNER_NAME} is compared with the table learners; give at "
-                       f"least one of {', '.join(LEARNER_NAMES + EXTRA_LEARNER_NAMES)} beside it")
+    learners, with_context = split_context_learner(learners)
     n_s, n_l = len(STRATEGY_NAMES), len(learners)
     bar = tqdm(total=2 + 3 * len(models), desc="cloning", unit="stage", disable=not progress,
                file=sys.stderr)
@@ -573,11 +578,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     print(format_tables(results))
     print(f"_computed in {elapsed:.2f} s_")
     if args.json:
-        try:
-            args.json.write_text(json.dumps(tables_to_json(results, config), indent=1) + "\n")
-        except OSError as exc:
-            raise LfoError(f"cannot write {args.json} ({exc.strerror}); choose a writable "
-                           f"path") from None
+        write_json(args.json, tables_to_json(results, config))
     if args.plots:
         try:
             paths = plot_tables(results, args.plots)

@@ -14,6 +14,7 @@ from lfo_cloner.diff_drive import (
     DIFF_DRIVE_CONTEXTS,
     command_table,
     continuous_rollout,
+    run_diff_drive,
     stuck_robots,
 )
 from lfo_cloner.experiment import main as experiment_main
@@ -46,6 +47,11 @@ def test_command_tables_stay_in_their_bins():
     assert (walk[:, 0] == 0.3).any()
     with pytest.raises(LfoError):
         command_table(alphabet, "fast")
+
+
+def test_diff_drive_experiment_needs_a_table_learner_beside_ctx():
+    with pytest.raises(LfoError, match="at least one of PFA"):
+        run_diff_drive(models=(1,), n_worlds=1, steps=20, learners=["ctx"])
 
 
 def test_a_robot_turning_in_place_is_stuck_and_one_driving_is_not():

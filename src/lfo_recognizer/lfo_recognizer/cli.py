@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import json
 import math
 import sys
 from collections.abc import Callable, Sequence
@@ -28,6 +29,14 @@ def run_tool(main: Callable[[Sequence[str] | None], int | None],
         if interrupted(exc):     # Ctrl-C inside a C extension, re-raised as another error
             return 130
         raise
+
+
+def write_json(path: Path, document: object) -> None:
+    """Write ``document`` as indented JSON, or fail with one line (:class:`LfoError`)."""
+    try:
+        path.write_text(json.dumps(document, indent=1) + "\n")
+    except OSError as exc:
+        raise LfoError(f"cannot write {path} ({exc.strerror}); choose a writable path") from None
 
 
 def interrupted(exc: BaseException) -> bool:

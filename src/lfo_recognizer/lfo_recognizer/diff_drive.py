@@ -468,10 +468,9 @@ def plot_confusions(methods: Sequence[MethodResult], directory) -> list:
 
 def main(args) -> int:
     """``experiment --world diff_drive`` (the parsed arguments of experiment.py)."""
-    import json
     import sys
 
-    from roomba_sim.errors import LfoError
+    from lfo_recognizer.cli import write_json
 
     steps = args.steps or DEFAULT_STEPS
     obstacles = DEFAULT_OBSTACLES if args.obstacles is None else args.obstacles
@@ -490,12 +489,7 @@ def main(args) -> int:
     print(f"_simulated in {info['simulate_training_s'] + info['simulate_test_s']:.1f} s, "
           f"scored in {info['score_s']:.1f} s_")
     if args.json:
-        try:
-            args.json.write_text(json.dumps(results_to_json(methods, config, info), indent=1)
-                                 + "\n")
-        except OSError as exc:
-            raise LfoError(f"cannot write {args.json} ({exc.strerror}); choose a writable "
-                           f"path") from None
+        write_json(args.json, results_to_json(methods, config, info))
     if args.plots:
         for path in plot_confusions(methods, args.plots):
             print(f"wrote {path}", file=sys.stderr)

@@ -10,7 +10,6 @@ Example::
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 import time
 from collections.abc import Sequence
@@ -20,7 +19,7 @@ import numpy as np
 from tqdm import tqdm
 
 from lfo_recognizer import cli
-from lfo_recognizer.cli import markdown_table, natural, run_tool
+from lfo_recognizer.cli import markdown_table, natural, run_tool, write_json
 from lfo_recognizer.context_experiment import (
     DEFAULT_REFINE_MAPS,
     DEFAULT_VALIDATION_MAPS,
@@ -257,12 +256,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     print(format_context(context, tables, policy))
     print(f"_computed in {elapsed:.2f} s_")
     if args.json:
-        try:
-            document = tables_to_json(tables, config, policy, context)
-            args.json.write_text(json.dumps(document, indent=1) + "\n")
-        except OSError as exc:
-            raise LfoError(f"cannot write {args.json} ({exc.strerror}); choose a writable "
-                           f"path") from None
+        write_json(args.json, tables_to_json(tables, config, policy, context))
     if args.plots:
         for path in plot_confusions(tables, args.plots) + [plot_decisions(context,
                                                                           args.plots)]:

@@ -97,11 +97,19 @@ class ObservationPairer:
     ``max_pending`` entries (waiting messages and complete pairs held behind them) are held,
     the oldest waiting message is given up (counted unpaired). ``None`` for either means no
     bound (the offline, whole-bag pairing of :func:`pair_by_stamp`).
+
+    ``in_order`` (stamped mode): each topic arrives in stamp order, as one DDS writer's
+    samples do (``recognize`` assumes it by default). Then a command's arrival gives up at once every scan stamped before it that
+    still waits (its command would have come first: the driver skipped that scan), and a
+    scan's every such command; without it one skipped scan held every later pair back for
+    ``pair_timeout`` (10 s) and then released them in one burst. A message that breaks the
+    order only waits out ``pair_timeout`` as before.
     """
 
     stamped: bool = True
     pair_timeout: float | None = 10.0
     max_pending: int | None = 10_000
+    in_order: bool = False
     clock: Callable[[], float] = time.monotonic
     stats: PairingStats = field(default_factory=PairingStats)
 
@@ -112,6 +120,9 @@ class ObservationPairer:
         self._commands: dict[int, tuple[int, float]] = {}
         self._waiting: list[int] = []               # min-heap of their stamps (lazy deletion)
         self._arrivals: deque[tuple[float, int]] = deque()   # (arrival, stamp), arrival order
+        # in_order: stamps of waiting scans / commands in arrival order (lazy deletion)
+        self._scan_order: deque[int] = deque()
+        self._command_order: deque[int] = deque()
         self._ready: dict[int, Observation] = {}     # complete pairs held behind a waiting one
         self._ready_stamps: list[int] = []           # min-heap of the keys of _ready
         self._given_up: dict[int, bool] = {}         # recent stamps given up -> was a scan
@@ -155,6 +166,10 @@ class ObservationPairer:
             self._add_ready(Observation(stamp_ns, percept, command[0]))
         else:
             self._wait(self._scans, stamp_ns, percept, now)
+            if self.in_order:
+                self._scan_order.append(stamp_ns)
+        if self.in_order:
+            self._give_up_before(stamp_ns, self._command_order, self._commands)
         return self.expire(now)
 
     def add_command(self, action: int, stamp_ns: int | None = None, now: float | None = None,
@@ -176,6 +191,10 @@ class ObservationPairer:
             self._add_ready(Observation(stamp_ns, scan[0], action))
         else:
             self._wait(self._commands, stamp_ns, action, now)
+            if self.in_order:
+                self._command_order.append(stamp_ns)
+        if self.in_order:
+            self._give_up_before(stamp_ns, self._scan_order, self._scans)
         return self.expire(now)
 
     def expire(self, now: float | None = None) -> list[Observation]:
@@ -310,6 +329,14 @@ class ObservationPairer:
         self._given_up[stamp_ns] = was_scan           # so its partner counts as late
         if len(self._given_up) > (self.max_pending or 10_000):
             del self._given_up[next(iter(self._given_up))]
+
+    def _give_up_before(self, stamp_ns: int, order: deque[int], waiting: dict) -> None:
+        """in_order: the partner topic has reached ``stamp_ns``; what of this topic waits
+        with an earlier stamp will never be answered."""
+        while order and (order[0] < stamp_ns or order[0] not in waiting):
+            stale = order.popleft()
+            if stale < stamp_ns:
+                self._give_up(stale)
 
     def _release(self) -> list[Observation]:
         ready = self._ready_stamps

@@ -35,7 +35,9 @@ RiskStream` (O(number of PFAs)) and publishes:
 After ``stale_after`` seconds without messages it warns and starts a new trace (the risks
 restart), so steps on both sides of a gap are never joined. A stamped scan waits for its
 command (and a command for its scan) up to ``pair_timeout`` seconds after its arrival, however
-far one topic runs ahead; at most ``max_pending`` entries are held per robot.
+far one topic runs ahead; at most ``max_pending`` entries are held per robot. With
+``in_order`` (each topic has one publisher, so arrives in stamp order) a scan the driver never
+answered is given up as soon as a later command arrives, so it does not hold back what follows.
 
 Many robots in one process: ``robots:="[/robot1, /robot2]"`` runs one :class:`RobotStream`
 per namespace NS (subscribing ``NS/scan`` and ``NS/cmd_vel``, publishing the outputs above as
@@ -112,6 +114,9 @@ PARAMETERS = {
     "best_effort": (False, "subscribe best effort (for sensor-data publishers)"),
     "pair_timeout": (10.0, "seconds a stamped scan waits for its command, and a command for "
                            "its scan, from its arrival; then it is counted unpaired"),
+    "in_order": (True, "scan and cmd_vel each arrive in stamp order (one publisher each): "
+                       "a message gives up at once what of the other topic waits with an "
+                       "earlier stamp; false: it waits pair_timeout"),
     "max_pending": (10000, "most messages and pairs held waiting for a partner, per robot; "
                            "beyond, the oldest waiting message is counted unpaired"),
     "robots": ("", "recognise these robots in one process: [/robot1, /robot2] (NS/scan + "
@@ -313,7 +318,7 @@ class RobotStream:
         self.switch = (SwitchDetector(node.labels, node.switch_threshold)
                        if node.method == "context" else None)
         self.pairer = ObservationPairer(stamped=node.stamped, pair_timeout=node.pair_timeout,
-                                        max_pending=node.max_pending)
+                                        max_pending=node.max_pending, in_order=node.in_order)
         self.last_observation = self.last_activity = time.monotonic()
         self.newest_scan = self.newest_command = -1  # stamps: activity is a new one
         self.observed_before_gaps = 0              # observations of traces ended by a gap
@@ -574,6 +579,7 @@ class RecognizeNode(Node):
         self.max_pending = at_least("max_pending", p["max_pending"], 1)
         self.depth = at_least("qos_depth", p["qos_depth"], 1)
         self.stamped = p["stamped_cmd_vel"]
+        self.in_order = p["in_order"]
         robots = robot_namespaces(p["robots"], self.get_namespace())
         self.alphabet = load_alphabet(p["alphabet"], self.obstacle_range)
         self.method, self.models, self.score, described = load_recognizer_models(

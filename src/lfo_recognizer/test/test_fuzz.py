@@ -144,15 +144,15 @@ def test_pairer_any_message_sequence(stamped, events):
 
 
 @SETTINGS
-@given(st.floats(0.01, 5.0), st.integers(1, 20),
+@given(st.floats(0.01, 5.0), st.integers(1, 20), st.booleans(),
        st.lists(st.tuples(st.booleans(), st.integers(0, 15), st.integers(0, 50),
                           st.floats(0.0, 1.0)), max_size=200))
-def test_pairer_with_timeout_and_bound(timeout, max_pending, events):
-    """Whatever arrives, whenever: output in stamp order, each stamp once, never more than
-    ``max_pending`` entries held, and every message accounted for."""
+def test_pairer_with_timeout_and_bound(timeout, max_pending, in_order, events):
+    """Whatever arrives, whenever (in order or not): output in stamp order, each stamp once,
+    never more than ``max_pending`` entries held, and every message accounted for."""
     clock = [0.0]
     pairer = ObservationPairer(stamped=True, pair_timeout=timeout, max_pending=max_pending,
-                               clock=lambda: clock[0])
+                               clock=lambda: clock[0], in_order=in_order)
     out = []
     for is_scan, value, stamp, delay in events:
         clock[0] += delay
