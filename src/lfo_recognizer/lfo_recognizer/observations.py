@@ -99,11 +99,11 @@ class ObservationPairer:
     bound (the offline, whole-bag pairing of :func:`pair_by_stamp`).
 
     ``in_order`` (stamped mode): each topic arrives in stamp order, as one DDS writer's
-    samples do (``recognize`` assumes it by default). Then a command's arrival gives up at once every scan stamped before it that
-    still waits (its command would have come first: the driver skipped that scan), and a
-    scan's every such command; without it one skipped scan held every later pair back for
-    ``pair_timeout`` (10 s) and then released them in one burst. A message that breaks the
-    order only waits out ``pair_timeout`` as before.
+    samples do (``recognize`` assumes it by default). Then a command's arrival gives up at
+    once every scan stamped before it that still waits (its command would have come first:
+    the driver skipped that scan), and a scan's every such command; without it one skipped
+    scan holds every later pair back for ``pair_timeout`` (10 s), then releases them in one
+    burst. A message that breaks the order only waits out ``pair_timeout`` as before.
     """
 
     stamped: bool = True
