@@ -17,8 +17,9 @@ Method (one ``recognize`` process, 6 Model-1 PFAs, ``score:=policy``, ``stale_af
 5. SIGINT: exit code 0.
 
 Usage: ``python bench/bench_overload.py [--sustained N] [--seconds 2] [--factor 10]``
-(after ``make``; about 25 s, 10 s with ``--sustained``; ``--full``: 10 s of overload, the
-documented figure). Prints a table of the figures.
+(after ``make``; about 15 s: by default it skips step 2's measurement and offers pairs as
+fast as it can; ``--full``: the measured rate, 10 s of overload, the documented figure).
+Prints a table of the figures.
 """
 
 from __future__ import annotations
@@ -233,34 +234,43 @@ def measure_sustained(duration: float = 1.5, steps: int = 5) -> float:
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--sustained", type=float, default=None,
-                        help="recognize's sustainable pairs/s (default: measure it; 0: "
-                             "offer as fast as possible)")
+                        help="recognize's sustainable pairs/s (with --full, default: measure "
+                             "it; otherwise default 0: offer as fast as possible)")
     parser.add_argument("--factor", type=float, default=10.0, help="overload factor (10)")
     parser.add_argument("--seconds", type=float, default=2.0, help="overload duration (2)")
     parser.add_argument("--full", action="store_true",
-                        help="the documented size: --seconds 10, 5 bisection steps of 1.5 s "
-                             "(default: 2 of 1 s)")
+                        help="the documented size: --seconds 10 at --factor x the rate "
+                             "measured by 5 bisection steps of 1.5 s (default: 2 s as fast as "
+                             "this process can publish, judged against what recognize paired)")
     parser.add_argument("--normal", type=float, default=500.0,
                         help="pairs/s of the warm-up and recovery phases (500)")
     args = parser.parse_args()
     if args.full:
         args.seconds = 10.0
     sustained = args.sustained
+    if sustained is None and not args.full:
+        # this process publishes ~10k pairs/s at most, about 4x what recognize sustains, so
+        # a measured rate x 10 is not reached anyway: the quick run offers all it can and
+        # shows the overload as the ratio of offered to paired
+        sustained = 0.0
     if sustained is None:
         print("measuring the sustainable rate (zero-loss bisection)", flush=True)
-        sustained = (measure_sustained() if args.full
-                     else measure_sustained(duration=1.0, steps=2))
+        sustained = measure_sustained()
     rate = sustained * args.factor
     print(f"sustainable {sustained:.0f} pairs/s; offering {rate:.0f} pairs/s for "
           f"{args.seconds:g} s" if rate else "offering pairs as fast as possible", flush=True)
     r = run_overload(args.seconds, rate, args.normal)
     drops = sum(r["drops"].values())
     rows = [
-        ("sustainable rate (zero loss)", f"{sustained:.0f} pairs/s"),
+        ("sustainable rate (zero loss)", f"{sustained:.0f} pairs/s" if sustained
+                                         else "not measured (--full measures it)"),
         ("offered (target)", f"{rate:.0f} pairs/s" if rate else "as fast as possible"),
         ("offered (achieved)", f"{r['achieved']:.0f} pairs/s for {r['seconds']:.1f} s "
                                f"({r['pairs']} pairs, {r['achieved'] / sustained:.1f}x "
-                               f"sustainable)" if sustained else f"{r['achieved']:.0f} pairs/s"),
+                               f"sustainable)" if sustained else
+                               f"{r['achieved']:.0f} pairs/s for {r['seconds']:.1f} s "
+                               f"({r['pairs'] / max(r['paired_overload'], 1):.1f}x what it "
+                               f"paired)"),
         ("paired during overload", f"{r['paired_overload']} "
                                    f"({r['paired_overload'] / r['seconds']:.0f}/s)"),
         ("drops reported on ~/stats", f"{drops}: " + ", ".join(
