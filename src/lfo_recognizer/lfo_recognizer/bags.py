@@ -56,6 +56,7 @@ from lfo_recognizer.observations import (
 )
 from lfo_recognizer.traces import Trace
 from roomba_sim.errors import LfoError
+from roomba_sim.interrupts import uninterrupted
 
 SCAN_TYPE = "sensor_msgs/msg/LaserScan"
 TWIST_STAMPED_TYPE = "geometry_msgs/msg/TwistStamped"
@@ -289,18 +290,19 @@ class BagWriter:
         if self.closed:
             raise BagError(f"bag {self.path} is closed")
         t = time.time_ns() if log_time_ns is None else int(log_time_ns)
-        self._writer.add_message(entry.channel_id, t, bytes(data),
-                                 t if publish_time_ns is None else int(publish_time_ns),
-                                 sequence=entry.count)
-        entry.count += 1
-        self._metadata_dirty = True
-        self._start = t if self._start is None else min(self._start, t)
-        self._end = max(self._end, t)
-        now = time.monotonic()
-        if self._chunk_opened is None:
-            self._chunk_opened = now
-        elif now - self._chunk_opened >= self.chunk_seconds:
-            self.flush()
+        with uninterrupted():          # a Ctrl-C mid-record would leave half of it in the file
+            self._writer.add_message(entry.channel_id, t, bytes(data),
+                                     t if publish_time_ns is None else int(publish_time_ns),
+                                     sequence=entry.count)
+            entry.count += 1
+            self._metadata_dirty = True
+            self._start = t if self._start is None else min(self._start, t)
+            self._end = max(self._end, t)
+            now = time.monotonic()
+            if self._chunk_opened is None:
+                self._chunk_opened = now
+            elif now - self._chunk_opened >= self.chunk_seconds:
+                self.flush()
 
     def write_message(self, topic: str, msg, log_time_ns: int | None = None) -> None:
         """Serialise a message object with rclpy and append it."""
@@ -312,22 +314,24 @@ class BagWriter:
         if self.closed:
             return
         now = time.monotonic()
-        if self._chunk_opened is not None and now - self._chunk_opened >= self.chunk_seconds:
-            self.flush()
-        elif self._metadata_dirty and now - self._last_metadata >= 1.0:
-            self._write_metadata()
+        with uninterrupted():
+            if self._chunk_opened is not None and now - self._chunk_opened >= self.chunk_seconds:
+                self.flush()
+            elif self._metadata_dirty and now - self._last_metadata >= 1.0:
+                self._write_metadata()
 
     def flush(self) -> None:
         """Close the open chunk and hand everything written so far to the OS."""
         if self.closed:
             return
         finalize = getattr(self._writer, "_Writer__finalize_chunk", None)   # mcap 1.x
-        if finalize is not None:
-            finalize()
-        self._stream.flush()
-        self._chunk_opened = None
-        if time.monotonic() - self._last_metadata >= 1.0:
-            self._write_metadata()
+        with uninterrupted():
+            if finalize is not None:
+                finalize()
+            self._stream.flush()
+            self._chunk_opened = None
+            if time.monotonic() - self._last_metadata >= 1.0:
+                self._write_metadata()
 
     @property
     def message_count(self) -> int:
@@ -338,12 +342,13 @@ class BagWriter:
         """Write the summary, Statistics, footer and the final metadata.yaml."""
         if self.closed:
             return
-        info = self._bag_info()
-        self._writer.add_metadata("rosbag2", {"serialized_metadata": _dump_yaml(info)})
-        self._writer.finish()
-        self._stream.close()
-        self.closed = True
-        self._write_metadata()
+        with uninterrupted():
+            info = self._bag_info()
+            self._writer.add_metadata("rosbag2", {"serialized_metadata": _dump_yaml(info)})
+            self._writer.finish()
+            self._stream.close()
+            self.closed = True
+            self._write_metadata()
 
     def __enter__(self) -> BagWriter:
         return self

@@ -40,8 +40,9 @@ import signal  # noqa: E402  (after the handler is in place)
 def guarded(target: str, interrupted: int = 130):
     """A console-script function running ``"package.module:function"``: its import under
     :func:`_exit_interrupted` (exit code ``interrupted``), then the function with Python's
-    usual SIGINT handling (the tools catch ``KeyboardInterrupt`` themselves; a node's
-    ``rclpy.init`` installs its own handler)."""
+    usual SIGINT handling, except inside :func:`roomba_sim.interrupts.uninterrupted` blocks
+    (the tools catch ``KeyboardInterrupt`` themselves; a node's ``rclpy.init`` wakes its
+    executor, then hands the signal on to this handler)."""
     module_name, function = target.split(":")
 
     def entry() -> int:
@@ -50,7 +51,8 @@ def guarded(target: str, interrupted: int = 130):
         signal.signal(signal.SIGINT, _exit_interrupted)
         import importlib
         main = getattr(importlib.import_module(module_name), function)
-        signal.signal(signal.SIGINT, signal.default_int_handler)
+        from roomba_sim.interrupts import deferring_sigint
+        signal.signal(signal.SIGINT, deferring_sigint)
         try:
             return main() or 0
         except KeyboardInterrupt:          # before a tool's or rclpy's own handling began
