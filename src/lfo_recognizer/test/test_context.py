@@ -78,6 +78,15 @@ def test_unseen_context_costs_the_same_under_every_model():
     assert risks[0, 0] == pytest.approx(risks[1, 0], rel=1e-12)
 
 
+def assert_stream_keys_equal_batch(model, x, y, features) -> None:
+    """ContextHistory, fed step by step, gives every step the key the batch features give."""
+    keys = context_keys(features, model.contexts, model.sizes_)[0]
+    history = ContextHistory(model)
+    for t in range(len(y)):
+        assert history.key(int(x[t])) == keys[t], t
+        history.push(int(x[t]), int(y[t]))
+
+
 def test_features_by_hand():
     y = np.array([3, 3, 1, 1, 3, 2])
     f = trace_features(np.zeros(6, np.int64), y, 16, 4)
@@ -101,13 +110,9 @@ def test_long_run_features_cap_and_stream():
     f = trace_features(np.zeros(len(y), np.int64), y, 16, 4)
     assert f["run_log2"][0, [1, 2, 4, 64, 128, 300]].tolist() == [1, 2, 3, 7, 8, 8]
     assert f["prev_run_log2"][0, [300, 301, 305, 306, 307]].tolist() == [0, 8, 8, 3, 3]
-    model = ContextModel(("run_log2", "prev_run_log2", "x"), adapt=0.5).fit(
-        Trace(np.zeros(len(y), np.int64), y))
-    history = ContextHistory(model)
-    keys = context_keys(f, model.contexts, model.sizes_)[0]
-    for t in range(len(y)):
-        assert history.key(0) == keys[t]
-        history.push(0, int(y[t]))
+    x = np.zeros(len(y), np.int64)
+    model = ContextModel(("run_log2", "prev_run_log2", "x"), adapt=0.5).fit(Trace(x, y))
+    assert_stream_keys_equal_batch(model, x, y, f)
 
 
 def test_deep_run_features_by_hand():
@@ -139,12 +144,7 @@ def test_deep_run_features_stream_equals_batch():
     x = rng.integers(0, 16, len(y))
     contexts = ("d3", "prev2_run_log2", "run_long", "x")
     model = ContextModel(contexts, adapt=0.5).fit(Trace(x, y))
-    f = trace_features(x, y, 16, 4)
-    keys = context_keys(f, model.contexts, model.sizes_)[0]
-    history = ContextHistory(model)
-    for t in range(len(y)):
-        assert history.key(int(x[t])) == keys[t]
-        history.push(int(x[t]), int(y[t]))
+    assert_stream_keys_equal_batch(model, x, y, trace_features(x, y, 16, 4))
 
 
 def test_parity3_by_hand_and_stream():
@@ -156,13 +156,9 @@ def test_parity3_by_hand_and_stream():
     assert f["parity3"][0].tolist() == [2, 2, 2, 2, 1, 0, 1]
     assert trace_features(np.zeros(3, np.int64), np.array([0, 1, 0]), 2, 2)[
         "parity3"][0].tolist() == [2, 2, 2]
-    model = ContextModel(("recency", "parity3", "x"), adapt=0.5).fit(
-        Trace(np.zeros(len(y), np.int64), y))
-    history = ContextHistory(model)
-    keys = context_keys(f, model.contexts, model.sizes_)[0]
-    for t in range(len(y)):
-        assert history.key(0) == keys[t]
-        history.push(0, int(y[t]))
+    x = np.zeros(len(y), np.int64)
+    model = ContextModel(("recency", "parity3", "x"), adapt=0.5).fit(Trace(x, y))
+    assert_stream_keys_equal_batch(model, x, y, f)
 
 
 @pytest.fixture(scope="module")
