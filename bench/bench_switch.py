@@ -6,14 +6,20 @@ position). Context models (the defaults of :mod:`lfo_recognizer.context`, fitted
 training maps, as ``train`` writes them) score every step, exactly as the live stream does,
 and :class:`lfo_recognizer.switching.SwitchDetector` watches the per-step log-likelihoods of
 the models' fixed part (``ContextStream.last_fixed_log_proba``; ``--evidence adaptive``: the
-adaptive ones the risks use, the detector's evidence before issue 8's fix).
+adaptive ones the risks use, the detector's evidence before issue 8's fix). Segments are named
+by the adaptive models restarted at the change point (``TraceNamer``, the batch twin of the
+node's ``StreamNamer``; ``--naming fixed``: by the segment's fixed sums, the rule before; the
+first segment by its fixed sums, ``--name-first``: by the namer too), with the CUSUM
+debiased by the fixed models' steady lead in the segment (``--no-debias``) and alarms the
+namer does not confirm vetoed (``--no-veto``); see :mod:`lfo_recognizer.switching`.
 
 * detected: an alarm (or a correction) after the switch makes B the current behaviour
   (``first_alarm_right``:
   the first alarm after the switch already names B; ``early_alarms``: runs with an alarm
   before the switch; ``alarmed``: runs with any alarm after the switch, whatever it names);
 * delay: the step of that alarm − the switch step (median over detected runs);
-* false alarms: the fraction of non-switching runs (one strategy throughout) with any alarm.
+* false alarms: the fraction of non-switching runs (one strategy throughout) with any alarm;
+* final_right: the label current at the run's end is B (stricter: no later detour away).
 
 ``segment_named`` (a ceiling on naming, not a detector figure): the fraction of switching test
 runs whose steps from the true switch on, scored alone as a fresh trace by the adaptive models
@@ -27,8 +33,11 @@ Targets (issue 8): detection >= 95 %, median delay <= 100 steps, false alarms <=
 --context-params strength=VALUE`` writes them), e.g. the recognition experiment's selection
 ``RND_ZIGZAG=1``.
 
+``--failures``: per test run that is not detected, its switch and alarms (the diagnosis).
+
 Usage: ``python bench/bench_switch.py [--runs 25 | --full (100 runs)]
-[--evidence fixed|adaptive] [--margin 2] [--strengths RND_ZIGZAG=1]``
+[--evidence fixed|adaptive] [--naming restart|fixed] [--name-first] [--no-debias]
+[--no-veto] [--margin 2] [--strengths RND_ZIGZAG=1] [--failures]``
 (about 20 s on the 2-core machine; --full, the documented figures, about a minute).
 """
 
@@ -55,7 +64,7 @@ from lfo_recognizer.context import (  # noqa: E402
 )
 from lfo_recognizer.context_select import fit_models  # noqa: E402
 from lfo_recognizer.recognition import derive_seeds, training_traces  # noqa: E402
-from lfo_recognizer.switching import DEFAULT_MARGIN, SwitchDetector  # noqa: E402
+from lfo_recognizer.switching import DEFAULT_MARGIN, SwitchDetector, TraceNamer  # noqa: E402
 from lfo_recognizer.traces import Trace  # noqa: E402
 from roomba_sim.batch import Policy, simulate  # noqa: E402
 from roomba_sim.strategies import STRATEGY_NAMES, make_strategy  # noqa: E402
@@ -120,24 +129,29 @@ def runs(kind: str, n_runs: int, switching: bool):
     result = simulate(maps, SwitchingPolicy(first, second, at), STEPS,
                       derive_seeds(SEED, n_runs, agent_stream + (0 if switching else 100)))
     traces = [Trace(x, y) for x, y in zip(result.percepts, result.actions)]
-    return traces, second, at
+    return traces, first, second, at
 
 
-def detect(log_proba, labels, threshold, margin=DEFAULT_MARGIN):
-    """Per run, the list of (step, from, to) alarms and corrections."""
-    out = []
-    for rows in log_proba:
-        detector = SwitchDetector(labels, threshold, margin=margin)
+def detect(log_proba, labels, threshold, margin=DEFAULT_MARGIN, models=None, traces=None,
+           **rule):
+    """Per run, the list of (step, from, to) alarms and corrections, and the final labels
+    (``models``: name segments by them restarted at the change point, over ``traces``)."""
+    out, final = [], []
+    for i, rows in enumerate(log_proba):
+        namer = None if models is None else TraceNamer(models, traces[i])
+        detector = SwitchDetector(labels, threshold, margin=margin, namer=namer, **rule)
         alarms = []
+        update = detector.update
         for t in range(rows.shape[1]):
-            switch = detector.update(rows[:, t])
+            switch = update(rows[:, t])
             if switch:
                 alarms.append((switch.step, switch.previous, switch.current))
         out.append(alarms)
-    return out
+        final.append(detector.current_label)
+    return out, final
 
 
-def score(alarms_switch, second, at, alarms_still):
+def score(alarms_switch, second, at, alarms_still, final=None):
     """Detection: an alarm after the switch makes B the current behaviour; ``first_right``:
     the first alarm after the switch already names B (no detour through a third label)."""
     detected, first_right, delays, early, alarmed = 0, 0, [], 0, 0
@@ -157,7 +171,9 @@ def score(alarms_switch, second, at, alarms_still):
             "median_delay": float(np.median(delays)) if delays else float("inf"),
             "p90_delay": float(np.percentile(delays, 90)) if delays else float("inf"),
             "early_alarms": early / n, "alarmed": alarmed / n,
-            "false_alarms": false / max(len(alarms_still), 1)}
+            "false_alarms": false / max(len(alarms_still), 1),
+            **({} if final is None else
+               {"final_right": float(np.mean([f == b for f, b in zip(final, second)]))})}
 
 
 def main() -> int:
@@ -174,6 +190,18 @@ def main() -> int:
     parser.add_argument("--margin", type=float, default=DEFAULT_MARGIN,
                         help=f"nats a look-alike must lead before a correction "
                              f"({DEFAULT_MARGIN:g}; 1e9 = no corrections)")
+    parser.add_argument("--naming", choices=("restart", "fixed"), default="restart",
+                        help="name segments by the adaptive models restarted at the change "
+                             "point (default) or by the segment's fixed sums (the rule before)")
+    for flag, text, default in (
+            ("name-first", "name the first segment by the adaptive models too", False),
+            ("debias", "subtract the fixed models' steady lead over the label", True),
+            ("veto", "drop an alarm whose segment the namer still gives the label", True)):
+        parser.add_argument(f"--{flag}", action=argparse.BooleanOptionalAction,
+                            default=default, help=f"with --naming restart: {text} (default: "
+                                                  f"{'yes' if default else 'no'})")
+    parser.add_argument("--failures", action="store_true",
+                        help="list the test runs not detected (switch, alarms)")
     parser.add_argument("--strengths", default="", metavar="NAME=VALUE,..",
                         help="per-behaviour strengths (default: the model default for all)")
     args = parser.parse_args()
@@ -194,29 +222,42 @@ def main() -> int:
     models = fit_models(training_traces(STEPS, SEED), DEFAULT_CONTEXTS, strengths,
                         adapt=args.adapt)
     labels = [m.label for m in models]
+    rule = ({} if args.naming == "fixed" else
+            {"models": models, "name_first": args.name_first, "debias": args.debias,
+             "veto": args.veto})
     scored = {}
     for kind in ("validation", "test"):
-        switch_traces, second, at = runs(kind, args.runs, True)
-        still_traces, _, _ = runs(kind, args.runs, False)
+        switch_traces, first, second, at = runs(kind, args.runs, True)
+        still_traces, _, _, _ = runs(kind, args.runs, False)
         scored[kind] = (context_log_proba(models, switch_traces, adaptive), second, at,
-                        context_log_proba(models, still_traces, adaptive))
+                        context_log_proba(models, still_traces, adaptive), switch_traces,
+                        still_traces, first)
+
+    def evaluate(kind, threshold):
+        lp_switch, second, at, lp_still, switch_traces, still_traces, _ = scored[kind]
+        alarms, final = detect(lp_switch, labels, threshold, args.margin,
+                               traces=switch_traces, **rule)
+        still, _ = detect(lp_still, labels, threshold, args.margin, traces=still_traces, **rule)
+        return score(alarms, second, at, still, final), alarms
+
     chosen = THRESHOLDS[-1]
     print("validation runs (threshold choice):")
     for threshold in THRESHOLDS:
-        lp_switch, second, at, lp_still = scored["validation"]
-        figures = score(detect(lp_switch, labels, threshold, args.margin), second, at,
-                        detect(lp_still, labels, threshold, args.margin))
+        figures, _ = evaluate("validation", threshold)
         print(f"  threshold {threshold:5.1f} nats: " + ", ".join(
             f"{k} {v:.3g}" for k, v in figures.items()))
         if figures["false_alarms"] <= 0.02:
             chosen = threshold
             break
-    lp_switch, second, at, lp_still = scored["test"]
-    figures = score(detect(lp_switch, labels, chosen, args.margin), second, at,
-                    detect(lp_still, labels, chosen, args.margin))
+    figures, alarms = evaluate("test", chosen)
     print(f"test runs ({args.runs} switching, {args.runs} not), threshold {chosen:g} nats: "
           + ", ".join(f"{k} {v:.3g}" for k, v in figures.items()))
-    switch_traces, second, at = runs("test", args.runs, True)
+    _, second, at, _, switch_traces, _, first = scored["test"]
+    if args.failures:
+        for a, b, step, found in zip(first, second, at, alarms):
+            if not any(s > step and to == b for s, _, to in found):
+                print(f"  not detected: {a}->{b} at {step}: "
+                      + (", ".join(f"{f}->{to} at {s}" for s, f, to in found) or "no alarm"))
     segments = [Trace(t.percepts[a:], t.actions[a:]) for t, a in zip(switch_traces, at)]
     named = np.mean([labels[int(np.argmax(rows.sum(axis=1)))] == to for rows, to in
                      zip(context_log_proba(models, segments), second)])

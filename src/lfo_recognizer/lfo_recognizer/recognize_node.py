@@ -21,7 +21,8 @@ RiskStream` (O(number of PFAs)) and publishes:
 * ``~/switch`` (std_msgs/String, reliable + transient_local): ``"FROM->TO at STAMP"`` when the
   CUSUM rule of :mod:`lfo_recognizer.switching` detects a change of behaviour, or corrects
   the label of the last one (``switch_threshold`` nats of the models' fixed, non-adaptive
-  evidence; STAMP is the observation's stamp in seconds). With
+  evidence; the new segment named by the adaptive models restarted at the change point;
+  STAMP is the observation's stamp in seconds). With
   ``method:=context`` only: the rule needs calibrated per-step action probabilities, and the
   PFA's (smoothed towards uniform, and with the map's dynamics in the joint score) make it
   flap between similar behaviours;
@@ -85,7 +86,7 @@ from lfo_recognizer.observations import (
 )
 from lfo_recognizer.pfa import SCORES, ModelFileError, load_models
 from lfo_recognizer.recognition import RiskStream
-from lfo_recognizer.switching import DEFAULT_THRESHOLD, SwitchDetector
+from lfo_recognizer.switching import DEFAULT_THRESHOLD, StreamNamer, SwitchDetector
 from lfo_recognizer.traces import MEMORY_MODELS
 from roomba_sim.node_params import ParameterError, at_least, choice, declare_all, run_node
 
@@ -315,7 +316,8 @@ class RobotStream:
         self.node = node
         self.ns = ns
         self.stream = node.create_stream()
-        self.switch = (SwitchDetector(node.labels, node.switch_threshold)
+        self.switch = (SwitchDetector(node.labels, node.switch_threshold,
+                                      namer=StreamNamer(self.stream.models, self.stream))
                        if node.method == "context" else None)
         self.pairer = ObservationPairer(stamped=node.stamped, pair_timeout=node.pair_timeout,
                                         max_pending=node.max_pending, in_order=node.in_order)
@@ -506,7 +508,8 @@ class RobotStream:
         self.gap_handled = False
         stream = self.stream
         stream.update(percept, action)
-        switch = None if self.switch is None else self.switch.update(stream.last_fixed_log_proba)
+        switch = (None if self.switch is None else
+                  self.switch.update(stream.last_fixed_log_proba, percept, action))
         if switch is not None:
             text = switch.message(f"{stamp_ns // 1_000_000_000}.{stamp_ns % 1_000_000_000:09d}")
             self.outputs["switch"].publish(String(data=text))

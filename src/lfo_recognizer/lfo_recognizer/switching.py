@@ -1,4 +1,5 @@
-"""Detecting a robot that changes behaviour mid-run: CUSUM on per-step log-likelihood ratios.
+"""Detecting a robot that changes behaviour mid-run: CUSUM on per-step log-likelihood ratios,
+segments named by adaptive models restarted at the change point.
 
 **Evidence.** Each step's log P_j(y_t | h_t) under every behaviour model j, from the models'
 *fixed* part: training counts and population prior, without the adaptive counts of the
@@ -10,25 +11,35 @@ has learnt B's steps and model B carries A's, and the log-likelihood ratio of B 
 shrinks towards 0 (on the bench's validation runs the mean per-step gain of B over A after
 the switch is ~1 nat with fixed models, ~0.1-0.3 with adaptive ones). Page's CUSUM assumes
 pre- and post-change densities that do not learn from the data being tested; the fixed models
-are exactly that. The recognition risks (``risk``, ``window_risk``) stay adaptive.
+are exactly that.
+
+**Naming** (``namer``, :class:`StreamNamer` live, :class:`TraceNamer` for recorded traces).
+The fixed models detect a change but name look-alikes badly (ZIGZAG vs RND_ZIGZAG, WALK vs
+RND_WALK: what separates them is the adaptive counts). So each segment is named by the
+*adaptive* models with their stream counts (and context history) restarted at the segment's
+start: the recognizer's own whole-run rule applied from the change point, not pulled towards
+the old behaviour by the counts of the steps before it. Without a namer, a segment is named
+by its summed fixed log-likelihoods (the rule before; ``bench_switch.py --naming fixed``).
 
 **Rule** (Page's CUSUM, one statistic per alternative, on segments):
 
 1. **Segment label.** The run is cut into segments at the alarms; the current behaviour L is
-   the segment's maximum-likelihood model (the argmax of its summed log-likelihoods), i.e.
-   the recognizer's own rule applied since the last change. In the first segment (no alarm
-   yet) a change of that winner is silent: the early back-and-forth of the decision is no
-   alarm. In a later segment it is reported as a correction (the alarm named a look-alike
-   of the new behaviour, e.g. ZIGZAG for RND_ZIGZAG: one step's evidence cannot tell them
-   apart at alarm time, the segment's sum can), once its lead exceeds ``margin`` nats.
-   Every S restarts at 0 when L changes.
+   the segment's maximum-likelihood model under the namer (the argmax of its summed log-
+   likelihoods; ``name_first=False``: the first segment by its fixed sums). In the first
+   segment (no alarm yet) a change of that winner is silent: the early back-and-forth of the
+   decision is no alarm. In a later segment it is reported as a correction, once its lead
+   exceeds ``margin`` nats. Every S restarts at 0 when L changes.
 2. **Watch.** For every other model j keep S_j = max(0, S_j + log P_j(y_t) − log P_L(y_t) −
-   ``drift``): the log-likelihood ratio of "the robot switched to j at some step" against "it is
-   still L", maximised over the switch step (Page 1954). S_j resets to 0 whenever L explains
-   the steps better; the step after its last reset is the change-point estimate τ_j.
-3. **Alarm.** When max_j S_j exceeds ``threshold``, report the switch L -> j, start a new
-   segment at τ_j (its sums are those of the steps since τ_j, so j is its maximum-likelihood
-   model: any k ahead of j there would have S_k > S_j), make j current and restart every S.
+   ``drift`` − b_j): the log-likelihood ratio of "the robot switched to j at some step" against
+   "it is still L", maximised over the switch step (Page 1954). ``debias``: b_j is the mean
+   per-step lead of j over L in the segment's fixed evidence, if positive (the fixed models
+   may prefer a look-alike j on this map even while the namer rightly says L: a steady
+   lead is no change; without a namer L leads every j and b_j = 0). S_j resets to 0 whenever
+   L explains the steps better; the step after its last reset is the change-point estimate
+   τ_j.
+3. **Alarm.** When max_j S_j exceeds ``threshold``, the namer names the steps since τ_j. If
+   it still names L (``veto``), S_j restarts and there is no alarm; otherwise report the switch
+   L -> the named model, start a new segment at τ_j and restart every S.
 
 ``threshold`` (nats) trades delay for false alarms: under L, a false alarm needs another
 model to out-predict L by ``threshold`` nats over some stretch; after a real switch, S_j grows
@@ -39,11 +50,14 @@ threshold is chosen there on validation seeds disjoint from the reported test se
 
 from __future__ import annotations
 
+from collections import deque
 from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
 
+from lfo_recognizer.context import ContextModel, ContextStream, context_log_proba
+from lfo_recognizer.traces import Trace
 from roomba_sim.errors import LfoError
 
 #: the threshold bench/bench_switch.py chose on its validation runs (<= 2 % false alarms)
@@ -67,13 +81,137 @@ class Switch:
         return f"{self.previous}->{self.current} at {stamp}"
 
 
+class StreamNamer:
+    """Names a segment by the adaptive models with their stream counts restarted at its start.
+
+    ``push(x, y)`` records every observation (only the last ``keep(n)``: the detector asks for
+    as many as its change-point estimates may reach back); ``probe(start)`` replays the kept
+    observations after ``start`` into a fresh :class:`ContextStream` (history and adaptive
+    counts reset) and returns its totals, ``commit()`` adopts it (it then follows the stream);
+    ``totals`` is the current segment's summed log P_j(y_t | h_t) per model.
+
+    ``shared``: the recognizer's own stream over the same observations, which its owner updates
+    (and resets): the first segment (start 0) reads it instead of a second copy."""
+
+    def __init__(self, models: Sequence[ContextModel], shared: ContextStream | None = None):
+        self.models = list(models)
+        self.shared = shared
+        self._own = ContextStream(self.models)
+        self._probe = ContextStream(self.models)
+        self._probe_start = 0
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget the stream (a new trace); not the shared stream, which its owner resets."""
+        self.steps = 0
+        self.start = 0
+        self.active = False
+        self._buffer: deque[tuple[int, int]] = deque()
+        self.stream: ContextStream | None = None
+
+    def push(self, percept: int, action: int) -> None:
+        self.steps += 1
+        self._buffer.append((int(percept), int(action)))
+        if self.stream is self._own:
+            self._own.update(percept, action)
+
+    def keep(self, n: int) -> None:
+        while len(self._buffer) > n:
+            self._buffer.popleft()
+
+    def _uses_shared(self, start: int) -> bool:
+        return start == 0 and self.shared is not None
+
+    def probe(self, start: int) -> np.ndarray:
+        """The totals of a segment that starts after observation ``start``, not adopted."""
+        self._probe_start = start
+        if self._uses_shared(start):
+            return _totals(self.shared)
+        back = self.steps - start
+        if back > len(self._buffer):
+            raise LfoError(f"segment start {start} is before the kept observations")
+        self._probe.reset()
+        for x, y in list(self._buffer)[len(self._buffer) - back:]:
+            self._probe.update(x, y)
+        return _totals(self._probe)
+
+    def commit(self) -> None:
+        """Adopt the last probed segment."""
+        if self._uses_shared(self._probe_start):
+            self.stream = self.shared
+        else:
+            self._own, self._probe = self._probe, self._own
+            self.stream = self._own
+        self.start, self.active = self._probe_start, True
+
+    def restart(self, start: int) -> None:
+        """Name from ``start`` on (probe and commit)."""
+        self.probe(start)
+        self.commit()
+
+    @property
+    def totals(self) -> np.ndarray:
+        return _totals(self.stream) if self.stream is not None else np.zeros(len(self.models))
+
+
+def _totals(stream: ContextStream) -> np.ndarray:
+    """Σ_t log P_j(y_t | h_t) of the stream so far, per model."""
+    return -stream.risk * stream.steps if stream.steps else np.zeros(len(stream.labels))
+
+
+class TraceNamer:
+    """:class:`StreamNamer` for a recorded trace, vectorised (``context_log_proba`` of the
+    trace from the segment's start): the same totals, for benches over many runs."""
+
+    def __init__(self, models: Sequence[ContextModel], trace: Trace):
+        self.models, self.trace = list(models), trace
+        self.reset()
+
+    def reset(self) -> None:
+        self.steps = 0
+        self.start = 0
+        self.active = False
+        self._cumulative = np.zeros((len(self.models), 0))
+        self._probed = (0, self._cumulative)
+
+    def push(self, percept=None, action=None) -> None:
+        self.steps += 1
+
+    def keep(self, n: int) -> None:
+        pass
+
+    def probe(self, start: int) -> np.ndarray:
+        t = self.trace
+        segment = Trace(t.percepts[start:], t.actions[start:], t.n_percepts, t.n_actions)
+        self._probed = (start, np.cumsum(context_log_proba(self.models, [segment])[0], axis=1))
+        return self._at(*self._probed)
+
+    def commit(self) -> None:
+        self.start, self._cumulative = self._probed
+        self.active = True
+
+    def restart(self, start: int) -> None:
+        self.probe(start)
+        self.commit()
+
+    def _at(self, start: int, cumulative: np.ndarray) -> np.ndarray:
+        n = self.steps - start
+        return cumulative[:, n - 1] if n else np.zeros(len(self.models))
+
+    @property
+    def totals(self) -> np.ndarray:
+        return self._at(self.start, self._cumulative)
+
+
 class SwitchDetector:
     """CUSUM change-point detection over the models' per-step log-likelihoods (module doc).
 
-    Feed it the fixed models' evidence, ``ContextStream.last_fixed_log_proba``."""
+    Feed it the fixed models' evidence, ``ContextStream.last_fixed_log_proba``, and with a
+    ``namer`` the observation itself: ``update(log_proba, x, y)``."""
 
     def __init__(self, labels: Sequence[str], threshold: float = DEFAULT_THRESHOLD,
-                 drift: float = 0.0, margin: float = DEFAULT_MARGIN):
+                 drift: float = 0.0, margin: float = DEFAULT_MARGIN, namer=None,
+                 name_first: bool = False, debias: bool = True, veto: bool = True):
         if not threshold > 0 or drift < 0 or margin < 0:
             raise LfoError(f"switch threshold must be > 0, drift >= 0 and margin >= 0 (got "
                            f"{threshold}, {drift}, {margin})")
@@ -81,6 +219,10 @@ class SwitchDetector:
         self.threshold = float(threshold)
         self.drift = float(drift)
         self.margin = float(margin)
+        self.namer = namer
+        self.name_first = bool(name_first)
+        self.debias = bool(debias)
+        self.veto = bool(veto)
         self.reset()
 
     def reset(self) -> None:
@@ -89,11 +231,15 @@ class SwitchDetector:
         self.steps = 0
         self.current: int | None = None
         self.segment_start = 0                  # steps before the current segment
-        self._segment = np.zeros(k)             # summed log-likelihoods of the segment
+        self._segment = np.zeros(k)             # summed fixed log-likelihoods of the segment
         self._cusum = np.zeros(k)
         self._excursion = np.zeros((k, k))      # per j: summed log P since τ_j
         self._length = np.zeros(k, np.int64)    # per j: steps since τ_j
         self._alarmed = False
+        if self.namer is not None:
+            self.namer.reset()
+            if self.name_first:
+                self.namer.restart(0)
 
     @property
     def current_label(self) -> str | None:
@@ -104,24 +250,36 @@ class SwitchDetector:
         self._excursion[:] = 0.0
         self._length[:] = 0
 
-    def update(self, log_proba: np.ndarray) -> Switch | None:
-        """Add one step's log-likelihoods (one per model); a :class:`Switch` when one is
-        detected at this step, else None."""
-        log_proba = np.asarray(log_proba, dtype=np.float64)
+    def update(self, log_proba: np.ndarray, percept: int | None = None,
+               action: int | None = None) -> Switch | None:
+        """Add one step's log-likelihoods (one per model; with a namer, also the step's
+        observation); a :class:`Switch` when one is detected at this step, else None."""
+        switch = self._update(np.asarray(log_proba, dtype=np.float64), percept, action)
+        if self.namer is not None:
+            self.namer.keep(int(self._length.max()))
+        return switch
+
+    def _update(self, log_proba: np.ndarray, percept, action) -> Switch | None:
+        namer = self.namer
+        if namer is not None:
+            namer.push(percept, action)
         self.steps += 1
         self._segment += log_proba
-        winner = int(np.argmax(self._segment))
+        named = namer.totals if namer is not None and namer.active else self._segment
+        winner = int(np.argmax(named))
         if self.current is None or (winner != self.current and not self._alarmed):
             self.current = winner
             self._restart()
             return None
-        if winner != self.current and (self._segment[winner] - self._segment[self.current]
-                                       > self.margin):
+        if winner != self.current and named[winner] - named[self.current] > self.margin:
             switch = Switch(self.labels[self.current], self.labels[winner], self.steps, True)
             self.current = winner
             self._restart()
             return switch
         gain = log_proba - log_proba[self.current] - self.drift
+        if self.debias and namer is not None:
+            lead = self._segment - self._segment[self.current]
+            gain -= np.maximum(0.0, lead) / (self.steps - self.segment_start)
         self._cusum = np.maximum(0.0, self._cusum + gain)
         self._cusum[self.current] = 0.0
         self._excursion += log_proba
@@ -132,10 +290,22 @@ class SwitchDetector:
         best = int(np.argmax(self._cusum))
         if self._cusum[best] <= self.threshold:
             return None
+        start = self.steps - int(self._length[best])
+        segment = self._excursion[best].copy()      # the new segment's fixed sums
+        if namer is not None:
+            named_best = int(np.argmax(namer.probe(start)))
+            if named_best == self.current and self.veto:
+                self._cusum[best] = 0.0             # the namer still says L: no change
+                self._excursion[best] = 0.0
+                self._length[best] = 0
+                return None
+            namer.commit()
+            if named_best != self.current:
+                best = named_best
         switch = Switch(self.labels[self.current], self.labels[best], self.steps)
         self.current = best
-        self.segment_start = self.steps - int(self._length[best])
-        self._segment = self._excursion[best].copy()
+        self.segment_start = start
+        self._segment = segment
         self._alarmed = True
         self._restart()
         return switch

@@ -9,7 +9,7 @@ import pytest
 from lfo_recognizer import recognition
 from lfo_recognizer.context import ContextStream, context_log_proba
 from lfo_recognizer.context_select import fit_models
-from lfo_recognizer.switching import SwitchDetector
+from lfo_recognizer.switching import StreamNamer, SwitchDetector, TraceNamer
 from lfo_recognizer.traces import Trace
 from roomba_sim.errors import LfoError
 
@@ -67,6 +67,61 @@ def test_the_new_segment_starts_at_the_change_point_estimate():
     assert detector.segment_start == 100
 
 
+class ScriptedNamer:
+    """A namer whose every segment (probed or current) scores ``per_step`` a step."""
+
+    def __init__(self, per_step):
+        self.per_step = np.asarray(per_step, float)
+        self.reset()
+
+    def reset(self):
+        self.steps, self.start, self.active, self.probes = 0, 0, False, []
+
+    def push(self, percept, action):
+        self.steps += 1
+
+    def keep(self, n):
+        pass
+
+    def probe(self, start):
+        self.probes.append(start)
+        self._start = start
+        return self.per_step * (self.steps - start)
+
+    def commit(self):
+        self.start, self.active = self._start, True
+
+    def restart(self, start):
+        self.probe(start)
+        self.commit()
+
+    @property
+    def totals(self):
+        return self.per_step * (self.steps - self.start)
+
+
+def test_the_namer_names_the_alarm_and_vetoes_it():
+    # the fixed evidence says B took over at step 101; the namer's restarted models say C
+    # (80 steps: B then still trails A in the first segment's fixed sums, by 22 nats)
+    rows = [np.log([0.9, 0.3, 0.3])] * 100 + [np.log([0.2, 0.6, 0.3])] * 80
+    namer = ScriptedNamer(np.log([0.3, 0.4, 0.5]))
+    detector = SwitchDetector(["A", "B", "C"], threshold=5.0, namer=namer)
+    switches = [s for s in (detector.update(r, 0, 0) for r in rows) if s is not None]
+    # S_B crosses 5 nats at step 105 (as without a namer); the namer names C from τ = 100
+    assert [(s.previous, s.current, s.step) for s in switches] == [("A", "C", 105)]
+    assert namer.probes == [100] and detector.segment_start == 100
+    # a namer that still names A vetoes every alarm: S_B restarts, the label stays A
+    namer = ScriptedNamer(np.log([0.6, 0.4, 0.3]))
+    detector = SwitchDetector(["A", "B", "C"], threshold=5.0, namer=namer)
+    assert [s for s in (detector.update(r, 0, 0) for r in rows) if s] == []
+    assert detector.current_label == "A" and len(namer.probes) > 10
+    # without the veto the alarm names the CUSUM's B, which the namer then corrects to A
+    detector = SwitchDetector(["A", "B", "C"], threshold=5.0, veto=False,
+                              namer=ScriptedNamer(np.log([0.6, 0.4, 0.3])))
+    switches = [s for s in (detector.update(r, 0, 0) for r in rows) if s is not None]
+    assert [(s.current, s.correction) for s in switches[:2]] == [("B", False), ("A", True)]
+
+
 def test_bad_parameters():
     with pytest.raises(LfoError):
         SwitchDetector(["A", "B"], threshold=0)
@@ -102,3 +157,38 @@ def test_stream_fixed_log_proba_equals_batch(models):
     np.testing.assert_allclose(context_log_proba(no_adapt, traces[:1])[0], batch[0],
                                rtol=0, atol=1e-12)
     assert np.abs(batch[0] - adaptive[0]).max() > 1e-3
+
+
+@pytest.mark.parametrize("name_first", [False, True])
+def test_stream_namer_equals_trace_namer(models, name_first):
+    result = recognition.test_traces(recognition.test_maps(n_maps=1), steps=300)
+    # a synthetic switch: strategy 0's run, then strategy 4's (the features run on across)
+    x = np.concatenate([result.percepts[0], result.percepts[4]])
+    y = np.concatenate([result.actions[0], result.actions[4]])
+    trace = Trace(x, y)
+    labels = [m.label for m in models]
+    fixed = context_log_proba(models, [trace], adaptive=False)[0]
+    batch = SwitchDetector(labels, 5.0, namer=TraceNamer(models, trace), name_first=name_first)
+    expected = [s for s in (batch.update(fixed[:, t]) for t in range(len(trace))) if s]
+    stream = ContextStream(models)
+    namer = StreamNamer(models, shared=stream)
+    live = SwitchDetector(labels, 5.0, namer=namer, name_first=name_first)
+    for _ in range(2):                      # reset: the same again
+        stream.reset()
+        live.reset()
+        got = []
+        for xt, yt in zip(x.tolist(), y.tolist()):
+            stream.update(xt, yt)
+            s = live.update(stream.last_fixed_log_proba, xt, yt)
+            if s:
+                got.append(s)
+                np.testing.assert_allclose(namer.totals, batch_totals(models, trace, namer),
+                                           rtol=0, atol=1e-8)
+        assert got == expected and expected
+        assert len(namer._buffer) <= int(live._length.max()) + 1
+
+
+def batch_totals(models, trace, namer):
+    span = slice(namer.start, namer.steps)
+    segment = Trace(trace.percepts[span], trace.actions[span])
+    return context_log_proba(models, [segment])[0].sum(axis=1)
