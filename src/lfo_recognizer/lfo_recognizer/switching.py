@@ -177,9 +177,6 @@ class TraceNamer:
     def push(self, percept=None, action=None) -> None:
         self.steps += 1
 
-    def keep(self, n: int) -> None:
-        pass
-
     def probe(self, start: int) -> np.ndarray:
         t = self.trace
         segment = Trace(t.percepts[start:], t.actions[start:], t.n_percepts, t.n_actions)
@@ -220,6 +217,7 @@ class SwitchDetector:
         self.drift = float(drift)
         self.margin = float(margin)
         self.namer = namer
+        self._keep = getattr(namer, "keep", None)      # a namer that buffers observations
         self.name_first = bool(name_first)
         self.debias = bool(debias)
         self.veto = bool(veto)
@@ -234,7 +232,7 @@ class SwitchDetector:
         self._segment = np.zeros(k)             # summed fixed log-likelihoods of the segment
         self._cusum = np.zeros(k)
         self._excursion = np.zeros((k, k))      # per j: summed log P since τ_j
-        self._length = np.zeros(k, np.int64)    # per j: steps since τ_j
+        self._since = np.zeros(k, np.int64)     # per j: steps before τ_j
         self._alarmed = False
         if self.namer is not None:
             self.namer.reset()
@@ -248,15 +246,15 @@ class SwitchDetector:
     def _restart(self) -> None:
         self._cusum[:] = 0.0
         self._excursion[:] = 0.0
-        self._length[:] = 0
+        self._since[:] = self.steps
 
     def update(self, log_proba: np.ndarray, percept: int | None = None,
                action: int | None = None) -> Switch | None:
         """Add one step's log-likelihoods (one per model; with a namer, also the step's
         observation); a :class:`Switch` when one is detected at this step, else None."""
         switch = self._update(np.asarray(log_proba, dtype=np.float64), percept, action)
-        if self.namer is not None:
-            self.namer.keep(int(self._length.max()))
+        if self._keep is not None:
+            self._keep(self.steps - int(self._since.min()))
         return switch
 
     def _update(self, log_proba: np.ndarray, percept, action) -> Switch | None:
@@ -264,48 +262,52 @@ class SwitchDetector:
         if namer is not None:
             namer.push(percept, action)
         self.steps += 1
-        self._segment += log_proba
-        named = namer.totals if namer is not None and namer.active else self._segment
-        winner = int(np.argmax(named))
-        if self.current is None or (winner != self.current and not self._alarmed):
+        segment = self._segment
+        segment += log_proba
+        named = namer.totals if namer is not None and namer.active else segment
+        winner = int(named.argmax())
+        current = self.current
+        if current is None or (winner != current and not self._alarmed):
             self.current = winner
             self._restart()
             return None
-        if winner != self.current and named[winner] - named[self.current] > self.margin:
-            switch = Switch(self.labels[self.current], self.labels[winner], self.steps, True)
+        if winner != current and named[winner] - named[current] > self.margin:
+            switch = Switch(self.labels[current], self.labels[winner], self.steps, True)
             self.current = winner
             self._restart()
             return switch
-        gain = log_proba - log_proba[self.current] - self.drift
-        if self.debias and namer is not None:
-            lead = self._segment - self._segment[self.current]
-            gain -= np.maximum(0.0, lead) / (self.steps - self.segment_start)
-        self._cusum = np.maximum(0.0, self._cusum + gain)
-        self._cusum[self.current] = 0.0
-        self._excursion += log_proba
-        self._length += 1
-        reset = self._cusum == 0.0
-        self._excursion[reset] = 0.0
-        self._length[reset] = 0
-        best = int(np.argmax(self._cusum))
-        if self._cusum[best] <= self.threshold:
+        cusum = self._cusum
+        cusum += log_proba
+        cusum -= log_proba[current] + self.drift
+        if self.debias and namer is not None and namer.active:
+            lead = segment - segment[current]
+            cusum -= np.maximum(0.0, lead) / (self.steps - self.segment_start)
+        np.maximum(cusum, 0.0, out=cusum)
+        cusum[current] = 0.0
+        excursion = self._excursion
+        excursion += log_proba
+        reset = cusum == 0.0
+        np.copyto(excursion, 0.0, where=reset[:, None])
+        np.copyto(self._since, self.steps, where=reset)
+        best = int(cusum.argmax())
+        if cusum[best] <= self.threshold:
             return None
-        start = self.steps - int(self._length[best])
-        segment = self._excursion[best].copy()      # the new segment's fixed sums
+        start = int(self._since[best])
+        new = best
         if namer is not None:
-            named_best = int(np.argmax(namer.probe(start)))
-            if named_best == self.current and self.veto:
-                self._cusum[best] = 0.0             # the namer still says L: no change
-                self._excursion[best] = 0.0
-                self._length[best] = 0
+            named = int(namer.probe(start).argmax())
+            if named == current and self.veto:
+                cusum[best] = 0.0                   # the namer still says L: no change
+                excursion[best] = 0.0
+                self._since[best] = self.steps
                 return None
             namer.commit()
-            if named_best != self.current:
-                best = named_best
-        switch = Switch(self.labels[self.current], self.labels[best], self.steps)
-        self.current = best
+            if named != current:
+                new = named
+        switch = Switch(self.labels[current], self.labels[new], self.steps)
+        self._segment = excursion[best].copy()      # the new segment's fixed sums
+        self.current = new
         self.segment_start = start
-        self._segment = segment
         self._alarmed = True
         self._restart()
         return switch

@@ -185,7 +185,7 @@ def test_stream_namer_equals_trace_namer(models, name_first):
                 np.testing.assert_allclose(namer.totals, batch_totals(models, trace, namer),
                                            rtol=0, atol=1e-8)
         assert got == expected and expected
-        assert len(namer._buffer) <= int(live._length.max()) + 1
+        assert len(namer._buffer) <= live.steps - int(live._since.min())
 
 
 def batch_totals(models, trace, namer):
