@@ -9,9 +9,9 @@ the models' fixed part (``ContextStream.last_fixed_log_proba``; ``--evidence ada
 adaptive ones the risks use, the detector's evidence before issue 8's fix). Segments are named
 by the adaptive models restarted at the change point (``TraceNamer``, the batch twin of the
 node's ``StreamNamer``; ``--naming fixed``: by the segment's fixed sums, the rule before; the
-first segment by its fixed sums, ``--name-first``: by the namer too), with the CUSUM
-debiased by the fixed models' steady lead in the segment (``--no-debias``) and alarms the
-namer does not confirm vetoed (``--no-veto``); see :mod:`lfo_recognizer.switching`.
+first segment by its fixed sums, ``--name-first``: by the namer too), alarms the namer does
+not confirm vetoed (``--no-veto``: kept) and, with ``--debias``, the CUSUM debiased by the
+fixed models' steady lead in the segment; see :mod:`lfo_recognizer.switching`.
 
 * detected: an alarm (or a correction) after the switch makes B the current behaviour
   (``first_alarm_right``:
@@ -36,9 +36,10 @@ Targets (issue 8): detection >= 95 %, median delay <= 100 steps, false alarms <=
 ``--failures``: per test run that is not detected, its switch and alarms (the diagnosis).
 
 Usage: ``python bench/bench_switch.py [--runs 25 | --full (100 runs)]
-[--evidence fixed|adaptive] [--naming restart|fixed] [--name-first] [--no-debias]
+[--evidence fixed|adaptive] [--naming restart|fixed] [--name-first] [--debias]
 [--no-veto] [--margin 2] [--strengths RND_ZIGZAG=1] [--failures]``
-(about 20 s on the 2-core machine; --full, the documented figures, about a minute).
+(about 15 s on the 2-core machine; --full, the documented figures, about a minute alone and
+nearer two when the machine is shared).
 """
 
 from __future__ import annotations
@@ -195,7 +196,7 @@ def main() -> int:
                              "point (default) or by the segment's fixed sums (the rule before)")
     for flag, text, default in (
             ("name-first", "name the first segment by the adaptive models too", False),
-            ("debias", "subtract the fixed models' steady lead over the label", True),
+            ("debias", "subtract the fixed models' steady lead over the label", False),
             ("veto", "drop an alarm whose segment the namer still gives the label", True)):
         parser.add_argument(f"--{flag}", action=argparse.BooleanOptionalAction,
                             default=default, help=f"with --naming restart: {text} (default: "

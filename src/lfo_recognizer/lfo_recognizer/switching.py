@@ -24,17 +24,18 @@ by its summed fixed log-likelihoods (the rule before; ``bench_switch.py --naming
 **Rule** (Page's CUSUM, one statistic per alternative, on segments):
 
 1. **Segment label.** The run is cut into segments at the alarms; the current behaviour L is
-   the segment's maximum-likelihood model under the namer (the argmax of its summed log-
-   likelihoods; ``name_first=False``: the first segment by its fixed sums). In the first
+   the segment's maximum-likelihood model: the argmax of its summed log-likelihoods under the
+   namer, but in the first segment under the fixed models (``name_first``: the namer's too,
+   measured worse on the bench's test runs, docs/recognition.md). In the first
    segment (no alarm yet) a change of that winner is silent: the early back-and-forth of the
    decision is no alarm. In a later segment it is reported as a correction, once its lead
    exceeds ``margin`` nats. Every S restarts at 0 when L changes.
 2. **Watch.** For every other model j keep S_j = max(0, S_j + log P_j(y_t) − log P_L(y_t) −
    ``drift`` − b_j): the log-likelihood ratio of "the robot switched to j at some step" against
-   "it is still L", maximised over the switch step (Page 1954). ``debias``: b_j is the mean
-   per-step lead of j over L in the segment's fixed evidence, if positive (the fixed models
-   may prefer a look-alike j on this map even while the namer rightly says L: a steady
-   lead is no change; without a namer L leads every j and b_j = 0). S_j resets to 0 whenever
+   "it is still L", maximised over the switch step (Page 1954). ``debias`` (with a namer, in
+   its segments): b_j is the mean per-step lead of j over L in the segment's fixed evidence,
+   if positive (the fixed models may prefer a look-alike j on this map even while the namer
+   rightly says L: a steady lead is no change); else b_j = 0. S_j resets to 0 whenever
    L explains the steps better; the step after its last reset is the change-point estimate
    τ_j.
 3. **Alarm.** When max_j S_j exceeds ``threshold``, the namer names the steps since τ_j. If
@@ -208,7 +209,7 @@ class SwitchDetector:
 
     def __init__(self, labels: Sequence[str], threshold: float = DEFAULT_THRESHOLD,
                  drift: float = 0.0, margin: float = DEFAULT_MARGIN, namer=None,
-                 name_first: bool = False, debias: bool = True, veto: bool = True):
+                 name_first: bool = False, debias: bool = False, veto: bool = True):
         if not threshold > 0 or drift < 0 or margin < 0:
             raise LfoError(f"switch threshold must be > 0, drift >= 0 and margin >= 0 (got "
                            f"{threshold}, {drift}, {margin})")

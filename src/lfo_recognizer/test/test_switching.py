@@ -109,7 +109,14 @@ def test_the_namer_names_the_alarm_and_vetoes_it():
     switches = [s for s in (detector.update(r, 0, 0) for r in rows) if s is not None]
     # S_B crosses 5 nats at step 105 (as without a namer); the namer names C from τ = 100
     assert [(s.previous, s.current, s.step) for s in switches] == [("A", "C", 105)]
-    assert namer.probes == [100] and detector.segment_start == 100
+    assert namer.probes[0] == 100 and detector.segment_start == 100
+    # after it B still beats C in the fixed evidence: its later alarms are vetoed (the namer
+    # says C), unless the CUSUM is debiased by B's steady lead in the segment
+    assert len(namer.probes) > 1
+    namer = ScriptedNamer(np.log([0.3, 0.4, 0.5]))
+    detector = SwitchDetector(["A", "B", "C"], threshold=5.0, namer=namer, debias=True)
+    assert [s.current for s in (detector.update(r, 0, 0) for r in rows) if s] == ["C"]
+    assert namer.probes == [100]
     # a namer that still names A vetoes every alarm: S_B restarts, the label stays A
     namer = ScriptedNamer(np.log([0.6, 0.4, 0.3]))
     detector = SwitchDetector(["A", "B", "C"], threshold=5.0, namer=namer)
