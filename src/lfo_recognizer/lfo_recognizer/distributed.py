@@ -336,11 +336,15 @@ def dask_client(workers: int | None = None, scheduler: str | None = None):
              "distributed.admin.tick.interval": "1s",
              "distributed.admin.system-monitor.interval": "2s",
              "distributed.scheduler.work-stealing": False}
+    # memory_limit=0: no memory monitor polling each worker's RSS 10 times a second (in the
+    # worker and in its nanny, i.e. the driver): a task holds one chunk's counts, nothing to
+    # spill or pause for.
     with dask.config.set(quiet):
         cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
                                dashboard_address=None, silence_logs=logging.ERROR,
-                               local_directory=scratch)
+                               local_directory=scratch, memory_limit=0)
     client = Client(cluster)
+    client.run(freeze_gc)
     try:
         yield client
     finally:
@@ -351,15 +355,49 @@ def dask_client(workers: int | None = None, scheduler: str | None = None):
             shutil.rmtree(scratch)
 
 
+#: Most bags in one task: a task of 16 bags takes about a second, so the scheduler's per-task
+#: cost (a few ms) is under 1 % of it.
+MAX_CHUNK = 16
+
+
 def chunk_size(n_bags: int, threads: int) -> int:
-    """Bags per task: about 8 tasks per worker thread, at most 16 bags (load balance against
-    the scheduler's per-task cost, which is about a bag's)."""
-    return max(1, min(16, n_bags // (8 * max(threads, 1))))
+    """Bags per task of the serial map: about 8 chunks per thread, at most ``MAX_CHUNK``."""
+    return max(1, min(MAX_CHUNK, n_bags // (8 * max(threads, 1))))
+
+
+def chunk_plan(n_bags: int, threads: int) -> list[tuple[int, int]]:
+    """(start, stop) of consecutive chunks covering the bags, for ``threads`` worker threads.
+
+    Guided self-scheduling: each chunk holds the not yet planned bags / (2 x threads), at most
+    ``MAX_CHUNK`` and at least 1. Most tasks are full size; near the end they shrink to single
+    bags, so no worker waits long for another's last chunk (with fixed chunks of 16 bags, about
+    half a chunk, 0.4 s, on average).
+    """
+    plan, start, threads = [], 0, max(threads, 1)
+    while start < n_bags:
+        size = max(1, min(MAX_CHUNK, -(-(n_bags - start) // (2 * threads))))
+        plan.append((start, start + size))
+        start += size
+    return plan
+
+
+def freeze_gc() -> None:
+    """Move every object this process holds to the garbage collector's permanent generation
+    (:func:`gc.freeze`); run once on each local worker after its start.
+
+    A worker holds the modules and state inherited from the forked driver and its own, about
+    80,000 long-lived objects, twice as many as a serial ``train``. The map step allocates many
+    short-lived objects, so full collections run every few bags, and without this each walks
+    them all.
+    """
+    import gc
+    gc.collect()
+    gc.freeze()
 
 
 def map_bags(function: Callable, paths: Sequence[str | os.PathLike], *args,
              client=None, progress: bool = False) -> Iterator[tuple[int, Any]]:
-    """Yield (i, function(paths[i:i + n], *args)) for consecutive chunks of the bags, in
+    """Yield (i, function(paths[i:j], *args)) for consecutive chunks of the bags, in
     completion order (in order without ``client``).
 
     At most ``WINDOW_PER_THREAD`` chunks per worker thread are in flight, so the driver's
@@ -388,35 +426,35 @@ def _map_on_cluster(function, paths, args, client, bar):
     from distributed import as_completed
 
     threads = max(1, sum(client.nthreads().values()))
-    n = chunk_size(len(paths), threads)
-    starts = iter(range(0, len(paths), n))
-    index_of = {}            # settings and families are small: they go with each task
-    tag = f"{os.getpid()}-{id(index_of)}"
+    chunks = iter(chunk_plan(len(paths), threads))
+    span_of = {}             # settings and families are small: they go with each task
+    tag = f"{os.getpid()}-{id(span_of)}"
 
-    def submit(i):
-        future = client.submit(function, paths[i:i + n], *args, pure=False,
-                               key=f"lfo-bags-{i}-{tag}")
-        index_of[future.key] = i
+    def submit(span):
+        start, stop = span
+        future = client.submit(function, paths[start:stop], *args, pure=False,
+                               key=f"lfo-bags-{start}-{tag}")
+        span_of[future.key] = span
         return future
 
-    futures = as_completed([submit(i) for i in itertools.islice(starts, WINDOW_PER_THREAD *
-                                                                threads)])
+    futures = as_completed([submit(span) for span in itertools.islice(
+        chunks, WINDOW_PER_THREAD * threads)])
     try:
         for future in futures:
-            i = index_of.pop(future.key)
+            start, stop = span_of.pop(future.key)
             try:
                 result = future.result()
             except Exception as exc:        # the worker raised or died: name the bags
-                names = ", ".join(paths[i:i + n])
+                names = ", ".join(paths[start:stop])
                 raise BagFailedError(f"{names}: {type(exc).__name__}: "
                                      f"{str(exc).splitlines()[0] if str(exc) else ''}"
                                      ) from None
             future.release()
-            bar.update(len(paths[i:i + n]))
-            nxt = next(starts, None)
+            bar.update(stop - start)
+            nxt = next(chunks, None)
             if nxt is not None:
                 futures.add(submit(nxt))
-            yield i, result
+            yield start, result
     finally:
         for future in list(futures.futures):
             future.cancel()

@@ -18,6 +18,7 @@ from lfo_recognizer.distributed import (
     ContextFamily,
     CountTables,
     PFAFamily,
+    chunk_plan,
     chunk_size,
     count_bags,
     trace_edges,
@@ -90,6 +91,15 @@ def test_count_tables_travel_as_their_non_zero_cells():
 
 def test_chunks_balance_the_workers():
     assert chunk_size(36, 1) == 4 and chunk_size(720, 2) == 16 and chunk_size(3, 2) == 1
+    for n, threads in [(720, 2), (72, 2), (36, 2), (3, 2), (1, 1), (1440, 4), (17, 1)]:
+        plan = chunk_plan(n, threads)
+        sizes = [stop - start for start, stop in plan]
+        # every bag once, in order, in chunks of 1..16 that never grow
+        assert [start for start, _ in plan] == [0, *np.cumsum(sizes)[:-1]] and sum(sizes) == n
+        assert all(1 <= a <= 16 for a in sizes) and sizes == sorted(sizes, reverse=True)
+        # the last chunks are single bags: no worker waits long for another's last chunk
+        assert sizes[-1] == 1 and sum(sizes[-2 * threads:]) <= 2 * threads + 2
+    assert [b - a for a, b in chunk_plan(720, 2)[:40]] == [16] * 40
 
 
 # ------------------------------------------------------------------------------ real bags
