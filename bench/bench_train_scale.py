@@ -10,9 +10,11 @@ mode at 720 bags, time per size (72 -> 720 bags, should grow linearly), peak RSS
 
 Also measured: the machine's own ceiling for two processes, the same map step
 (``count_bags``) over the same bags in this process and then in two forked processes
-(multiprocessing, no Dask, no interpreter or cluster start): what any 2-process engine can
-reach here. Two CPU-bound processes on this VM's 2 vCPUs each run slower than one alone, so
-this ceiling is below 2x.
+(multiprocessing, no Dask, no interpreter or cluster start), each process starting with cold
+message memos as train's do: what any 2-process engine can reach here. Two CPU-bound
+processes on this VM's 2 vCPUs each run slower than one alone (their CPU time per bag is
+printed), and each pays its own first pass over the distinct bags, so this ceiling is below
+2x.
 
 Targets (exit 1 when one is missed; the judged size runs twice in each mode, serial,
 workers, serial, workers, and the ratio is that of the summed times):
@@ -53,6 +55,12 @@ ROOT = Path(__file__).resolve().parents[1]
 BAGS = sorted(p.parent for p in (ROOT / "bags").glob("*/metadata.yaml"))
 
 
+def busy_seconds() -> float:
+    """CPU seconds the whole machine has spent busy since boot (all processes, all cores)."""
+    t = psutil.cpu_times()
+    return t.user + t.nice + t.system + getattr(t, "irq", 0) + getattr(t, "softirq", 0)
+
+
 def tree_rss(proc: psutil.Process) -> tuple[int, int]:
     """(RSS of the process, RSS of it and all its descendants), bytes."""
     try:
@@ -75,6 +83,7 @@ def run_train(n_bags: int, out: Path, workers: int | None) -> dict:
            "--out", str(out), "--quiet"] + ([] if workers is None else ["--workers",
                                                                          str(workers)])
     before = resource.getrusage(resource.RUSAGE_CHILDREN)
+    busy, own = busy_seconds(), time.process_time()
     started = time.perf_counter()
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     peak = {"driver": 0, "tree": 0}
@@ -94,6 +103,8 @@ def run_train(n_bags: int, out: Path, workers: int | None) -> dict:
     seconds = time.perf_counter() - started
     after = resource.getrusage(resource.RUSAGE_CHILDREN)     # train and its reaped workers
     cpu = after.ru_utime - before.ru_utime + after.ru_stime - before.ru_stime
+    # what other jobs took from the 2 cores meanwhile (this bench's RSS sampler is its own)
+    others = busy_seconds() - busy - cpu - (time.process_time() - own)
     done.set()
     sampler.join()
     if proc.returncode != 0:
@@ -101,6 +112,7 @@ def run_train(n_bags: int, out: Path, workers: int | None) -> dict:
     line = next(ln for ln in stdout.splitlines() if "; read in " in ln)
     inside = float(line.rsplit("read in ", 1)[1].split(" s")[0])
     return {"bags": n_bags, "workers": workers, "seconds": seconds, "inside": inside, "cpu": cpu,
+            "others": max(0.0, others),
             "driver_mb": peak["driver"] / 2**20, "tree_mb": peak["tree"] / 2**20,
             "files": {p.name: p.read_bytes() for p in sorted(out.glob("*.json"))}}
 
@@ -113,29 +125,47 @@ def _count_chunk(chunk: list[str]):
 
 def process_ceiling(n_bags: int, processes: int = 2) -> dict:
     """The map step over n_bags in this process, then in ``processes`` forked processes
-    (a plain multiprocessing pool: no Dask, no start-up costs): seconds of each, ratio.
+    (a plain multiprocessing pool: no Dask, no start-up costs): seconds and CPU seconds of
+    each, ratio.
 
-    Forked first, so neither run inherits the other's warm message memos."""
+    Run before this process reads any bag, forked first: each process starts with cold message
+    memos, as each of train's processes does (serial: one cold pass over the 36 distinct bags;
+    two processes: one each)."""
     import multiprocessing
+
+    import rclpy.serialization  # noqa: F401
+
+    import lfo_recognizer.bags  # noqa: F401 - imported once, before the fork (train does too)
 
     bags = [str(BAGS[i % len(BAGS)]) for i in range(n_bags)]
     chunks = [bags[i:i + 16] for i in range(0, n_bags, 16)]
+    before = resource.getrusage(resource.RUSAGE_CHILDREN)
     started = time.perf_counter()
     with multiprocessing.get_context("fork").Pool(processes) as pool:
         for _ in pool.imap_unordered(_count_chunk, chunks):
             pass
     pooled = time.perf_counter() - started
-    started = time.perf_counter()
+    after = resource.getrusage(resource.RUSAGE_CHILDREN)          # the pool's reaped workers
+    pooled_cpu = after.ru_utime - before.ru_utime + after.ru_stime - before.ru_stime
+    started, cpu = time.perf_counter(), time.process_time()
     for chunk in chunks:
         _count_chunk(chunk)
     serial = time.perf_counter() - started
-    return {"bags": n_bags, "serial": serial, "pooled": pooled, "ratio": serial / pooled}
+    return {"bags": n_bags, "serial": serial, "pooled": pooled, "ratio": serial / pooled,
+            "serial_cpu": time.process_time() - cpu, "pooled_cpu": pooled_cpu}
 
 
 def messages_per_bag() -> list[int]:
-    from lfo_recognizer.bags import read_traces
-    _, stats = read_traces(BAGS)
-    return [s.scans + s.commands for s in stats]
+    """Scans + commands of each bag, from its metadata.yaml (what train reads of a complete
+    bag; reading the bags here would also warm this process's message memos)."""
+    import yaml
+
+    counts = []
+    for bag in BAGS:
+        info = yaml.safe_load((bag / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
+        counts.append(sum(t["message_count"] for t in info["topics_with_message_count"]
+                          if t["topic_metadata"]["name"] in ("/scan", "/cmd_vel")))
+    return counts
 
 
 def main() -> int:
@@ -151,11 +181,6 @@ def main() -> int:
     if args.bags:
         serial_sizes = worker_sizes = sorted(set(args.bags))
     judged = 720                               # the size of the issue's throughput target
-    per_bag = messages_per_bag()
-
-    def messages(n: int) -> int:
-        return sum(per_bag[i % len(per_bag)] for i in range(n))
-
     load_before = os.getloadavg()
     runs = {}
     with tempfile.TemporaryDirectory(prefix="bench_train_") as tmp:
@@ -174,17 +199,22 @@ def main() -> int:
             again["workers"] = run_train(judged, Path(tmp) / "w-again", args.workers)
     ceiling = process_ceiling(min(judged, max(worker_sizes)), args.workers)
     load_after = os.getloadavg()
+    per_bag = messages_per_bag()
+
+    def messages(n: int) -> int:
+        return sum(per_bag[i % len(per_bag)] for i in range(n))
 
     print(f"train over N bag paths (the {len(BAGS)} shipped bags repeated), PFA models 1-3 "
           f"and the context model; {os.cpu_count()} cores; load average before "
           f"{load_before[0]:.1f}, after {load_after[0]:.1f} (1 min)")
     print(f"{'mode':>10} {'bags':>5} {'wall s':>7} {'in train s':>10} {'CPU s':>6} "
-          f"{'CPU ms/bag':>10} {'msg/s':>9} {'peak RSS MB (driver / tree)':>28}")
+          f"{'CPU ms/bag':>10} {'msg/s':>9} {'peak RSS MB (driver / tree)':>28} "
+          f"{'others CPU s':>12}")
     for (mode, n), r in sorted(runs.items(), key=lambda kv: (kv[0][1], kv[0][0])):
         label = mode if mode == "serial" else f"workers {args.workers}"
         print(f"{label:>10} {n:>5} {r['seconds']:7.2f} {r['inside']:10.2f} {r['cpu']:6.1f} "
               f"{r['cpu'] / n * 1000:10.1f} {messages(n) / r['seconds']:9.0f} "
-              f"{r['driver_mb']:13.0f} / {r['tree_mb']:6.0f}")
+              f"{r['driver_mb']:13.0f} / {r['tree_mb']:6.0f} {r['others']:12.1f}")
 
     failures = []
     big, small = max(worker_sizes), min(worker_sizes)
@@ -197,7 +227,10 @@ def main() -> int:
         print(f"at {at} bags, serial / workers / serial / workers: "
               + " / ".join(f"{r['seconds']:.2f}" for r in (serial, parallel, again["serial"],
                                                            again["workers"]))
-              + f" s; the first pair {ratio:.2f}x, the second "
+              + " s (other jobs' CPU meanwhile "
+              + " / ".join(f"{r['others']:.1f}" for r in (serial, parallel, again["serial"],
+                                                         again["workers"]))
+              + f" s); the first pair {ratio:.2f}x, the second "
               f"{again['serial']['seconds'] / again['workers']['seconds']:.2f}x, "
               f"summed {pair:.2f}x (the judged figure)")
         ratio = pair
@@ -209,7 +242,10 @@ def main() -> int:
     print(f"the machine's ceiling for {args.workers} processes (count_bags over "
           f"{ceiling['bags']} bags in this process {ceiling['serial']:.2f} s, in a forked "
           f"pool {ceiling['pooled']:.2f} s, no start-up costs): {ceiling['ratio']:.2f}x; "
-          f"--workers {args.workers} reaches {ratio / ceiling['ratio']:.0%} of it")
+          f"--workers {args.workers} reaches {ratio / ceiling['ratio']:.0%} of it; CPU per bag "
+          f"{ceiling['serial_cpu'] / ceiling['bags'] * 1000:.1f} ms in this process, "
+          f"{ceiling['pooled_cpu'] / ceiling['bags'] * 1000:.1f} ms in the pool (two "
+          f"processes at once each run slower)")
     if at >= judged and ratio < 1.6:
         failures.append(f"--workers {args.workers} is {ratio:.2f}x serial, below 1.6x")
     identical = all(runs["serial", n]["files"] == runs["workers", n]["files"]
