@@ -6,7 +6,9 @@ The shipped 36 bags are repeated to N bag paths; each run is one `train ... --qu
 cluster start and stop included: what a user waits for), its process tree's peak RSS sampled
 every 20 ms
 (driver + Dask nannies and workers). Reported: messages/s (scans + commands read) of each
-mode at 720 bags, time per size (72 -> 720 bags, should grow linearly), peak RSS.
+mode at 720 bags, time per size (72 -> 720 bags, should grow linearly), peak RSS, and the CPU
+seconds other jobs took from the machine during each run (a ratio measured while they ran
+measures them too).
 
 Also measured: the machine's own ceiling for two processes, the same map step
 (``count_bags``) over the same bags in this process and then in two forked processes
