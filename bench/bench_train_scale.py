@@ -247,7 +247,7 @@ def main() -> int:
           f"--workers {args.workers} reaches {ratio / ceiling['ratio']:.0%} of it; CPU per bag "
           f"{ceiling['serial_cpu'] / ceiling['bags'] * 1000:.1f} ms in this process, "
           f"{ceiling['pooled_cpu'] / ceiling['bags'] * 1000:.1f} ms in the pool (two "
-          f"processes at once each run slower)")
+          f"processes at once may each run slower)")
     if at >= judged and ratio < 1.6:
         failures.append(f"--workers {args.workers} is {ratio:.2f}x serial, below 1.6x")
     identical = all(runs["serial", n]["files"] == runs["workers", n]["files"]
