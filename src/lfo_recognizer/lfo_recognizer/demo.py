@@ -16,8 +16,10 @@
    action statistics per percept, which is what a Model-1 recognizer sees.
 5. act 3 (:func:`act3_diff_drive`): the continuous robot (``world:=diff_drive``, IR-SIM, a 360°
    lidar, ``linear.x``/``angular.z``) with a hidden strategy drawn from all six, recognised live
-   with the ``diff_drive`` alphabet by PFAs trained from ``bags/diff_drive/``
-   (``out/demo_diff_drive.png``: the trajectory on the room's map beside the running risks).
+   with the ``diff_drive`` alphabet by context models trained from ``bags/diff_drive/``
+   (the PFA names ZIGZAG on 7 of 100 test worlds, the context model on 85; see
+   docs/diff_drive.md) (``out/demo_diff_drive.png``: the trajectory on the room's map beside
+   the running risks).
 
 Options: ``--seed`` (the draw of map and strategy; default: new every run), ``--steps``
 (1500), ``--score`` (policy), ``--out`` (out/demo.png), ``--bags`` (bags).
@@ -223,7 +225,7 @@ def live_run(session: Session, models: Path, args, driver: tuple[str, str, tuple
         sim = session.start("roomba_sim", "sim", *sim_params,
                             f"max_steps:={args.steps}", "wait_subscribers:=3")
         procs.append(sim)
-        print("streaming risk per PFA (lower = more likely), best first:", flush=True)
+        print("streaming risk per model (lower = more likely), best first:", flush=True)
         wait_until(lambda: sim.poll() is not None, 120, "the sim to finish", procs)
         if sim.returncode != 0:
             raise LfoError(f"sim exited with code {sim.returncode}; see "
@@ -256,8 +258,13 @@ def report(root: Path, args, watcher: Watcher, truth: str, map_seed: int, what: 
     print(f"picture: {out.relative_to(root) if out.is_relative_to(root) else out}", flush=True)
 
 
+#: the diff-drive recognition experiment's selection (docs/results/diff_drive_recognition.json)
+DIFF_DRIVE_CONTEXTS = ("y1", "d3", "run_long", "parity")
+DIFF_DRIVE_CONTEXT_PARAMS = {"strength": 1.0, "adapt": 1.0, "population": 0.5}
+
+
 def train_diff_drive(bags: Path, out: Path) -> str:
-    """One Model-1 PFA per strategy over the ``diff_drive`` alphabet, from the diff-drive
+    """One context model per strategy over the ``diff_drive`` alphabet, from the diff-drive
     bags (``<STRATEGY>_world<seed>``), else from the batch engine's training runs."""
     from lfo_recognizer.diff_drive import traces_by_strategy, training_runs
 
@@ -274,9 +281,15 @@ def train_diff_drive(bags: Path, out: Path) -> str:
         alphabet = load_alphabet("diff_drive")
         traces = traces_by_strategy(training_runs(alphabet=alphabet), alphabet)
         source = "simulated training runs"
+    # the context model with the contexts and hyper-parameters that the diff-drive recognition
+    # experiment selected on validation worlds (docs/diff_drive.md): 0.93 on its test worlds,
+    # the PFA 0.77 (it names ZIGZAG 7 times in 100); the population prior is all six
+    from lfo_recognizer.context import ContextModel
+    background = [t for items in traces.values() for t in items]
     for strategy, items in traces.items():
-        PFA(model=1, label=strategy, alphabet="diff_drive").fit(items).save(
-            out / f"{strategy}.json")
+        ContextModel(DIFF_DRIVE_CONTEXTS, label=strategy, alphabet="diff_drive",
+                     **DIFF_DRIVE_CONTEXT_PARAMS).fit(items, background=background).save(
+            out / f"{strategy}.context.json")
     return source
 
 
@@ -291,7 +304,8 @@ def act3_diff_drive(root: Path, session: Session, args, rng: np.random.Generator
     source = train_diff_drive(root / args.bags / "diff_drive", models)
     truth = str(rng.choice(STRATEGY_NAMES))
     world_seed = int(rng.integers(2**31))
-    print(f"\n== act 3: the continuous robot. Six PFAs (Model 1, alphabet diff_drive) from "
+    print(f"\n== act 3: the continuous robot. Six context models (alphabet diff_drive, "
+          f"contexts {' < '.join(DIFF_DRIVE_CONTEXTS)}) from "
           f"{source} in {time.monotonic() - t0:.1f} s; a differential-drive robot with a 360° "
           f"lidar and a hidden strategy in a random room (seed {world_seed}, IR-SIM), "
           f"{args.steps} lockstep steps", flush=True)
@@ -308,10 +322,9 @@ def act3_diff_drive(root: Path, session: Session, args, rng: np.random.Generator
                      resolution=0.1)
     png = root / Path(args.out).with_name(Path(args.out).stem + "_diff_drive.png")
     out = plot_run(image, watcher.positions, np.array(watcher.risks), watcher.labels, png,
-                   title=f"continuous robot in room {world_seed} ({args.score} score, "
-                         f"Model 1, alphabet diff_drive)", truth=truth,
-                   risk_label="running risk R (Eq. 5)" if args.score == "joint"
-                   else "running policy risk −mean log P(y|q)")
+                   title=f"continuous robot in room {world_seed} (context models, "
+                         f"alphabet diff_drive)", truth=truth,
+                   risk_label="running risk −mean log P(y | context)")
     print(f"picture: {out.relative_to(root) if out.is_relative_to(root) else out}", flush=True)
     return recognised == truth
 
