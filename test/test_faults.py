@@ -78,6 +78,17 @@ def assert_clean_exit(processes, proc, sig, what: str) -> str:
     return out
 
 
+def decoded(buffers, msg_type, to_symbol):
+    """(symbol, stamp ns) of each serialized message that ``to_symbol`` accepts."""
+    for buf in buffers:
+        msg = deserialize_message(buf, msg_type)
+        try:
+            symbol = to_symbol(msg)
+        except ValueError:
+            continue
+        yield symbol, stamp_to_ns(msg.header.stamp)
+
+
 class Witness:
     """Everything on scan / cmd_vel / recognize/risk (arrival order, monotonic times).
 
@@ -130,20 +141,10 @@ class Witness:
             cmds = [buf for t, buf in self.cmds if t > after]
         pairer = ObservationPairer(stamped=True, pair_timeout=None, max_pending=None)
         out = []
-        for buf in scans:
-            msg = deserialize_message(buf, LaserScan)
-            try:
-                percept = discretize_scan(msg)
-            except ValueError:
-                continue
-            out += pairer.add_scan(percept, stamp_to_ns(msg.header.stamp))
-        for buf in cmds:
-            msg = deserialize_message(buf, TwistStamped)
-            try:
-                action = twist_to_action(msg)
-            except ValueError:
-                continue
-            out += pairer.add_command(action, stamp_to_ns(msg.header.stamp))
+        for percept, stamp in decoded(scans, LaserScan, discretize_scan):
+            out += pairer.add_scan(percept, stamp)
+        for action, stamp in decoded(cmds, TwistStamped, twist_to_action):
+            out += pairer.add_command(action, stamp)
         out += pairer.flush()
         return sorted(out, key=lambda o: o.stamp_ns)
 
