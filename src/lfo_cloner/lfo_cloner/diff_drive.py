@@ -59,6 +59,8 @@ from lfo_cloner.rollout import TablePolicy
 from lfo_recognizer.alphabets import Alphabet, load_alphabet
 from lfo_recognizer.diff_drive import DEFAULT_STEPS as TRAINING_STEPS
 from lfo_recognizer.diff_drive import (
+    DIFF_DRIVE_CONTEXT_PARAMS,
+    DIFF_DRIVE_CONTEXTS,
     BatchObserver,
     test_runs,
     traces_by_strategy,
@@ -88,11 +90,8 @@ VALIDATION_ROLLOUT_STREAM = 34
 DEFAULT_VALIDATION_WORLDS = 4
 COMMAND_MODES = ("alphabet", "demonstrator")
 STUCK_RADIUS = ROBOT_RADIUS
-#: The CTX clone's contexts and hyper-parameters: those the recognition experiment selected
-#: on diff-drive validation worlds (docs/results/diff_drive_recognition.json,
-#: "context_selection"; seeds disjoint from the test worlds; a test checks they agree).
-DIFF_DRIVE_CONTEXTS = ("y1", "d3", "run_long", "parity")
-DIFF_DRIVE_CONTEXT_PARAMS = {"strength": 1.0, "adapt": 1.0, "population": 0.5}
+# The CTX clone's contexts and hyper-parameters (DIFF_DRIVE_CONTEXTS, DIFF_DRIVE_CONTEXT_PARAMS)
+# are those the recognition experiment selected, from lfo_recognizer.diff_drive.
 
 
 def command_table(alphabet: Alphabet, mode: str = "alphabet",

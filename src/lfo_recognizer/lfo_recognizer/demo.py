@@ -258,15 +258,15 @@ def report(root: Path, args, watcher: Watcher, truth: str, map_seed: int, what: 
     print(f"picture: {out.relative_to(root) if out.is_relative_to(root) else out}", flush=True)
 
 
-#: the diff-drive recognition experiment's selection (docs/results/diff_drive_recognition.json)
-DIFF_DRIVE_CONTEXTS = ("y1", "d3", "run_long", "parity")
-DIFF_DRIVE_CONTEXT_PARAMS = {"strength": 1.0, "adapt": 1.0, "population": 0.5}
-
-
 def train_diff_drive(bags: Path, out: Path) -> str:
     """One context model per strategy over the ``diff_drive`` alphabet, from the diff-drive
     bags (``<STRATEGY>_world<seed>``), else from the batch engine's training runs."""
-    from lfo_recognizer.diff_drive import traces_by_strategy, training_runs
+    from lfo_recognizer.diff_drive import (
+        DIFF_DRIVE_CONTEXT_PARAMS,
+        DIFF_DRIVE_CONTEXTS,
+        traces_by_strategy,
+        training_runs,
+    )
 
     out.mkdir(parents=True, exist_ok=True)
     groups = bags_by_strategy(bags)
@@ -296,6 +296,7 @@ def train_diff_drive(bags: Path, out: Path) -> str:
 def act3_diff_drive(root: Path, session: Session, args, rng: np.random.Generator) -> bool:
     """Act 3: the continuous robot, a hidden strategy, live recognition, a PNG. True if the
     strategy was named."""
+    from lfo_recognizer.diff_drive import DIFF_DRIVE_CONTEXTS
     from lfo_recognizer.plot import MapImage, plot_run
     from roomba_sim import diff_drive as dd
 

@@ -47,6 +47,12 @@ VALIDATION_WORLD_STREAM, VALIDATION_AGENT_STREAM = 23, 24
 #: validation worlds x steps the context model is selected on (kept small: selection fits
 #: and scores about 40 candidate models)
 DEFAULT_VALIDATION_WORLDS, DEFAULT_VALIDATION_STEPS = 12, 3000
+#: The context model's contexts and hyper-parameters that this experiment selected on the
+#: diff-drive validation worlds (docs/results/diff_drive_recognition.json, "context_selection";
+#: seeds disjoint from the test worlds; a test checks they agree): the demo's act 3 and the
+#: cloning experiment's CTX clone use them.
+DIFF_DRIVE_CONTEXTS = ("y1", "d3", "run_long", "parity")
+DIFF_DRIVE_CONTEXT_PARAMS = {"strength": 1.0, "adapt": 1.0, "population": 0.5}
 
 
 def diff_drive_training_seeds(seed: int = DEFAULT_SEED) -> list[int]:
