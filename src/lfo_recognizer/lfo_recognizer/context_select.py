@@ -12,7 +12,12 @@ steps stall: it stopped at the single feature ``d1`` with 18 of 90 traces wrong)
 count is still recorded in the trail.
 
 1. Start from no feature. Each round, append (as the next, finer level) the candidate feature
-   that lowers the log-loss most; stop when none lowers it by more than ``tol`` nats.
+   that lowers the log-loss most; stop when none lowers it by more than ``tol`` nats. With
+   ``insert=True`` a round tries every candidate at every position of the chain (coarsest
+   first, between two levels, or finest), not only as the finest level: the finest context
+   of a nested chain does not depend on the order, but the back-off path does, and a
+   coarse level that is rarely met (say the 24-valued ``recency``) leaves every finer level
+   unseen with it, so a trace of unseen contexts gets the same prediction from every model.
 2. Then choose (strength, adapt, population) on a small grid by the same log-loss.
 3. Optionally (``refine``: validation traces for this step; the grid experiment passes its
    40-map refinement set) refine each behaviour's own strength β, one behaviour at a time
@@ -107,8 +112,8 @@ def loss_of(log_lik: np.ndarray, truth: np.ndarray) -> tuple[int, float]:
 
 def select(train: dict[str, list[Trace]], validation: dict[str, list[Trace]],
            candidates: Sequence[str] = GRID_FEATURES, tol: float = 1e-3, max_levels: int = 5,
-           grid: dict = GRID, progress=None, refine: dict[str, list[Trace]] | None = None
-           ) -> Selection:
+           grid: dict = GRID, progress=None, refine: dict[str, list[Trace]] | None = None,
+           insert: bool = False, contexts: Sequence[str] | None = None) -> Selection:
     """Greedy forward selection of contexts, then the hyper-parameter grid (see module doc)."""
     names = list(train)
     traces = [t for name in names for t in validation[name]]
@@ -129,17 +134,20 @@ def select(train: dict[str, list[Trace]], validation: dict[str, list[Trace]],
         """A log-loss lower by more than ``tol`` (the error count is recorded, not used)."""
         return a[1] < b[1] - tol
 
-    chosen: list[str] = []
-    best = (len(traces) + 1, np.inf)
-    while len(chosen) < max_levels:
-        scores = {f: evaluate(chosen + [f], START) for f in candidates if f not in chosen}
+    chosen: list[str] = list(contexts or [])
+    best = (len(traces) + 1, np.inf) if contexts is None else evaluate(chosen, START)
+    while contexts is None and len(chosen) < max_levels:
+        positions = range(len(chosen) + 1) if insert else (len(chosen),)
+        chains = [tuple(chosen[:i] + [f] + chosen[i:]) for f in candidates
+                  if f not in chosen for i in positions]
+        scores = {chain: evaluate(list(chain), START) for chain in chains}
         if not scores:
             break
-        feature = min(scores, key=lambda f: scores[f][1])
-        if not better(scores[feature], best):
+        chain = min(scores, key=lambda c: scores[c][1])
+        if not better(scores[chain], best):
             break
-        best = scores[feature]
-        chosen.append(feature)
+        best = scores[chain]
+        chosen = list(chain)
     params = dict(START)
     for values in product(*grid.values()):
         candidate = dict(zip(grid, values))

@@ -350,3 +350,26 @@ def test_choose_samples_and_takes_the_argmax(models, observed):
     draws = [stream.choose(int(trace.percepts[50]), rng) for _ in range(2000)]
     p = stream.predict_proba(int(trace.percepts[50]))[0]
     np.testing.assert_allclose(np.bincount(draws, minlength=4) / 2000, p, atol=0.05)
+
+
+def test_selection_insert_and_given_contexts(train, observed):
+    # step 1 appends by default; insert=True also tries each candidate before the chosen
+    # levels; contexts=... skips step 1 (steps 2-3 run on the given chain)
+    from lfo_recognizer.context_select import select
+
+    validation = {name: observed[i:i + 1] for i, name in enumerate(STRATEGY_NAMES)}
+    grid = {"strength": (0.5,), "adapt": (0.3,), "population": (0.3,)}
+    kwargs = {"candidates": ("x", "y1"), "max_levels": 2, "grid": grid, "tol": -1.0}
+    appended = select(train, validation, **kwargs)
+    first = appended.trail[0]["contexts"] if appended.trail[0]["log_loss"] <= \
+        appended.trail[1]["log_loss"] else appended.trail[1]["contexts"]
+    assert [r["contexts"] for r in appended.trail[2:3]] == [first + [
+        ({"x", "y1"} - set(first)).pop()]]
+    inserted = select(train, validation, insert=True, **kwargs)
+    chains = [r["contexts"] for r in inserted.trail[2:4]]
+    other = ({"x", "y1"} - set(first)).pop()
+    assert chains == [[other] + first, first + [other]]
+    assert set(inserted.contexts) == {"x", "y1"}
+    given = select(train, validation, contexts=("y1", "x"), grid=grid)
+    assert given.contexts == ("y1", "x")
+    assert given.trail[0]["contexts"] == ["y1", "x"] and len(given.trail) == 2
