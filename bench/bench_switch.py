@@ -65,7 +65,12 @@ from lfo_recognizer.context import (  # noqa: E402
 )
 from lfo_recognizer.context_select import fit_models  # noqa: E402
 from lfo_recognizer.recognition import derive_seeds, training_traces  # noqa: E402
-from lfo_recognizer.switching import DEFAULT_MARGIN, SwitchDetector, TraceNamer  # noqa: E402
+from lfo_recognizer.switching import (  # noqa: E402
+    DEFAULT_MARGIN,
+    SwitchDetector,
+    TraceGLR,
+    TraceNamer,
+)
 from lfo_recognizer.traces import Trace  # noqa: E402
 from roomba_sim.batch import Policy, simulate  # noqa: E402
 from roomba_sim.strategies import STRATEGY_NAMES, make_strategy  # noqa: E402
@@ -133,14 +138,25 @@ def runs(kind: str, n_runs: int, switching: bool):
     return traces, first, second, at
 
 
+_GLRS: dict = {}
+
+
 def detect(log_proba, labels, threshold, margin=DEFAULT_MARGIN, models=None, traces=None,
-           **rule):
+           glr=None, **rule):
     """Per run, the list of (step, from, to) alarms and corrections, and the final labels
-    (``models``: name segments by them restarted at the change point, over ``traces``)."""
+    (``models``: name segments by them restarted at the change point, over ``traces``;
+    ``glr``: (every, window) of the GLR test's grid, with ``glr_threshold`` in ``rule``)."""
     out, final = [], []
     for i, rows in enumerate(log_proba):
         namer = None if models is None else TraceNamer(models, traces[i])
-        detector = SwitchDetector(labels, threshold, margin=margin, namer=namer, **rule)
+        extra = {}
+        if glr is not None:
+            key = (id(traces[i]), glr)
+            if key not in _GLRS:
+                _GLRS[key] = (traces[i], TraceGLR(models, traces[i], *glr))
+            extra["glr"] = _GLRS[key][1]
+        detector = SwitchDetector(labels, threshold, margin=margin, namer=namer, **rule,
+                                  **extra)
         alarms = []
         update = detector.update
         for t in range(rows.shape[1]):
@@ -177,6 +193,13 @@ def score(alarms_switch, second, at, alarms_still, final=None):
                {"final_right": float(np.mean([f == b for f, b in zip(final, second)]))})}
 
 
+def print_failures(first, second, at, alarms) -> None:
+    for a, b, step, found in zip(first, second, at, alarms):
+        if not any(s > step and to == b for s, _, to in found):
+            print(f"  not detected: {a}->{b} at {step}: "
+                  + (", ".join(f"{f}->{to} at {s}" for s, f, to in found) or "no alarm"))
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--runs", type=int, default=25, help="runs of each kind (25)")
@@ -201,6 +224,23 @@ def main() -> int:
         parser.add_argument(f"--{flag}", action=argparse.BooleanOptionalAction,
                             default=default, help=f"with --naming restart: {text} (default: "
                                                   f"{'yes' if default else 'no'})")
+    parser.add_argument("--glr", default="", metavar="EVERY,WINDOW",
+                        help="with --naming restart: add the GLR test, fresh adaptive models "
+                             "started every EVERY steps, each for WINDOW steps (default: off)")
+    parser.add_argument("--glr-thresholds", default="4,6,8,10,12,16,20,25",
+                        help="GLR thresholds tried on validation, smallest first (the CUSUM "
+                             "threshold is chosen first, without the GLR)")
+    parser.add_argument("--glr-reference", choices=("best", "label", "fresh"), default="best",
+                        help="the GLR's no-change hypothesis: the best adaptive model through "
+                             "the window (default), the segment's label through it, or the "
+                             "label's fresh model since tau")
+    parser.add_argument("--late-flip", type=int, default=None, metavar="STEPS",
+                        help="report a change of the first segment's winner after STEPS as a "
+                             "switch (default: silent throughout)")
+    parser.add_argument("--flip-margin", type=float, default=0.0,
+                        help="nats by which the new winner must lead for --late-flip (0)")
+    parser.add_argument("--validation-only", action="store_true",
+                        help="stop after the validation runs (for choosing the GLR grid)")
     parser.add_argument("--failures", action="store_true",
                         help="list the test runs not detected (switch, alarms)")
     parser.add_argument("--strengths", default="", metavar="NAME=VALUE,..",
@@ -226,19 +266,38 @@ def main() -> int:
     rule = ({} if args.naming == "fixed" else
             {"models": models, "name_first": args.name_first, "debias": args.debias,
              "veto": args.veto})
+    if args.late_flip is not None:
+        rule.update(late_flip=args.late_flip, flip_margin=args.flip_margin)
     scored = {}
     for kind in ("validation", "test"):
         switch_traces, first, second, at = runs(kind, args.runs, True)
-        still_traces, _, _, _ = runs(kind, args.runs, False)
+        still_traces, still_first, _, _ = runs(kind, args.runs, False)
+        if kind == "validation":
+            runs_first = still_first
         scored[kind] = (context_log_proba(models, switch_traces, adaptive), second, at,
                         context_log_proba(models, still_traces, adaptive), switch_traces,
                         still_traces, first)
 
-    def evaluate(kind, threshold):
+    glr = None
+    if args.glr:
+        if args.naming != "restart":
+            parser.error("--glr needs --naming restart")
+        try:
+            glr = tuple(int(v) for v in args.glr.split(","))
+            assert len(glr) == 2
+        except (ValueError, AssertionError):
+            parser.error("--glr EVERY,WINDOW: two integers")
+
+    def evaluate(kind, threshold, glr_threshold=None):
         lp_switch, second, at, lp_still, switch_traces, still_traces, _ = scored[kind]
+        extra = ({} if glr_threshold is None else
+                 {"glr": glr, "glr_threshold": glr_threshold,
+                  "glr_reference": args.glr_reference})
         alarms, final = detect(lp_switch, labels, threshold, args.margin,
-                               traces=switch_traces, **rule)
-        still, _ = detect(lp_still, labels, threshold, args.margin, traces=still_traces, **rule)
+                               traces=switch_traces, **rule, **extra)
+        still, _ = detect(lp_still, labels, threshold, args.margin, traces=still_traces,
+                          **rule, **extra)
+        evaluate.still = still
         return score(alarms, second, at, still, final), alarms
 
     chosen = THRESHOLDS[-1]
@@ -250,15 +309,35 @@ def main() -> int:
         if figures["false_alarms"] <= 0.02:
             chosen = threshold
             break
-    figures, alarms = evaluate("test", chosen)
-    print(f"test runs ({args.runs} switching, {args.runs} not), threshold {chosen:g} nats: "
-          + ", ".join(f"{k} {v:.3g}" for k, v in figures.items()))
+    chosen_glr = None
+    if glr is not None:
+        candidates = [float(v) for v in args.glr_thresholds.split(",")]
+        chosen_glr = candidates[-1]
+        for glr_threshold in candidates:
+            figures, _ = evaluate("validation", chosen, glr_threshold)
+            print(f"  + GLR {glr} threshold {glr_threshold:5.1f} nats: " + ", ".join(
+                f"{k} {v:.3g}" for k, v in figures.items()))
+            if figures["false_alarms"] <= 0.02:
+                chosen_glr = glr_threshold
+                break
+    if args.validation_only:
+        if args.failures:
+            _, alarms = evaluate("validation", chosen, chosen_glr)
+            _, second, at, _, _, _, first = scored["validation"]
+            print_failures(first, second, at, alarms)
+            for a, found in zip(runs_first, evaluate.still):
+                if found:
+                    print(f"  false alarm: {a}: "
+                          + ", ".join(f"{f}->{to} at {s}" for s, f, to in found))
+        print(f"_{time.perf_counter() - started:.1f} s_ (validation only)")
+        return 0
+    figures, alarms = evaluate("test", chosen, chosen_glr)
+    print(f"test runs ({args.runs} switching, {args.runs} not), threshold {chosen:g} nats"
+          + ("" if chosen_glr is None else f", GLR {glr} threshold {chosen_glr:g} nats")
+          + ": " + ", ".join(f"{k} {v:.3g}" for k, v in figures.items()))
     _, second, at, _, switch_traces, _, first = scored["test"]
     if args.failures:
-        for a, b, step, found in zip(first, second, at, alarms):
-            if not any(s > step and to == b for s, _, to in found):
-                print(f"  not detected: {a}->{b} at {step}: "
-                      + (", ".join(f"{f}->{to} at {s}" for s, f, to in found) or "no alarm"))
+        print_failures(first, second, at, alarms)
     segments = [Trace(t.percepts[a:], t.actions[a:]) for t, a in zip(switch_traces, at)]
     named = np.mean([labels[int(np.argmax(rows.sum(axis=1)))] == to for rows, to in
                      zip(context_log_proba(models, segments), second)])

@@ -99,6 +99,7 @@ class StreamNamer:
         self.shared = shared
         self._own = ContextStream(self.models)
         self._probe = ContextStream(self.models)
+        self._base = ContextStream(self.models) if shared is None else None
         self._probe_start = 0
         self.reset()
 
@@ -109,12 +110,16 @@ class StreamNamer:
         self.active = False
         self._buffer: deque[tuple[int, int]] = deque()
         self.stream: ContextStream | None = None
+        if self._base is not None:
+            self._base.reset()
 
     def push(self, percept: int, action: int) -> None:
         self.steps += 1
         self._buffer.append((int(percept), int(action)))
         if self.stream is self._own:
             self._own.update(percept, action)
+        elif self.stream is None and self._base is not None:
+            self._base.update(percept, action)
 
     def keep(self, n: int) -> None:
         while len(self._buffer) > n:
@@ -154,6 +159,14 @@ class StreamNamer:
     def totals(self) -> np.ndarray:
         return _totals(self.stream) if self.stream is not None else np.zeros(len(self.models))
 
+    @property
+    def reference_totals(self) -> np.ndarray:
+        """The totals of the adaptive models since the current segment's start, also in the
+        first segment (the stream from the first step): the GLR's "no change" hypothesis."""
+        if self.stream is not None:
+            return _totals(self.stream)
+        return _totals(self.shared if self._base is None else self._base)
+
 
 def _totals(stream: ContextStream) -> np.ndarray:
     """Σ_t log P_j(y_t | h_t) of the stream so far, per model."""
@@ -174,6 +187,7 @@ class TraceNamer:
         self.active = False
         self._cumulative = np.zeros((len(self.models), 0))
         self._probed = (0, self._cumulative)
+        self._whole: np.ndarray | None = None
 
     def push(self, percept=None, action=None) -> None:
         self.steps += 1
@@ -200,6 +214,109 @@ class TraceNamer:
     def totals(self) -> np.ndarray:
         return self._at(self.start, self._cumulative)
 
+    @property
+    def reference_totals(self) -> np.ndarray:
+        """As :attr:`StreamNamer.reference_totals`."""
+        if self.active:
+            return self.totals
+        if self._whole is None:
+            self._whole = np.cumsum(context_log_proba(self.models, [self.trace])[0], axis=1)
+        return self._at(0, self._whole)
+
+
+class StreamGLR:
+    """Fresh adaptive models started at a grid of candidate change points (the GLR test of
+    :class:`SwitchDetector`): every ``every`` observations a new :class:`ContextStream`
+    (history and adaptive counts empty) starts, each follows the stream for ``window``
+    observations. ``push(x, y)`` returns True when a candidate starts after this observation;
+    ``candidates()`` gives (tau, totals since tau per model); ``clear()`` drops them all."""
+
+    def __init__(self, models: Sequence[ContextModel], every: int, window: int):
+        if every < 1 or window < every:
+            raise LfoError(f"GLR grid needs every >= 1 and window >= every (got {every}, "
+                           f"{window})")
+        self.models, self.every, self.window = list(models), int(every), int(window)
+        self._spare: list[ContextStream] = []
+        self.reset()
+
+    def reset(self) -> None:
+        self.steps = 0
+        self.clear()
+
+    def clear(self) -> None:
+        for _, stream in getattr(self, "_live", []):
+            self._spare.append(stream)
+        self._live: list[tuple[int, ContextStream]] = []
+
+    def push(self, percept: int, action: int) -> bool:
+        self.steps += 1
+        live = self._live
+        while live and self.steps - live[0][0] > self.window:
+            self._spare.append(live.pop(0)[1])
+        for _, stream in live:
+            stream.update(percept, action)
+        if self.steps % self.every:
+            return False
+        stream = self._spare.pop() if self._spare else ContextStream(self.models)
+        stream.reset()
+        live.append((self.steps, stream))
+        return True
+
+    def candidates(self) -> list[tuple[int, np.ndarray]]:
+        return [(tau, _totals(stream)) for tau, stream in self._live]
+
+    @property
+    def oldest(self) -> int | None:
+        return self._live[0][0] if self._live else None
+
+
+class TraceGLR:
+    """:class:`StreamGLR` for a recorded trace, vectorised: the same candidates and totals."""
+
+    def __init__(self, models: Sequence[ContextModel], trace: Trace, every: int, window: int):
+        if every < 1 or window < every:
+            raise LfoError(f"GLR grid needs every >= 1 and window >= every (got {every}, "
+                           f"{window})")
+        self.every, self.window = int(every), int(window)
+        t = trace
+        self._taus = list(range(self.every, len(t), self.every))
+        segments = [Trace(t.percepts[a:a + self.window], t.actions[a:a + self.window],
+                          t.n_percepts, t.n_actions) for a in self._taus]
+        self._cumulative = [np.cumsum(rows, axis=1) for rows in
+                            (context_log_proba(models, segments) if segments else [])]
+        self._k = len(models)
+        self.reset()
+
+    def reset(self) -> None:
+        self.steps = 0
+        self._after = 0
+
+    def clear(self) -> None:
+        self._after = self.steps
+
+    def push(self, percept=None, action=None) -> bool:
+        self.steps += 1
+        return self.steps % self.every == 0 and self.steps > self._after
+
+    def _alive(self):
+        first = max(self._after + 1, self.steps - self.window)
+        lo = max(-(-first // self.every), 1) - 1
+        hi = self.steps // self.every
+        return range(lo, min(hi, len(self._taus)))
+
+    def candidates(self) -> list[tuple[int, np.ndarray]]:
+        out = []
+        for i in self._alive():
+            tau = self._taus[i]
+            n = self.steps - tau
+            out.append((tau, self._cumulative[i][:, n - 1] if n else np.zeros(self._k)))
+        return out
+
+    @property
+    def oldest(self) -> int | None:
+        alive = self._alive()
+        return self._taus[alive[0]] if len(alive) else None
+
 
 class SwitchDetector:
     """CUSUM change-point detection over the models' per-step log-likelihoods (module doc).
@@ -209,10 +326,25 @@ class SwitchDetector:
 
     def __init__(self, labels: Sequence[str], threshold: float = DEFAULT_THRESHOLD,
                  drift: float = 0.0, margin: float = DEFAULT_MARGIN, namer=None,
-                 name_first: bool = False, debias: bool = False, veto: bool = True):
+                 name_first: bool = False, debias: bool = False, veto: bool = True,
+                 glr=None, glr_threshold: float = 10.0, glr_reference: str = "best",
+                 late_flip: int | None = None, flip_margin: float = 0.0):
         if not threshold > 0 or drift < 0 or margin < 0:
             raise LfoError(f"switch threshold must be > 0, drift >= 0 and margin >= 0 (got "
                            f"{threshold}, {drift}, {margin})")
+        if glr is not None and (namer is None or not glr_threshold > 0
+                                or glr_reference not in ("best", "label", "fresh")):
+            raise LfoError("the GLR test needs a namer, glr_threshold > 0 and glr_reference "
+                           f"'best', 'label' or 'fresh' (got {glr_threshold}, "
+                           f"{glr_reference!r})")
+        if late_flip is not None and (late_flip < 0 or flip_margin < 0):
+            raise LfoError(f"late_flip and flip_margin must be >= 0 (got {late_flip}, "
+                           f"{flip_margin})")
+        self.late_flip = None if late_flip is None else int(late_flip)
+        self.flip_margin = float(flip_margin)
+        self.glr = glr
+        self.glr_threshold = float(glr_threshold)
+        self.glr_reference = glr_reference
         self.labels = list(labels)
         self.threshold = float(threshold)
         self.drift = float(drift)
@@ -235,6 +367,10 @@ class SwitchDetector:
         self._excursion = np.zeros((k, k))      # per j: summed log P since τ_j
         self._since = np.zeros(k, np.int64)     # per j: steps before τ_j
         self._alarmed = False
+        self._fixed_total = np.zeros(k)         # summed fixed log-likelihoods of the run
+        self._marks: dict[int, tuple[np.ndarray, np.ndarray]] = {}   # GLR: tau -> sums then
+        if self.glr is not None:
+            self.glr.reset()
         if self.namer is not None:
             self.namer.reset()
             if self.name_first:
@@ -255,7 +391,10 @@ class SwitchDetector:
         observation); a :class:`Switch` when one is detected at this step, else None."""
         switch = self._update(np.asarray(log_proba, dtype=np.float64), percept, action)
         if self._keep is not None:
-            self._keep(self.steps - int(self._since.min()))
+            back = int(self._since.min())
+            if self.glr is not None and self.glr.oldest is not None:
+                back = min(back, self.glr.oldest)
+            self._keep(self.steps - back)
         return switch
 
     def _update(self, log_proba: np.ndarray, percept, action) -> Switch | None:
@@ -265,14 +404,22 @@ class SwitchDetector:
         self.steps += 1
         segment = self._segment
         segment += log_proba
+        if self.glr is not None:
+            self._fixed_total += log_proba
+            if self.glr.push(percept, action):
+                self._marks[self.steps] = (namer.reference_totals.copy(),
+                                           self._fixed_total.copy())
         named = namer.totals if namer is not None and namer.active else segment
         winner = int(named.argmax())
         current = self.current
         if current is None or (winner != current and not self._alarmed):
-            self.current = winner
-            self._restart()
-            return None
-        if winner != current and named[winner] - named[current] > self.margin:
+            if current is None or self.late_flip is None or self.steps <= self.late_flip:
+                self.current = winner
+                self._restart()
+                return None
+            if named[winner] - named[current] > self.flip_margin:
+                return self._flip(winner)
+        elif winner != current and named[winner] - named[current] > self.margin:
             switch = Switch(self.labels[current], self.labels[winner], self.steps, True)
             self.current = winner
             self._restart()
@@ -292,7 +439,7 @@ class SwitchDetector:
         np.copyto(self._since, self.steps, where=reset)
         best = int(cusum.argmax())
         if cusum[best] <= self.threshold:
-            return None
+            return None if self.glr is None else self._glr_test()
         start = int(self._since[best])
         new = best
         if namer is not None:
@@ -305,10 +452,53 @@ class SwitchDetector:
             namer.commit()
             if named != current:
                 new = named
-        switch = Switch(self.labels[current], self.labels[new], self.steps)
-        self._segment = excursion[best].copy()      # the new segment's fixed sums
+        return self._alarm(new, start, excursion[best].copy())
+
+    def _flip(self, winner: int) -> Switch:
+        """A late change of the first segment's winner, reported as a switch: the new
+        segment starts at the winner's CUSUM change-point estimate."""
+        start = int(self._since[winner])
+        segment = self._excursion[winner].copy()
+        if self.namer is not None:
+            self.namer.restart(start)
+        return self._alarm(winner, start, segment)
+
+    def _alarm(self, new: int, start: int, segment: np.ndarray) -> Switch:
+        """Report L -> ``new`` and open a segment after observation ``start``."""
+        switch = Switch(self.labels[self.current], self.labels[new], self.steps)
+        self._segment = segment                      # the new segment's fixed sums
         self.current = new
         self.segment_start = start
         self._alarmed = True
         self._restart()
+        if self.glr is not None:
+            self.glr.clear()
+            self._marks.clear()
         return switch
+
+    def _glr_test(self) -> Switch | None:
+        """The second test (module doc): fresh adaptive models since a candidate tau against
+        the adaptive models that ran on through it."""
+        current = self.current
+        reference_now = self.namer.reference_totals
+        top, pick = self.glr_threshold, None
+        for tau, fresh in self.glr.candidates():
+            winner = int(fresh.argmax())
+            if winner == current:
+                continue
+            if self.glr_reference == "fresh":
+                reference = fresh[current]
+            else:
+                since = reference_now - self._marks[tau][0]
+                reference = since.max() if self.glr_reference == "best" else since[current]
+            gain = fresh[winner] - reference
+            if gain > top:
+                top, pick = gain, (tau, winner)
+        for tau in [t for t in self._marks if t < self.steps - self.glr.window]:
+            del self._marks[tau]
+        if pick is None:
+            return None
+        tau, winner = pick
+        self.namer.restart(tau)
+        new = int(self.namer.totals.argmax())
+        return self._alarm(new, tau, self._fixed_total - self._marks[tau][1])

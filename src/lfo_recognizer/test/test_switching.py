@@ -9,7 +9,13 @@ import pytest
 from lfo_recognizer import recognition
 from lfo_recognizer.context import ContextStream, context_log_proba
 from lfo_recognizer.context_select import fit_models
-from lfo_recognizer.switching import StreamNamer, SwitchDetector, TraceNamer
+from lfo_recognizer.switching import (
+    StreamGLR,
+    StreamNamer,
+    SwitchDetector,
+    TraceGLR,
+    TraceNamer,
+)
 from lfo_recognizer.traces import Trace
 from roomba_sim.errors import LfoError
 
@@ -65,6 +71,28 @@ def test_the_new_segment_starts_at_the_change_point_estimate():
     # S_B gains log 3 = 1.1 nats a step from step 101: above 5 at step 105
     assert [(s.current, s.step) for s in switches] == [("B", 105)]
     assert detector.segment_start == 100
+
+
+def test_a_late_change_of_the_first_winner_is_no_longer_silent():
+    # A leads by log(0.6/0.5) = 0.18 nats a step for 30 steps, then B by as much: B takes the
+    # first segment's lead at step 61, before S_B reaches 12 nats: silently by default
+    rows = [np.log([0.6, 0.5])] * 30 + [np.log([0.5, 0.6])] * 400
+    detector = SwitchDetector(["A", "B"], threshold=12.0)
+    assert run(detector, rows) == [] and detector.current_label == "B"
+    # frozen after step 20 (flip margin inf): the label stays A and the CUSUM watches it,
+    # S_B crossing 12 nats after ceil(12 / 0.18) = 66 steps of B
+    detector = SwitchDetector(["A", "B"], threshold=12.0, late_flip=20, flip_margin=math.inf)
+    per_step = math.log(0.6 / 0.5)
+    assert [(s.current, s.step) for s in run(detector, rows)] == [
+        ("B", 30 + math.ceil(12 / per_step))]
+    assert detector.segment_start == 30
+    # a finite flip margin: the change of winner itself is reported, at the CUSUM's tau
+    detector = SwitchDetector(["A", "B"], threshold=1e6, late_flip=20, flip_margin=0.0)
+    assert [(s.current, s.step) for s in run(detector, rows)] == [("B", 61)]
+    assert detector.segment_start == 30
+    # before the burn-in ends the change stays silent
+    detector = SwitchDetector(["A", "B"], threshold=12.0, late_flip=61, flip_margin=math.inf)
+    assert run(detector, rows) == [] and detector.current_label == "B"
 
 
 class ScriptedNamer:
@@ -193,6 +221,45 @@ def test_stream_namer_equals_trace_namer(models, name_first):
                                            rtol=0, atol=1e-8)
         assert got == expected and expected
         assert len(namer._buffer) <= live.steps - int(live._since.min())
+
+
+@pytest.mark.parametrize("threshold", [5.0, 1e6])
+def test_stream_glr_equals_trace_glr(models, threshold):
+    result = recognition.test_traces(recognition.test_maps(n_maps=1), steps=300)
+    x = np.concatenate([result.percepts[0], result.percepts[4], result.percepts[1]])
+    y = np.concatenate([result.actions[0], result.actions[4], result.actions[1]])
+    trace = Trace(x, y)
+    labels = [m.label for m in models]
+    fixed = context_log_proba(models, [trace], adaptive=False)[0]
+    rule = dict(glr_threshold=3.0, late_flip=200, flip_margin=math.inf)
+    batch = SwitchDetector(labels, threshold, namer=TraceNamer(models, trace),
+                           glr=TraceGLR(models, trace, 25, 100), **rule)
+    expected = [s for s in (batch.update(fixed[:, t]) for t in range(len(trace))) if s]
+    stream = ContextStream(models)
+    glr = StreamGLR(models, 25, 100)
+    live = SwitchDetector(labels, threshold, namer=StreamNamer(models, shared=stream), glr=glr,
+                          **rule)
+    for _ in range(2):
+        stream.reset()
+        live.reset()
+        got = []
+        for xt, yt in zip(x.tolist(), y.tolist()):
+            stream.update(xt, yt)
+            s = live.update(stream.last_fixed_log_proba, xt, yt)
+            if s:
+                got.append(s)
+            assert len(glr.candidates()) <= 100 // 25 + 1
+        assert got == expected and expected
+    # the GLR's candidates are fresh models since tau: their totals are the batch segment's
+    stream.reset()
+    live.reset()
+    for xt, yt in zip(x[:130].tolist(), y[:130].tolist()):
+        stream.update(xt, yt)
+        live.update(stream.last_fixed_log_proba, xt, yt)
+    for tau, totals in glr.candidates():
+        segment = Trace(x[tau:130], y[tau:130])
+        np.testing.assert_allclose(totals, context_log_proba(models, [segment])[0].sum(axis=1),
+                                   rtol=0, atol=1e-8)
 
 
 def batch_totals(models, trace, namer):
