@@ -45,6 +45,7 @@ nearer two when the machine is shared).
 from __future__ import annotations
 
 import argparse
+import math
 import sys
 import time
 from pathlib import Path
@@ -67,6 +68,7 @@ from lfo_recognizer.context_select import fit_models  # noqa: E402
 from lfo_recognizer.recognition import derive_seeds, training_traces  # noqa: E402
 from lfo_recognizer.switching import (  # noqa: E402
     DEFAULT_MARGIN,
+    DEFAULT_SETTLE,
     SwitchDetector,
     TraceGLR,
     TraceNamer,
@@ -234,11 +236,13 @@ def main() -> int:
                         help="the GLR's no-change hypothesis: the best adaptive model through "
                              "the window (default), the segment's label through it, or the "
                              "label's fresh model since tau")
-    parser.add_argument("--late-flip", type=int, default=None, metavar="STEPS",
-                        help="report a change of the first segment's winner after STEPS as a "
-                             "switch (default: silent throughout)")
-    parser.add_argument("--flip-margin", type=float, default=0.0,
-                        help="nats by which the new winner must lead for --late-flip (0)")
+    parser.add_argument("--settle", type=int, default=DEFAULT_SETTLE, metavar="STEPS",
+                        help=f"the first segment's label follows its winner silently for "
+                             f"STEPS steps, then only alarms change it ({DEFAULT_SETTLE}; -1: "
+                             f"silently throughout, the rule before)")
+    parser.add_argument("--flip-margin", type=float, default=math.inf,
+                        help="after --settle, report a change of the first segment's winner "
+                             "by this lead (nats) as a switch (default inf: never)")
     parser.add_argument("--validation-only", action="store_true",
                         help="stop after the validation runs (for choosing the GLR grid)")
     parser.add_argument("--failures", action="store_true",
@@ -266,8 +270,7 @@ def main() -> int:
     rule = ({} if args.naming == "fixed" else
             {"models": models, "name_first": args.name_first, "debias": args.debias,
              "veto": args.veto})
-    if args.late_flip is not None:
-        rule.update(late_flip=args.late_flip, flip_margin=args.flip_margin)
+    rule.update(settle=None if args.settle < 0 else args.settle, flip_margin=args.flip_margin)
     scored = {}
     for kind in ("validation", "test"):
         switch_traces, first, second, at = runs(kind, args.runs, True)

@@ -51,6 +51,7 @@ threshold is chosen there on validation seeds disjoint from the reported test se
 
 from __future__ import annotations
 
+import math
 from collections import deque
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -65,6 +66,9 @@ from roomba_sim.errors import LfoError
 DEFAULT_THRESHOLD = 16.0
 #: nats by which a look-alike must lead the segment's label before a correction is reported
 DEFAULT_MARGIN = 2.0
+#: steps after which the first segment's label stops following its winner silently (chosen
+#: on bench/bench_switch.py's validation runs among 150, 300, 450, 600, 900 and off)
+DEFAULT_SETTLE = 600
 
 
 @dataclass(frozen=True)
@@ -328,7 +332,7 @@ class SwitchDetector:
                  drift: float = 0.0, margin: float = DEFAULT_MARGIN, namer=None,
                  name_first: bool = False, debias: bool = False, veto: bool = True,
                  glr=None, glr_threshold: float = 10.0, glr_reference: str = "best",
-                 late_flip: int | None = None, flip_margin: float = 0.0):
+                 settle: int | None = DEFAULT_SETTLE, flip_margin: float = math.inf):
         if not threshold > 0 or drift < 0 or margin < 0:
             raise LfoError(f"switch threshold must be > 0, drift >= 0 and margin >= 0 (got "
                            f"{threshold}, {drift}, {margin})")
@@ -337,10 +341,10 @@ class SwitchDetector:
             raise LfoError("the GLR test needs a namer, glr_threshold > 0 and glr_reference "
                            f"'best', 'label' or 'fresh' (got {glr_threshold}, "
                            f"{glr_reference!r})")
-        if late_flip is not None and (late_flip < 0 or flip_margin < 0):
-            raise LfoError(f"late_flip and flip_margin must be >= 0 (got {late_flip}, "
+        if settle is not None and (settle < 0 or flip_margin < 0):
+            raise LfoError(f"settle and flip_margin must be >= 0 (got {settle}, "
                            f"{flip_margin})")
-        self.late_flip = None if late_flip is None else int(late_flip)
+        self.settle = None if settle is None else int(settle)
         self.flip_margin = float(flip_margin)
         self.glr = glr
         self.glr_threshold = float(glr_threshold)
@@ -413,7 +417,7 @@ class SwitchDetector:
         winner = int(named.argmax())
         current = self.current
         if current is None or (winner != current and not self._alarmed):
-            if current is None or self.late_flip is None or self.steps <= self.late_flip:
+            if current is None or self.settle is None or self.steps <= self.settle:
                 self.current = winner
                 self._restart()
                 return None
@@ -455,8 +459,8 @@ class SwitchDetector:
         return self._alarm(new, start, excursion[best].copy())
 
     def _flip(self, winner: int) -> Switch:
-        """A late change of the first segment's winner, reported as a switch: the new
-        segment starts at the winner's CUSUM change-point estimate."""
+        """A change of the settled first segment's winner by ``flip_margin``, reported as a
+        switch: the new segment starts at the winner's CUSUM change-point estimate."""
         start = int(self._since[winner])
         segment = self._excursion[winner].copy()
         if self.namer is not None:

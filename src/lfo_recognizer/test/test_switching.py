@@ -75,23 +75,25 @@ def test_the_new_segment_starts_at_the_change_point_estimate():
 
 def test_a_late_change_of_the_first_winner_is_no_longer_silent():
     # A leads by log(0.6/0.5) = 0.18 nats a step for 30 steps, then B by as much: B takes the
-    # first segment's lead at step 61, before S_B reaches 12 nats: silently by default
+    # first segment's lead at step 61, before S_B reaches 12 nats: silently without settle
+    # (and by default, whose settle is later)
     rows = [np.log([0.6, 0.5])] * 30 + [np.log([0.5, 0.6])] * 400
-    detector = SwitchDetector(["A", "B"], threshold=12.0)
+    assert run(SwitchDetector(["A", "B"], threshold=12.0), rows) == []
+    detector = SwitchDetector(["A", "B"], threshold=12.0, settle=None)
     assert run(detector, rows) == [] and detector.current_label == "B"
     # frozen after step 20 (flip margin inf): the label stays A and the CUSUM watches it,
     # S_B crossing 12 nats after ceil(12 / 0.18) = 66 steps of B
-    detector = SwitchDetector(["A", "B"], threshold=12.0, late_flip=20, flip_margin=math.inf)
+    detector = SwitchDetector(["A", "B"], threshold=12.0, settle=20, flip_margin=math.inf)
     per_step = math.log(0.6 / 0.5)
     assert [(s.current, s.step) for s in run(detector, rows)] == [
         ("B", 30 + math.ceil(12 / per_step))]
     assert detector.segment_start == 30
     # a finite flip margin: the change of winner itself is reported, at the CUSUM's tau
-    detector = SwitchDetector(["A", "B"], threshold=1e6, late_flip=20, flip_margin=0.0)
+    detector = SwitchDetector(["A", "B"], threshold=1e6, settle=20, flip_margin=0.0)
     assert [(s.current, s.step) for s in run(detector, rows)] == [("B", 61)]
     assert detector.segment_start == 30
     # before the burn-in ends the change stays silent
-    detector = SwitchDetector(["A", "B"], threshold=12.0, late_flip=61, flip_margin=math.inf)
+    detector = SwitchDetector(["A", "B"], threshold=12.0, settle=61, flip_margin=math.inf)
     assert run(detector, rows) == [] and detector.current_label == "B"
 
 
@@ -231,7 +233,7 @@ def test_stream_glr_equals_trace_glr(models, threshold):
     trace = Trace(x, y)
     labels = [m.label for m in models]
     fixed = context_log_proba(models, [trace], adaptive=False)[0]
-    rule = dict(glr_threshold=3.0, late_flip=200, flip_margin=math.inf)
+    rule = dict(glr_threshold=3.0, settle=200, flip_margin=math.inf)
     batch = SwitchDetector(labels, threshold, namer=TraceNamer(models, trace),
                            glr=TraceGLR(models, trace, 25, 100), **rule)
     expected = [s for s in (batch.update(fixed[:, t]) for t in range(len(trace))) if s]
