@@ -11,7 +11,12 @@ by the adaptive models restarted at the change point (``TraceNamer``, the batch 
 node's ``StreamNamer``; ``--naming fixed``: by the segment's fixed sums, the rule before; the
 first segment by its fixed sums, ``--name-first``: by the namer too), alarms the namer does
 not confirm vetoed (``--no-veto``: kept) and, with ``--debias``, the CUSUM debiased by the
-fixed models' steady lead in the segment; see :mod:`lfo_recognizer.switching`.
+fixed models' steady lead in the segment; the first segment's label settles after
+``--settle`` steps (default 600; -1: it follows its winner silently throughout, the rule
+before); ``--glr EVERY,WINDOW`` adds the GLR test over fresh adaptive models started at a
+grid of change points (its threshold chosen on validation after the CUSUM's, among
+``--glr-thresholds``; ``--glr-reference``: its no-change hypothesis); see
+:mod:`lfo_recognizer.switching`.
 
 * detected: an alarm (or a correction) after the switch makes B the current behaviour
   (``first_alarm_right``:
@@ -34,10 +39,15 @@ Targets (issue 8): detection >= 95 %, median delay <= 100 steps, false alarms <=
 ``RND_ZIGZAG=1``.
 
 ``--failures``: per test run that is not detected, its switch and alarms (the diagnosis).
+``--validation-only``: stop after the validation runs (with ``--failures``: list the
+validation runs not detected and the non-switching validation runs with an alarm), for
+choosing a variant without looking at the test runs.
 
 Usage: ``python bench/bench_switch.py [--runs 25 | --full (100 runs)]
 [--evidence fixed|adaptive] [--naming restart|fixed] [--name-first] [--debias]
-[--no-veto] [--margin 2] [--strengths RND_ZIGZAG=1] [--failures]``
+[--no-veto] [--margin 2] [--settle 600] [--flip-margin inf] [--glr 50,300]
+[--glr-reference best|label|fresh] [--strengths RND_ZIGZAG=1] [--failures]
+[--validation-only]``
 (about 15 s on the 2-core machine; --full, the documented figures, about a minute alone and
 nearer two when the machine is shared).
 """

@@ -27,9 +27,13 @@ by its summed fixed log-likelihoods (the rule before; ``bench_switch.py --naming
    the segment's maximum-likelihood model: the argmax of its summed log-likelihoods under the
    namer, but in the first segment under the fixed models (``name_first``: the namer's too,
    measured worse on the bench's test runs, docs/recognition.md). In the first
-   segment (no alarm yet) a change of that winner is silent: the early back-and-forth of the
-   decision is no alarm. In a later segment it is reported as a correction, once its lead
-   exceeds ``margin`` nats. Every S restarts at 0 when L changes.
+   segment (no alarm yet) a change of that winner is silent for the first ``settle``
+   observations: the early back-and-forth of the decision is no alarm. After that the label
+   has settled and only an alarm changes it (``flip_margin``: or a lead of the new winner by
+   that many nats, reported as a switch; default inf), so that a switch to a look-alike,
+   whose fixed sums overtake the old label before the CUSUM crosses, is not followed
+   silently. In a later segment a change of the winner is reported as a correction, once
+   its lead exceeds ``margin`` nats. Every S restarts at 0 when L changes.
 2. **Watch.** For every other model j keep S_j = max(0, S_j + log P_j(y_t) − log P_L(y_t) −
    ``drift`` − b_j): the log-likelihood ratio of "the robot switched to j at some step" against
    "it is still L", maximised over the switch step (Page 1954). ``debias`` (with a namer, in
@@ -41,6 +45,14 @@ by its summed fixed log-likelihoods (the rule before; ``bench_switch.py --naming
 3. **Alarm.** When max_j S_j exceeds ``threshold``, the namer names the steps since τ_j. If
    it still names L (``veto``), S_j restarts and there is no alarm; otherwise report the switch
    L -> the named model, start a new segment at τ_j and restart every S.
+4. **GLR test** (optional, ``glr``: :class:`StreamGLR` live, :class:`TraceGLR` for recorded
+   traces; off by default, measured no better, docs/recognition.md). Every ``every``
+   observations a fresh adaptive model set starts (history and adaptive counts empty) and
+   follows the stream for ``window`` observations; at each step, for every candidate τ,
+   the gain of the fresh models' winner j != L since τ over a reference: the best adaptive
+   model that ran on through τ (``glr_reference="best"``), L's (``"label"``), or L's fresh
+   model (``"fresh"``). A gain above ``glr_threshold`` nats is an alarm L -> j with the
+   new segment at τ. Cost: window / every extra :class:`ContextStream` updates a step.
 
 ``threshold`` (nats) trades delay for false alarms: under L, a false alarm needs another
 model to out-predict L by ``threshold`` nats over some stretch; after a real switch, S_j grows
