@@ -121,6 +121,7 @@ class SwitchingPolicy(Policy):
             if mine.any():
                 codes = s.state_codes()
                 codes[mine] = self.initial[name]
+                self.carry(name, codes, mine)
                 s.set_state_codes(codes)
         actions = {name: s.act(percepts, uniforms) for name, s in self.strategies.items()}
         out = np.empty(n, np.int64)
@@ -130,8 +131,23 @@ class SwitchingPolicy(Policy):
         self.t += 1
         return out
 
+    def carry(self, name: str, codes: np.ndarray, starting: np.ndarray) -> None:
+        """Hook: the internal state codes ``name`` starts from (default: its initial one)."""
 
-def runs(kind: str, n_runs: int, switching: bool):
+
+class KeepStatePolicy(SwitchingPolicy):
+    """A switch between twins (ZIGZAG <-> RND_ZIGZAG, CRASH <-> RND_CRASH, WALK <->
+    RND_WALK, which share their state codes) that keeps A's internal state: a change of the
+    rule alone (bench/switch_ceiling.py --keep-state)."""
+
+    def carry(self, name, codes, starting):
+        for i in np.flatnonzero(starting):
+            a = self.first[i]
+            if a != name and a.replace("RND_", "") == name.replace("RND_", ""):
+                codes[i] = self.strategies[a].state_codes()[i]
+
+
+def runs(kind: str, n_runs: int, switching: bool, policy=SwitchingPolicy):
     map_stream, agent_stream, plan_stream = STREAMS[kind]
     rng = np.random.default_rng(derive_seeds(SEED, 1, plan_stream + (0 if switching else 100)))
     first = [STRATEGY_NAMES[i] for i in rng.integers(len(STRATEGY_NAMES), size=n_runs)]
@@ -144,7 +160,7 @@ def runs(kind: str, n_runs: int, switching: bool):
         second, at = list(first), np.full(n_runs, STEPS + 1)
     maps = [random_map(s) for s in derive_seeds(SEED, n_runs, map_stream
                                                 + (0 if switching else 100))]
-    result = simulate(maps, SwitchingPolicy(first, second, at), STEPS,
+    result = simulate(maps, policy(first, second, at), STEPS,
                       derive_seeds(SEED, n_runs, agent_stream + (0 if switching else 100)))
     traces = [Trace(x, y) for x, y in zip(result.percepts, result.actions)]
     return traces, first, second, at

@@ -15,7 +15,8 @@ zigzags and crashes). Two figures per run kind:
 * **oracle detector** (a ceiling on detecting the change, whatever it is named, for a rule
   that has to control false alarms): knows A and the exact strategies; GLR over a grid of
   candidate tau (every ``--every`` steps) and every alternative B' != A from its initial
-  state at tau: alarm when max_{tau, B'} L exceeds h. h is the smallest of ``THRESHOLDS``
+  state at tau (``--keep-state``: a twin B' from A's filtered state at tau): alarm when
+  max_{tau, B'} L exceeds h. h is the smallest of ``THRESHOLDS``
   with <= 2 % false alarms on the non-switching runs of the same kind (A throughout);
   alarmed = the first alarm comes after the switch. (Naming is not scored: with tau on a
   grid, a deterministic B started off the true switch step cannot explain the steps, so the
@@ -27,8 +28,14 @@ switch (CRASH's heading reset to RIGHT, ZIGZAG's sweep directions to DOWN/RIGHT)
 evidence for the exact models; the learned context models, which keep no such state, see
 little of it.
 
+``--keep-state``: the same runs, but a switch between twins keeps A's internal state (B
+continues A's sweep directions or heading): a change of the rule alone, where a deterministic
+A explains every step until B makes a choice A would not (a corner where RND_ZIGZAG does not
+flip, a blocked step where RND_CRASH does not turn clockwise, a RND_WALK step off WALK's
+table).
+
 Usage: ``python bench/switch_ceiling.py [--kind validation|test] [--runs 100] [--every 10]
-`` (only validation is meant to be read; the test kind exists for the record).
+[--keep-state]`` (only validation is meant to be read; the test kind exists for the record).
 """
 
 from __future__ import annotations
@@ -42,7 +49,7 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 import numpy as np  # noqa: E402
-from bench_switch import runs  # noqa: E402
+from bench_switch import KeepStatePolicy, SwitchingPolicy, runs  # noqa: E402
 
 from roomba_sim.batch import compile_strategy  # noqa: E402
 from roomba_sim.strategies import STRATEGY_NAMES, UNIFORM_BUCKETS, make_strategy  # noqa: E402
@@ -80,8 +87,22 @@ class Exact:
             belief = w / p
         return out
 
-    def glr_taus(self, xs, ys, taus) -> np.ndarray:
-        """(len(taus), n): log P(y_t | the strategy started at tau) for t >= tau, else 0."""
+    def beliefs(self, xs, ys) -> np.ndarray:
+        """(n + 1, S): the filtered state distribution before each step (uniform once the
+        strategy cannot explain the steps)."""
+        out = np.zeros((len(xs) + 1, self.initial.size))
+        belief = self.initial.copy()
+        out[0] = belief
+        for t, (x, y) in enumerate(zip(xs, ys)):
+            w = belief @ self.m[:, x, y, :]
+            p = w.sum()
+            belief = w / p if p > 0 else np.full(belief.size, 1.0 / belief.size)
+            out[t + 1] = belief
+        return out
+
+    def glr_taus(self, xs, ys, taus, starts=None) -> np.ndarray:
+        """(len(taus), n): log P(y_t | the strategy started at tau) for t >= tau, else 0
+        (``starts``: (len(taus), S) state distributions at tau; default: the initial state)."""
         n, k = len(xs), len(taus)
         out = np.zeros((k, n))
         beliefs = np.zeros((k, self.initial.size))
@@ -89,7 +110,7 @@ class Exact:
         dead = np.zeros(k, bool)
         for t in range(n):
             starting = taus == t
-            beliefs[starting] = self.initial
+            beliefs[starting] = self.initial if starts is None else starts[starting]
             alive |= starting
             w = beliefs @ self.m[:, xs[t], ys[t], :]
             p = w.sum(axis=1)
@@ -102,9 +123,9 @@ class Exact:
         return out
 
 
-def twin_detail(models, a, b, xs, ys, tau, pa) -> str:
+def twin_detail(models, a, b, xs, ys, tau, pa, start=None) -> str:
     """For a switch between twins: when the exact evidence for it appears."""
-    pb = models[b].log_proba(xs[tau:], ys[tau:])
+    pb = models[b].log_proba(xs[tau:], ys[tau:], start)
     with np.errstate(invalid="ignore"):
         llr = np.cumsum(np.nan_to_num(pb - pa[tau:], nan=-np.inf, posinf=np.inf))
     first = " / ".join(str(int(np.flatnonzero(llr > h)[0]) + 1) if (llr > h).any() else "-"
@@ -114,15 +135,21 @@ def twin_detail(models, a, b, xs, ys, tau, pa) -> str:
             f"step {int(dead[0]) + 1 if dead.size else '-'} after the switch")
 
 
-def oracle_alarms(models, a: str, xs, ys, taus, thresholds):
+def twins(a: str, b: str) -> bool:
+    return a != b and a.replace("RND_", "") == b.replace("RND_", "")
+
+
+def oracle_alarms(models, a: str, xs, ys, taus, thresholds, keep_state=False):
     """Per threshold, the first (step, B') at which max_{tau, B'} L exceeds it, or None."""
     pa = np.cumsum(models[a].log_proba(xs, ys))
+    a_beliefs = models[a].beliefs(xs, ys)[taus] if keep_state else None
     best = np.full(len(xs), -np.inf)
     who = np.full(len(xs), -1)
     for j, name in enumerate(STRATEGY_NAMES):
         if name == a:
             continue
-        pb = models[name].glr_taus(xs, ys, taus)
+        pb = models[name].glr_taus(xs, ys, taus,
+                                   a_beliefs if keep_state and twins(a, name) else None)
         with np.errstate(invalid="ignore"):
             llr = np.cumsum(pb, axis=1)
             before = np.concatenate([[0.0], pa])[taus]          # sum of log P_A before tau
@@ -145,23 +172,29 @@ def main() -> int:
     parser.add_argument("--kind", default="validation", choices=("validation", "test"))
     parser.add_argument("--runs", type=int, default=100)
     parser.add_argument("--every", type=int, default=10, help="oracle tau grid spacing (10)")
+    parser.add_argument("--keep-state", action="store_true",
+                        help="switches between twins keep A's internal state (a change of "
+                             "rule alone; not the bench's runs)")
     parser.add_argument("--margins", default="0,1,3,5,8", help="h for 'never exceeds h'")
     args = parser.parse_args()
     started = time.perf_counter()
     models = {name: Exact(name) for name in STRATEGY_NAMES}
-    switch_traces, first, second, at = runs(args.kind, args.runs, True)
+    switch_traces, first, second, at = runs(
+        args.kind, args.runs, True, KeepStatePolicy if args.keep_state else SwitchingPolicy)
     still_traces, still_first, _, _ = runs(args.kind, args.runs, False)
     margins = [float(h) for h in args.margins.split(",")]
     weak = {h: Counter() for h in margins}
     maxima = []
-    twins = []
+    details = []
     for t, a, b, tau in zip(switch_traces, first, second, at):
         xs, ys = t.percepts, t.actions
         pa = models[a].log_proba(xs, ys)
-        if a.replace("RND_", "") == b.replace("RND_", ""):
-            twins.append(twin_detail(models, a, b, xs, ys, int(tau), pa))
+        start = (models[a].beliefs(xs[:tau], ys[:tau])[-1]
+                 if args.keep_state and twins(a, b) else None)
+        if twins(a, b):
+            details.append(twin_detail(models, a, b, xs, ys, int(tau), pa, start))
         assert np.isfinite(pa[:tau]).all(), "A's exact model must explain the steps before"
-        pb = models[b].log_proba(xs[tau:], ys[tau:])
+        pb = models[b].log_proba(xs[tau:], ys[tau:], start)
         with np.errstate(invalid="ignore"):
             diff = np.nan_to_num(pb - pa[tau:], nan=-np.inf, posinf=np.inf)
         top = float(np.max(np.cumsum(diff))) if diff.size else 0.0
@@ -175,12 +208,13 @@ def main() -> int:
         total = sum(weak[h].values())
         print(f"  max exact LLR at the true switch <= {h:g} nats: {total} of {n} "
               f"({total / n:.2f}): " + ", ".join(f"{k} {v}" for k, v in weak[h].most_common()))
-    print(f"  twin switches ({len(twins)}): first step after the switch at which the exact "
+    print(f"  twin switches ({len(details)}): first step after the switch at which the exact "
           f"LLR exceeds 0 / 5 nats (-: never):")
-    for line in twins:
+    for line in details:
         print("    " + line)
     taus = lambda m: np.arange(0, m, args.every)  # noqa: E731
-    still = [oracle_alarms(models, a, t.percepts, t.actions, taus(len(t)), THRESHOLDS)
+    still = [oracle_alarms(models, a, t.percepts, t.actions, taus(len(t)), THRESHOLDS,
+                           args.keep_state)
              for t, a in zip(still_traces, still_first)]
     chosen = None
     for i, h in enumerate(THRESHOLDS):
@@ -191,7 +225,8 @@ def main() -> int:
     chosen = len(THRESHOLDS) - 1 if chosen is None else chosen
     alarmed, delays, misses = 0, [], Counter()
     for t, a, b, tau in zip(switch_traces, first, second, at):
-        alarm = oracle_alarms(models, a, t.percepts, t.actions, taus(len(t)), THRESHOLDS)[chosen]
+        alarm = oracle_alarms(models, a, t.percepts, t.actions, taus(len(t)), THRESHOLDS,
+                              args.keep_state)[chosen]
         if alarm is not None and alarm[0] > tau:
             alarmed += 1
             delays.append(alarm[0] - tau)
