@@ -270,7 +270,7 @@ def main() -> int:
                         help="after --settle, report a change of the first segment's winner "
                              "by this lead (nats) as a switch (default inf: never)")
     parser.add_argument("--validation-only", action="store_true",
-                        help="stop after the validation runs (for choosing the GLR grid)")
+                        help="stop after the validation runs (for choosing a variant)")
     parser.add_argument("--failures", action="store_true",
                         help="list the test runs not detected (switch, alarms)")
     parser.add_argument("--strengths", default="", metavar="NAME=VALUE,..",
@@ -301,11 +301,9 @@ def main() -> int:
     for kind in ("validation", "test"):
         switch_traces, first, second, at = runs(kind, args.runs, True)
         still_traces, still_first, _, _ = runs(kind, args.runs, False)
-        if kind == "validation":
-            runs_first = still_first
         scored[kind] = (context_log_proba(models, switch_traces, adaptive), second, at,
                         context_log_proba(models, still_traces, adaptive), switch_traces,
-                        still_traces, first)
+                        still_traces, first, still_first)
 
     glr = None
     if args.glr:
@@ -318,7 +316,7 @@ def main() -> int:
             parser.error("--glr EVERY,WINDOW: two integers")
 
     def evaluate(kind, threshold, glr_threshold=None):
-        lp_switch, second, at, lp_still, switch_traces, still_traces, _ = scored[kind]
+        lp_switch, second, at, lp_still, switch_traces, still_traces = scored[kind][:6]
         extra = ({} if glr_threshold is None else
                  {"glr": glr, "glr_threshold": glr_threshold,
                   "glr_reference": args.glr_reference})
@@ -326,13 +324,12 @@ def main() -> int:
                                traces=switch_traces, **rule, **extra)
         still, _ = detect(lp_still, labels, threshold, args.margin, traces=still_traces,
                           **rule, **extra)
-        evaluate.still = still
-        return score(alarms, second, at, still, final), alarms
+        return score(alarms, second, at, still, final), alarms, still
 
     chosen = THRESHOLDS[-1]
     print("validation runs (threshold choice):")
     for threshold in THRESHOLDS:
-        figures, _ = evaluate("validation", threshold)
+        figures, _, _ = evaluate("validation", threshold)
         print(f"  threshold {threshold:5.1f} nats: " + ", ".join(
             f"{k} {v:.3g}" for k, v in figures.items()))
         if figures["false_alarms"] <= 0.02:
@@ -343,7 +340,7 @@ def main() -> int:
         candidates = [float(v) for v in args.glr_thresholds.split(",")]
         chosen_glr = candidates[-1]
         for glr_threshold in candidates:
-            figures, _ = evaluate("validation", chosen, glr_threshold)
+            figures, _, _ = evaluate("validation", chosen, glr_threshold)
             print(f"  + GLR {glr} threshold {glr_threshold:5.1f} nats: " + ", ".join(
                 f"{k} {v:.3g}" for k, v in figures.items()))
             if figures["false_alarms"] <= 0.02:
@@ -351,20 +348,20 @@ def main() -> int:
                 break
     if args.validation_only:
         if args.failures:
-            _, alarms = evaluate("validation", chosen, chosen_glr)
-            _, second, at, _, _, _, first = scored["validation"]
+            _, alarms, still = evaluate("validation", chosen, chosen_glr)
+            _, second, at, _, _, _, first, still_first = scored["validation"]
             print_failures(first, second, at, alarms)
-            for a, found in zip(runs_first, evaluate.still):
+            for a, found in zip(still_first, still):
                 if found:
                     print(f"  false alarm: {a}: "
                           + ", ".join(f"{f}->{to} at {s}" for s, f, to in found))
         print(f"_{time.perf_counter() - started:.1f} s_ (validation only)")
         return 0
-    figures, alarms = evaluate("test", chosen, chosen_glr)
+    figures, alarms, _ = evaluate("test", chosen, chosen_glr)
     print(f"test runs ({args.runs} switching, {args.runs} not), threshold {chosen:g} nats"
           + ("" if chosen_glr is None else f", GLR {glr} threshold {chosen_glr:g} nats")
           + ": " + ", ".join(f"{k} {v:.3g}" for k, v in figures.items()))
-    _, second, at, _, switch_traces, _, first = scored["test"]
+    _, second, at, _, switch_traces, _, first, _ = scored["test"]
     if args.failures:
         print_failures(first, second, at, alarms)
     segments = [Trace(t.percepts[a:], t.actions[a:]) for t, a in zip(switch_traces, at)]
