@@ -11,7 +11,12 @@ by the adaptive models restarted at the change point (``TraceNamer``, the batch 
 node's ``StreamNamer``; ``--naming fixed``: by the segment's fixed sums, the rule before; the
 first segment by its fixed sums, ``--name-first``: by the namer too), alarms the namer does
 not confirm vetoed (``--no-veto``: kept) and, with ``--debias``, the CUSUM debiased by the
-fixed models' steady lead in the segment; see :mod:`lfo_recognizer.switching`.
+fixed models' steady lead in the segment; the first segment's label settles after
+``--settle`` steps (default 600; -1: it follows its winner silently throughout, the rule
+before); ``--glr EVERY,WINDOW`` adds the GLR test over fresh adaptive models started at a
+grid of change points (its threshold chosen on validation after the CUSUM's, among
+``--glr-thresholds``; ``--glr-reference``: its no-change hypothesis); see
+:mod:`lfo_recognizer.switching`.
 
 * detected: an alarm (or a correction) after the switch makes B the current behaviour
   (``first_alarm_right``:
@@ -34,10 +39,15 @@ Targets (issue 8): detection >= 95 %, median delay <= 100 steps, false alarms <=
 ``RND_ZIGZAG=1``.
 
 ``--failures``: per test run that is not detected, its switch and alarms (the diagnosis).
+``--validation-only``: stop after the validation runs (with ``--failures``: list the
+validation runs not detected and the non-switching validation runs with an alarm), for
+choosing a variant without looking at the test runs.
 
 Usage: ``python bench/bench_switch.py [--runs 25 | --full (100 runs)]
 [--evidence fixed|adaptive] [--naming restart|fixed] [--name-first] [--debias]
-[--no-veto] [--margin 2] [--strengths RND_ZIGZAG=1] [--failures]``
+[--no-veto] [--margin 2] [--settle 600] [--flip-margin inf] [--glr 50,300]
+[--glr-reference best|label|fresh] [--strengths RND_ZIGZAG=1] [--failures]
+[--validation-only]``
 (about 15 s on the 2-core machine; --full, the documented figures, about a minute alone and
 nearer two when the machine is shared).
 """
@@ -45,6 +55,7 @@ nearer two when the machine is shared).
 from __future__ import annotations
 
 import argparse
+import math
 import sys
 import time
 from pathlib import Path
@@ -65,7 +76,13 @@ from lfo_recognizer.context import (  # noqa: E402
 )
 from lfo_recognizer.context_select import fit_models  # noqa: E402
 from lfo_recognizer.recognition import derive_seeds, training_traces  # noqa: E402
-from lfo_recognizer.switching import DEFAULT_MARGIN, SwitchDetector, TraceNamer  # noqa: E402
+from lfo_recognizer.switching import (  # noqa: E402
+    DEFAULT_MARGIN,
+    DEFAULT_SETTLE,
+    SwitchDetector,
+    TraceGLR,
+    TraceNamer,
+)
 from lfo_recognizer.traces import Trace  # noqa: E402
 from roomba_sim.batch import Policy, simulate  # noqa: E402
 from roomba_sim.strategies import STRATEGY_NAMES, make_strategy  # noqa: E402
@@ -104,6 +121,7 @@ class SwitchingPolicy(Policy):
             if mine.any():
                 codes = s.state_codes()
                 codes[mine] = self.initial[name]
+                self.carry(name, codes, mine)
                 s.set_state_codes(codes)
         actions = {name: s.act(percepts, uniforms) for name, s in self.strategies.items()}
         out = np.empty(n, np.int64)
@@ -113,8 +131,23 @@ class SwitchingPolicy(Policy):
         self.t += 1
         return out
 
+    def carry(self, name: str, codes: np.ndarray, starting: np.ndarray) -> None:
+        """Hook: the internal state codes ``name`` starts from (default: its initial one)."""
 
-def runs(kind: str, n_runs: int, switching: bool):
+
+class KeepStatePolicy(SwitchingPolicy):
+    """A switch between twins (ZIGZAG <-> RND_ZIGZAG, CRASH <-> RND_CRASH, WALK <->
+    RND_WALK, which share their state codes) that keeps A's internal state: a change of the
+    rule alone (bench/switch_ceiling.py --keep-state)."""
+
+    def carry(self, name, codes, starting):
+        for i in np.flatnonzero(starting):
+            a = self.first[i]
+            if a != name and a.replace("RND_", "") == name.replace("RND_", ""):
+                codes[i] = self.strategies[a].state_codes()[i]
+
+
+def runs(kind: str, n_runs: int, switching: bool, policy=SwitchingPolicy):
     map_stream, agent_stream, plan_stream = STREAMS[kind]
     rng = np.random.default_rng(derive_seeds(SEED, 1, plan_stream + (0 if switching else 100)))
     first = [STRATEGY_NAMES[i] for i in rng.integers(len(STRATEGY_NAMES), size=n_runs)]
@@ -127,20 +160,31 @@ def runs(kind: str, n_runs: int, switching: bool):
         second, at = list(first), np.full(n_runs, STEPS + 1)
     maps = [random_map(s) for s in derive_seeds(SEED, n_runs, map_stream
                                                 + (0 if switching else 100))]
-    result = simulate(maps, SwitchingPolicy(first, second, at), STEPS,
+    result = simulate(maps, policy(first, second, at), STEPS,
                       derive_seeds(SEED, n_runs, agent_stream + (0 if switching else 100)))
     traces = [Trace(x, y) for x, y in zip(result.percepts, result.actions)]
     return traces, first, second, at
 
 
+_GLRS: dict = {}
+
+
 def detect(log_proba, labels, threshold, margin=DEFAULT_MARGIN, models=None, traces=None,
-           **rule):
+           glr=None, **rule):
     """Per run, the list of (step, from, to) alarms and corrections, and the final labels
-    (``models``: name segments by them restarted at the change point, over ``traces``)."""
+    (``models``: name segments by them restarted at the change point, over ``traces``;
+    ``glr``: (every, window) of the GLR test's grid, with ``glr_threshold`` in ``rule``)."""
     out, final = [], []
     for i, rows in enumerate(log_proba):
         namer = None if models is None else TraceNamer(models, traces[i])
-        detector = SwitchDetector(labels, threshold, margin=margin, namer=namer, **rule)
+        extra = {}
+        if glr is not None:
+            key = (id(traces[i]), glr)
+            if key not in _GLRS:
+                _GLRS[key] = (traces[i], TraceGLR(models, traces[i], *glr))
+            extra["glr"] = _GLRS[key][1]
+        detector = SwitchDetector(labels, threshold, margin=margin, namer=namer, **rule,
+                                  **extra)
         alarms = []
         update = detector.update
         for t in range(rows.shape[1]):
@@ -177,6 +221,13 @@ def score(alarms_switch, second, at, alarms_still, final=None):
                {"final_right": float(np.mean([f == b for f, b in zip(final, second)]))})}
 
 
+def print_failures(first, second, at, alarms) -> None:
+    for a, b, step, found in zip(first, second, at, alarms):
+        if not any(s > step and to == b for s, _, to in found):
+            print(f"  not detected: {a}->{b} at {step}: "
+                  + (", ".join(f"{f}->{to} at {s}" for s, f, to in found) or "no alarm"))
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--runs", type=int, default=25, help="runs of each kind (25)")
@@ -201,6 +252,25 @@ def main() -> int:
         parser.add_argument(f"--{flag}", action=argparse.BooleanOptionalAction,
                             default=default, help=f"with --naming restart: {text} (default: "
                                                   f"{'yes' if default else 'no'})")
+    parser.add_argument("--glr", default="", metavar="EVERY,WINDOW",
+                        help="with --naming restart: add the GLR test, fresh adaptive models "
+                             "started every EVERY steps, each for WINDOW steps (default: off)")
+    parser.add_argument("--glr-thresholds", default="4,6,8,10,12,16,20,25",
+                        help="GLR thresholds tried on validation, smallest first (the CUSUM "
+                             "threshold is chosen first, without the GLR)")
+    parser.add_argument("--glr-reference", choices=("best", "label", "fresh"), default="best",
+                        help="the GLR's no-change hypothesis: the best adaptive model through "
+                             "the window (default), the segment's label through it, or the "
+                             "label's fresh model since tau")
+    parser.add_argument("--settle", type=int, default=DEFAULT_SETTLE, metavar="STEPS",
+                        help=f"the first segment's label follows its winner silently for "
+                             f"STEPS steps, then only alarms change it ({DEFAULT_SETTLE}; -1: "
+                             f"silently throughout, the rule before)")
+    parser.add_argument("--flip-margin", type=float, default=math.inf,
+                        help="after --settle, report a change of the first segment's winner "
+                             "by this lead (nats) as a switch (default inf: never)")
+    parser.add_argument("--validation-only", action="store_true",
+                        help="stop after the validation runs (for choosing a variant)")
     parser.add_argument("--failures", action="store_true",
                         help="list the test runs not detected (switch, alarms)")
     parser.add_argument("--strengths", default="", metavar="NAME=VALUE,..",
@@ -226,39 +296,74 @@ def main() -> int:
     rule = ({} if args.naming == "fixed" else
             {"models": models, "name_first": args.name_first, "debias": args.debias,
              "veto": args.veto})
+    rule.update(settle=None if args.settle < 0 else args.settle, flip_margin=args.flip_margin)
     scored = {}
     for kind in ("validation", "test"):
         switch_traces, first, second, at = runs(kind, args.runs, True)
-        still_traces, _, _, _ = runs(kind, args.runs, False)
+        still_traces, still_first, _, _ = runs(kind, args.runs, False)
         scored[kind] = (context_log_proba(models, switch_traces, adaptive), second, at,
                         context_log_proba(models, still_traces, adaptive), switch_traces,
-                        still_traces, first)
+                        still_traces, first, still_first)
 
-    def evaluate(kind, threshold):
-        lp_switch, second, at, lp_still, switch_traces, still_traces, _ = scored[kind]
+    glr = None
+    if args.glr:
+        if args.naming != "restart":
+            parser.error("--glr needs --naming restart")
+        try:
+            glr = tuple(int(v) for v in args.glr.split(","))
+            assert len(glr) == 2
+        except (ValueError, AssertionError):
+            parser.error("--glr EVERY,WINDOW: two integers")
+
+    def evaluate(kind, threshold, glr_threshold=None):
+        lp_switch, second, at, lp_still, switch_traces, still_traces = scored[kind][:6]
+        extra = ({} if glr_threshold is None else
+                 {"glr": glr, "glr_threshold": glr_threshold,
+                  "glr_reference": args.glr_reference})
         alarms, final = detect(lp_switch, labels, threshold, args.margin,
-                               traces=switch_traces, **rule)
-        still, _ = detect(lp_still, labels, threshold, args.margin, traces=still_traces, **rule)
-        return score(alarms, second, at, still, final), alarms
+                               traces=switch_traces, **rule, **extra)
+        still, _ = detect(lp_still, labels, threshold, args.margin, traces=still_traces,
+                          **rule, **extra)
+        return score(alarms, second, at, still, final), alarms, still
 
     chosen = THRESHOLDS[-1]
     print("validation runs (threshold choice):")
     for threshold in THRESHOLDS:
-        figures, _ = evaluate("validation", threshold)
+        figures, _, _ = evaluate("validation", threshold)
         print(f"  threshold {threshold:5.1f} nats: " + ", ".join(
             f"{k} {v:.3g}" for k, v in figures.items()))
         if figures["false_alarms"] <= 0.02:
             chosen = threshold
             break
-    figures, alarms = evaluate("test", chosen)
-    print(f"test runs ({args.runs} switching, {args.runs} not), threshold {chosen:g} nats: "
-          + ", ".join(f"{k} {v:.3g}" for k, v in figures.items()))
-    _, second, at, _, switch_traces, _, first = scored["test"]
+    chosen_glr = None
+    if glr is not None:
+        candidates = [float(v) for v in args.glr_thresholds.split(",")]
+        chosen_glr = candidates[-1]
+        for glr_threshold in candidates:
+            figures, _, _ = evaluate("validation", chosen, glr_threshold)
+            print(f"  + GLR {glr} threshold {glr_threshold:5.1f} nats: " + ", ".join(
+                f"{k} {v:.3g}" for k, v in figures.items()))
+            if figures["false_alarms"] <= 0.02:
+                chosen_glr = glr_threshold
+                break
+    if args.validation_only:
+        if args.failures:
+            _, alarms, still = evaluate("validation", chosen, chosen_glr)
+            _, second, at, _, _, _, first, still_first = scored["validation"]
+            print_failures(first, second, at, alarms)
+            for a, found in zip(still_first, still):
+                if found:
+                    print(f"  false alarm: {a}: "
+                          + ", ".join(f"{f}->{to} at {s}" for s, f, to in found))
+        print(f"_{time.perf_counter() - started:.1f} s_ (validation only)")
+        return 0
+    figures, alarms, _ = evaluate("test", chosen, chosen_glr)
+    print(f"test runs ({args.runs} switching, {args.runs} not), threshold {chosen:g} nats"
+          + ("" if chosen_glr is None else f", GLR {glr} threshold {chosen_glr:g} nats")
+          + ": " + ", ".join(f"{k} {v:.3g}" for k, v in figures.items()))
+    _, second, at, _, switch_traces, _, first, _ = scored["test"]
     if args.failures:
-        for a, b, step, found in zip(first, second, at, alarms):
-            if not any(s > step and to == b for s, _, to in found):
-                print(f"  not detected: {a}->{b} at {step}: "
-                      + (", ".join(f"{f}->{to} at {s}" for s, f, to in found) or "no alarm"))
+        print_failures(first, second, at, alarms)
     segments = [Trace(t.percepts[a:], t.actions[a:]) for t, a in zip(switch_traces, at)]
     named = np.mean([labels[int(np.argmax(rows.sum(axis=1)))] == to for rows, to in
                      zip(context_log_proba(models, segments), second)])
