@@ -138,7 +138,7 @@ class SwitchingPolicy(Policy):
 class KeepStatePolicy(SwitchingPolicy):
     """A switch between twins (ZIGZAG <-> RND_ZIGZAG, CRASH <-> RND_CRASH, WALK <->
     RND_WALK, which share their state codes) that keeps A's internal state: a change of the
-    rule alone (bench/switch_ceiling.py --keep-state)."""
+    rule alone (tools/switch_ceiling.py --keep-state)."""
 
     def carry(self, name, codes, starting):
         for i in np.flatnonzero(starting):

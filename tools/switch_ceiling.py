@@ -34,7 +34,7 @@ A explains every step until B makes a choice A would not (a corner where RND_ZIG
 flip, a blocked step where RND_CRASH does not turn clockwise, a RND_WALK step off WALK's
 table).
 
-Usage: ``python bench/switch_ceiling.py [--kind validation|test] [--runs 100] [--every 10]
+Usage: ``python tools/switch_ceiling.py [--kind validation|test] [--runs 100] [--every 10]
 [--keep-state]`` (only validation is meant to be read; the test kind exists for the record).
 """
 
