@@ -348,7 +348,13 @@ class ContextPolicy(Policy):
                   "run_log2": log2_bucket(length),
                   "prev_run_log2": log2_bucket(self.previous_),
                   "prev2_run_log2": log2_bucket(self.previous2_),
-                  "run_long": np.minimum(length, LONG_RUN_CAP)}
+                  "run_long": np.minimum(length, LONG_RUN_CAP),
+                  "prev_run_long": np.minimum(self.previous_, LONG_RUN_CAP),
+                  "prev2_run_long": np.minimum(self.previous2_, LONG_RUN_CAP),
+                  "long_prev_run": np.where(length >= LONG_RUN_CAP,
+                                            np.minimum(self.previous_, LONG_RUN_CAP), 0),
+                  "long_prev2_run": np.where(length >= LONG_RUN_CAP,
+                                             np.minimum(self.previous2_, LONG_RUN_CAP), 0)}
         if "parity3" in self.contexts:
             if self.n_actions_ >= 3:
                 third = np.take_along_axis(self.last_use_, order[:, 2:3], axis=1)[:, 0]

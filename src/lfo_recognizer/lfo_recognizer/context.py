@@ -26,6 +26,16 @@ decides, the action given the history, and scores a trace T = (x_1, y_1) .. (x_m
 * ``run_long`` the length of y_{t-1}'s run so far, capped at :data:`LONG_RUN_CAP` (32)  (33):
   ``run`` with a memory of seconds rather than grid moves (a timed 10-step turn or a 25-step
   manoeuvre of a continuous robot ends at a known count)
+* ``prev_run_long`` the exact length of the run before y_{t-1}'s (``d1``'s run), capped at
+  :data:`LONG_RUN_CAP`; 0 if none                                                     (33)
+* ``prev2_run_long`` the same of the run before that (``d2``'s run); 0 if none          (33):
+  whether a manoeuvre two runs back ran its full timed length (a continuous robot's side
+  step of 25 steps, or one cut short), which the bit length of ``prev2_run_log2`` cannot tell
+  (16-31 share one value)
+* ``long_prev_run``, ``long_prev2_run`` ``prev_run_long``, ``prev2_run_long`` while
+  y_{t-1}'s run is at least :data:`LONG_RUN_CAP` long, else 0                        (33):
+  the same memory kept only along long runs (a lane after a manoeuvre), so it does not split
+  the contexts of behaviours that change action every few steps
 
 * ``parity3`` (t − the step the third most recently used action was last used) mod 2, i.e.
   one plus the length of the stretch made of y_{t-1} and ``d1`` only (``parity`` is that of
@@ -109,13 +119,16 @@ FEATURES = ("x", "y1", "x1", "d1", "d2", "run", "parity", "recency")
 LONG_RUN_FEATURES = ("run_log2", "prev_run_log2")
 #: three runs back (see the module doc); also candidates of the diff-drive experiment only
 DEEP_RUN_FEATURES = ("prev2_run_log2", "d3", "run_long")
+#: exact lengths of the two runs before y_{t-1}'s (see the module doc); diff-drive candidates
+EXACT_RUN_FEATURES = ("prev_run_long", "prev2_run_long", "long_prev_run", "long_prev2_run")
 #: the cap of ``run_long``
 LONG_RUN_CAP = 32
-DIFF_DRIVE_FEATURES = FEATURES + LONG_RUN_FEATURES + DEEP_RUN_FEATURES
+DIFF_DRIVE_FEATURES = FEATURES + LONG_RUN_FEATURES + DEEP_RUN_FEATURES + EXACT_RUN_FEATURES
 #: the turn-phase feature (see the module doc); a candidate of the grid selection
 PHASE_FEATURES = ("parity3",)
 GRID_FEATURES = FEATURES + PHASE_FEATURES
-ALL_FEATURES = FEATURES + LONG_RUN_FEATURES + DEEP_RUN_FEATURES + PHASE_FEATURES
+ALL_FEATURES = (FEATURES + LONG_RUN_FEATURES + DEEP_RUN_FEATURES + PHASE_FEATURES
+                + EXACT_RUN_FEATURES)
 #: bit lengths of a run length are capped here (runs of ≥ 2**(LOG2_CAP - 1) steps share one)
 LOG2_CAP = 8
 #: The contexts and hyper-parameters greedy forward selection chose on the grid validation
@@ -140,7 +153,9 @@ def feature_sizes(contexts: Sequence[str], n_percepts: int, n_actions: int,
              "d2": n_actions + 1, "run": run_cap + 1, "parity": 3,
              "recency": math.factorial(n_actions), "run_log2": LOG2_CAP + 1,
              "prev_run_log2": LOG2_CAP + 1, "prev2_run_log2": LOG2_CAP + 1,
-             "d3": n_actions + 1, "run_long": LONG_RUN_CAP + 1, "parity3": 3}
+             "d3": n_actions + 1, "run_long": LONG_RUN_CAP + 1, "parity3": 3,
+             "prev_run_long": LONG_RUN_CAP + 1, "prev2_run_long": LONG_RUN_CAP + 1,
+             "long_prev_run": LONG_RUN_CAP + 1, "long_prev2_run": LONG_RUN_CAP + 1}
     unknown = [c for c in contexts if c not in sizes]
     if unknown:
         raise ContextError(f"unknown context feature {unknown[0]!r}; choose from "
@@ -219,6 +234,12 @@ def trace_features(percepts: np.ndarray, actions: np.ndarray, n_percepts: int, n
     feats["prev2_run_log2"] = shift([zeros, log2_bucket(previous2[:, :-1])], axis=1)
     feats["d3"] = shift([none_y, d3[:, :-1]], axis=1)
     feats["run_long"] = shift([zeros, np.minimum(length[:, :-1], LONG_RUN_CAP)], axis=1)
+    feats["prev_run_long"] = shift([zeros, np.minimum(previous[:, :-1], LONG_RUN_CAP)], axis=1)
+    feats["prev2_run_long"] = shift([zeros, np.minimum(previous2[:, :-1], LONG_RUN_CAP)],
+                                    axis=1)
+    long = feats["run_long"] >= LONG_RUN_CAP
+    feats["long_prev_run"] = np.where(long, feats["prev_run_long"], 0)
+    feats["long_prev2_run"] = np.where(long, feats["prev2_run_long"], 0)
     # recency: the actions ordered by their last use before t (never used: by code, last),
     # as a Lehmer code; its first element is y_{t-1}, and it tells e.g. which of two
     # opposite moves came last (the grid's "last move along each axis") without naming any
@@ -851,6 +872,12 @@ class ContextHistory:
                   "prev_run_log2": min(self.previous.bit_length(), LOG2_CAP),
                   "prev2_run_log2": min(self.previous2.bit_length(), LOG2_CAP),
                   "d3": self.d3, "run_long": min(self.length, LONG_RUN_CAP),
+                  "prev_run_long": min(self.previous, LONG_RUN_CAP),
+                  "prev2_run_long": min(self.previous2, LONG_RUN_CAP),
+                  "long_prev_run": (min(self.previous, LONG_RUN_CAP)
+                                    if self.length >= LONG_RUN_CAP else 0),
+                  "long_prev2_run": (min(self.previous2, LONG_RUN_CAP)
+                                     if self.length >= LONG_RUN_CAP else 0),
                   "parity3": self._parity3() if self._parity3_used else 0}
         key = 0
         for name, size in zip(self.contexts, self.sizes):

@@ -44,15 +44,20 @@ DEFAULT_TEST_WORLDS = 100
 WORLD_STREAM, TRAINING_STREAM, TEST_STREAM = 20, 21, 22
 #: the context model's validation worlds and their robots (seeds disjoint from the test's)
 VALIDATION_WORLD_STREAM, VALIDATION_AGENT_STREAM = 23, 24
-#: validation worlds x steps the context model is selected on (kept small: selection fits
-#: and scores about 40 candidate models)
-DEFAULT_VALIDATION_WORLDS, DEFAULT_VALIDATION_STEPS = 12, 3000
+#: validation worlds x steps the context model is selected on (selection fits and scores
+#: about 90 candidate models on them: 48 worlds take about 3 min at load 2)
+DEFAULT_VALIDATION_WORLDS, DEFAULT_VALIDATION_STEPS = 48, 3000
+#: the hyper-parameter grid searched after the contexts on this world: the grid world's
+#: (``context_select.GRID``, 0.5/2 x 0.3/1 x 0.3/1) widened with strength 8 and adapt 3
+#: (the continuous robot's long contexts are sparse for its random strategies)
+DIFF_DRIVE_GRID = {"strength": (0.5, 2.0, 8.0), "adapt": (0.3, 1.0, 3.0),
+                   "population": (0.3, 1.0)}
 #: The context model's contexts and hyper-parameters that this experiment selected on the
 #: diff-drive validation worlds (docs/results/diff_drive_recognition.json, "context_selection";
 #: seeds disjoint from the test worlds; a test checks they agree): the demo's act 3 and the
 #: cloning experiment's CTX clone use them.
-DIFF_DRIVE_CONTEXTS = ("y1", "d3", "run_long", "parity")
-DIFF_DRIVE_CONTEXT_PARAMS = {"strength": 1.0, "adapt": 1.0, "population": 0.5}
+DIFF_DRIVE_CONTEXTS = ("y1", "d3", "long_prev2_run", "x1")
+DIFF_DRIVE_CONTEXT_PARAMS = {"strength": 8.0, "adapt": 0.3, "population": 0.3}
 
 
 def diff_drive_training_seeds(seed: int = DEFAULT_SEED) -> list[int]:
@@ -316,14 +321,17 @@ def select_context(train: dict[str, list[Trace]], seed: int, alphabet: Alphabet,
                    steps: int = DEFAULT_VALIDATION_STEPS):
     """The grid's rule (:func:`lfo_recognizer.context_select.select`: greedy forward
     selection, then the hyper-parameter grid, on the recogniser's validation log-loss) on
-    diff-drive validation worlds, over :data:`~lfo_recognizer.context.DIFF_DRIVE_FEATURES`.
+    diff-drive validation worlds, over :data:`~lfo_recognizer.context.DIFF_DRIVE_FEATURES`,
+    with :data:`DIFF_DRIVE_GRID` for the hyper-parameters.
     Returns (Selection, validation record)."""
     from lfo_recognizer.context import DIFF_DRIVE_FEATURES
     from lfo_recognizer.context_select import select
 
     runs, record = validation_runs(n_worlds, steps, seed, alphabet)
     validation = traces_by_strategy(runs, alphabet)
-    return select(train, validation, candidates=DIFF_DRIVE_FEATURES), record
+    record["grid"] = {k: list(v) for k, v in DIFF_DRIVE_GRID.items()}
+    return select(train, validation, candidates=DIFF_DRIVE_FEATURES,
+                  grid=DIFF_DRIVE_GRID), record
 
 
 def run_recognition(models: Sequence[int] = (1, 2, 3), seed: int = DEFAULT_SEED,
@@ -429,8 +437,8 @@ def format_selection(selection: dict) -> str:
     params = ",".join(f"{k}={p[k]:g}" for k in ("strength", "adapt", "population"))
     return (f"### Context model selected on diff-drive validation\n\n"
             f"Greedy forward selection on the recogniser's validation log-loss (the grid's "
-            f"rule, `context_select.select`, candidates incl. run_log2, prev_run_log2, "
-            f"prev2_run_log2, d3, run_long) on "
+            f"rule, `context_select.select`, candidates `context.DIFF_DRIVE_FEATURES`, "
+            f"hyper-parameter grid `diff_drive.DIFF_DRIVE_GRID`) on "
             f"{v['worlds']} validation worlds x {v['steps']} steps (seed {v['seed']}, streams "
             f"{v['world_stream']}/{v['agent_stream']}, disjoint from the test and training "
             f"worlds): contexts {' < '.join(selection['contexts'])}; {params.replace(',', ', ')} "

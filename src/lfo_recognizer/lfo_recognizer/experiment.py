@@ -198,7 +198,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--validation-maps", type=natural,
                         help="validation maps (default distribution, own seeds) on which the "
                              "context model's contexts and hyper-parameters are chosen "
-                             f"(default {DEFAULT_VALIDATION_MAPS}; diff_drive 12 worlds)")
+                             f"(default {DEFAULT_VALIDATION_MAPS}; diff_drive 48 worlds)")
     parser.add_argument("--refine-maps", type=natural, default=DEFAULT_REFINE_MAPS,
                         help="grid: validation maps (a superset of the above) on which each "
                              "behaviour's own strength is refined "

@@ -12,6 +12,7 @@ from lfo_recognizer import recognition
 from lfo_recognizer.context import (
     DEEP_RUN_FEATURES,
     DIFF_DRIVE_FEATURES,
+    EXACT_RUN_FEATURES,
     FEATURES,
     LONG_RUN_CAP,
     ContextHistory,
@@ -145,6 +146,35 @@ def test_deep_run_features_stream_equals_batch():
     contexts = ("d3", "prev2_run_log2", "run_long", "x")
     model = ContextModel(contexts, adapt=0.5).fit(Trace(x, y))
     assert_stream_keys_equal_batch(model, x, y, trace_features(x, y, 16, 4))
+
+
+def test_exact_run_features_by_hand():
+    # runs: 3 x 2, 1 x 40, 2 x 1 (codes); at t the features describe the runs before y_{t-1}'s
+    y = np.array([3, 3] + [1] * 40 + [2, 0])
+    f = trace_features(np.zeros(len(y), np.int64), y, 16, 4)
+    # d1's run (the 3s, 2 steps) while y1 = 1; then the 1s' run, capped at LONG_RUN_CAP
+    assert f["prev_run_long"][0, [0, 2, 3, 41, 42, 43]].tolist() == [0, 0, 2, 2, 2, 32]
+    # d2's run: none until y1 = 2 (then the 3s' run, 2 steps); its long_ variant only while
+    # y_{t-1}'s run is at least LONG_RUN_CAP steps long (here never at the same time)
+    assert f["prev2_run_long"][0, [42, 43]].tolist() == [0, 2]
+    assert f["long_prev_run"][0, [33, 34, 42, 43]].tolist() == [0, 2, 2, 0]
+    assert f["long_prev2_run"][0].tolist() == [0] * len(y)
+    y = np.array([0] * 25 + [1] * 3 + [2] * 40)     # d2 = the 25 zeros, while the 2s run long
+    f = trace_features(np.zeros(len(y), np.int64), y, 16, 4)
+    assert f["long_prev2_run"][0, [59, 60]].tolist() == [0, 25]
+    assert f["long_prev_run"][0, [59, 60]].tolist() == [0, 3]
+    assert set(EXACT_RUN_FEATURES) <= set(DIFF_DRIVE_FEATURES)
+    assert not set(EXACT_RUN_FEATURES) & set(FEATURES)     # the grid's candidates unchanged
+
+
+def test_exact_run_features_stream_equals_batch():
+    rng = np.random.default_rng(4)
+    y = np.repeat(rng.integers(0, 4, 40), rng.integers(1, 60, 40))
+    x = rng.integers(0, 16, len(y))
+    for contexts in (("prev_run_long", "long_prev2_run", "x"),
+                     ("long_prev_run", "prev2_run_long", "y1")):
+        model = ContextModel(contexts, adapt=0.5).fit(Trace(x, y))
+        assert_stream_keys_equal_batch(model, x, y, trace_features(x, y, 16, 4))
 
 
 def test_parity3_by_hand_and_stream():
