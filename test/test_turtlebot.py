@@ -231,14 +231,24 @@ def test_clone_drives_a_turtlebot(processes, diff_models, rclpy_node):  # noqa: 
         clone = processes.start("lfo_cloner", "clone", ros_args=[
             "-p", f"model:={model}", "-p", "alphabet:=diff_drive", "-p", "stamped_cmd_vel:=false",
             "-p", "seed:=3", "-p", "start_delay:=0", "-r", "__ns:=/tb_clone"])
-        # both sides of both topics are matched (checked here), so no start_delay: every scan,
-        # the first included, is answered
         wait_for(lambda: scan_pub.get_subscription_count() and sub.get_publisher_count(),
                  what="clone to match scan and cmd_vel")
+        # What this process sees matched, the clone may not yet: its scan reader may match our
+        # writer later, and its cmd_vel writer our reader (then it leaves the scan unanswered).
+        # So a scan is re-sent, same stamp, until answered, as the lockstep sim does; the clone
+        # answers one stamp once (plain Twist), so every scan gets exactly one command.
         for t, ranges in enumerate(run.ranges):
-            scan_pub.publish(scan_message(ranges, node.get_clock().now().to_msg()))
-            wait_for(lambda n=t + 1: len(commands) >= n, timeout=10, interval=0.002,
-                     what=f"the clone's command {t + 1}")
+            scan = scan_message(ranges, node.get_clock().now().to_msg())
+            sent = [-1.0]
+
+            def answered(n=t + 1, scan=scan, sent=sent):
+                if len(commands) >= n:
+                    return True
+                if time.monotonic() - sent[0] > 0.5:
+                    scan_pub.publish(scan)
+                    sent[0] = time.monotonic()
+                return False
+            wait_for(answered, timeout=10, interval=0.002, what=f"the clone's command {t + 1}")
         alphabet = load_alphabet("diff_drive")
         as_sent = [float(np.float32(v)) for v in (ANGLE_MIN, ANGLE_INCREMENT, RANGE_MIN,
                                                   RANGE_MAX)]
