@@ -31,7 +31,12 @@ workers, serial, workers, and the ratio is that of the summed times):
   of them at least 144 bags (--full), since the first pass over the 36 distinct bags warms
   the message memos and a step of a few dozen bags is within the machine's noise.
 
-Usage: .venv/bin/python bench/bench_train_scale.py [--full]
+Also, with ``--distinct N`` (reported, not judged): N distinct bags, each its own random map
+(tools/make_distinct_bags.py), serial / workers / serial / workers. Repeated bags flatter the
+serial run: its one message memo finds every scan of a bag's 2nd..20th copy, while each
+worker pays the first pass over the 36 bags again; a fleet's bags are not copies.
+
+Usage: .venv/bin/python bench/bench_train_scale.py [--full] [--bags N ...] [--distinct N]
 (default: 36 and 72 bags in both modes and the ceiling at 72, about 20 s on an idle 2-core
 machine, the growth and throughput bars not judged; --full: both modes at 72, 144, 288, 432,
 576, 720 and 1440, the ceiling at 720, several minutes)
@@ -78,9 +83,11 @@ def tree_rss(proc: psutil.Process) -> tuple[int, int]:
         return 0, 0
 
 
-def run_train(n_bags: int, out: Path, workers: int | None) -> dict:
-    """One `train` process over n_bags bag paths: wall time, peak RSS, its stdout."""
-    bags = [str(BAGS[i % len(BAGS)]) for i in range(n_bags)]
+def run_train(n_bags: int, out: Path, workers: int | None, paths: list[str] | None = None
+              ) -> dict:
+    """One `train` process over n_bags bag paths (the shipped bags repeated, or ``paths``):
+    wall time, peak RSS, its stdout."""
+    bags = paths or [str(BAGS[i % len(BAGS)]) for i in range(n_bags)]
     cmd = [sys.executable, "-m", "lfo_recognizer.train", *bags, "--label", "ALL",
            "--out", str(out), "--quiet"] + ([] if workers is None else ["--workers",
                                                                          str(workers)])
@@ -157,6 +164,21 @@ def process_ceiling(n_bags: int, processes: int = 2) -> dict:
             "serial_cpu": time.process_time() - cpu, "pooled_cpu": pooled_cpu}
 
 
+def distinct_runs(n: int, tmp: Path, workers: int) -> list[dict]:
+    """serial, workers, serial, workers over n distinct bags written into tmp."""
+    sys.path.insert(0, str(ROOT / "tools"))
+    from make_distinct_bags import write_bags
+
+    out = tmp / "distinct"
+    out.mkdir()
+    import multiprocessing
+    with multiprocessing.get_context("fork").Pool(2) as pool:   # written two at a time
+        pool.map(write_bags, [(str(out), list(range(k, n, 2)), 1500) for k in range(2)])
+    paths = sorted(str(p) for p in out.iterdir())
+    return [run_train(n, tmp / f"d{k}", None if k % 2 == 0 else workers, paths)
+            for k in range(4)]
+
+
 def messages_per_bag() -> list[int]:
     """Scans + commands of each bag, from its metadata.yaml (what train reads of a complete
     bag; reading the bags here would also warm this process's message memos)."""
@@ -177,6 +199,10 @@ def main() -> int:
     parser.add_argument("--workers", type=int, default=2)
     parser.add_argument("--bags", type=int, nargs="+", metavar="N",
                         help="these sizes, both modes (e.g. --bags 72 720)")
+    parser.add_argument("--distinct", type=int, default=0, metavar="N",
+                        help="also N distinct bags (tools/make_distinct_bags.py: each its own "
+                             "random map), serial / workers / serial / workers; reported, not "
+                             "judged (the target is on the shipped bags repeated)")
     args = parser.parse_args()
     serial_sizes = [72, 144, 288, 432, 576, 720, 1440] if args.full else [36, 72]
     worker_sizes = serial_sizes if args.full else [36, 72]
@@ -199,6 +225,8 @@ def main() -> int:
         if judged in worker_sizes and judged in serial_sizes:
             again["serial"] = run_train(judged, Path(tmp) / "s-again", None)
             again["workers"] = run_train(judged, Path(tmp) / "w-again", args.workers)
+        distinct = distinct_runs(args.distinct, Path(tmp), args.workers) if args.distinct \
+            else []
     ceiling = process_ceiling(min(judged, max(worker_sizes)), args.workers)
     load_after = os.getloadavg()
     per_bag = messages_per_bag()
@@ -248,6 +276,17 @@ def main() -> int:
           f"{ceiling['serial_cpu'] / ceiling['bags'] * 1000:.1f} ms in this process, "
           f"{ceiling['pooled_cpu'] / ceiling['bags'] * 1000:.1f} ms in the pool (two "
           f"processes at once may each run slower)")
+    if distinct:
+        times = [r["seconds"] for r in distinct]
+        print(f"on {args.distinct} distinct bags (each its own random map, "
+              f"tools/make_distinct_bags.py; reported, not judged), serial / workers / serial / "
+              f"workers: " + " / ".join(f"{t:.2f}" for t in times) + " s (other jobs' CPU "
+              + " / ".join(f"{r['others']:.1f}" for r in distinct) + f" s): summed "
+              f"{(times[0] + times[2]) / (times[1] + times[3]):.2f}x; serial CPU per bag "
+              f"{distinct[0]['cpu'] / args.distinct * 1000:.1f} ms (repeated bags: "
+              f"{serial['cpu'] / at * 1000:.1f} ms, their scans found in the message memo)")
+        if not (distinct[0]["files"] == distinct[1]["files"]):
+            failures.append("the models differ between serial and --workers (distinct bags)")
     if at >= judged and ratio < 1.6:
         failures.append(f"--workers {args.workers} is {ratio:.2f}x serial, below 1.6x")
     identical = all(runs["serial", n]["files"] == runs["workers", n]["files"]
