@@ -39,6 +39,7 @@ from lfo_recognizer.context import (
     parse_context_params,
     parse_contexts,
 )
+from lfo_recognizer.diff_drive import DIFF_DRIVE_CONTEXT_PARAMS, DIFF_DRIVE_CONTEXTS
 from lfo_recognizer.distributed import BagSettings, ContextFamily, PFAFamily, train_counts
 from lfo_recognizer.observations import DEFAULT_OBSTACLE_RANGE
 from lfo_recognizer.traces import MEMORY_MODELS
@@ -48,9 +49,8 @@ EXAMPLE = """examples:
   ros2 run lfo_recognizer train bags/RND_WALK_* --label RND_WALK --out models/
   ros2 run lfo_recognizer train my_robot_bag/ --label patrol --out models/ --model 2 \\
       --scan-topic /robot1/scan --cmd-topic /robot1/cmd_vel --obstacle-range 0.5
-  ros2 run lfo_recognizer train bags/diff_drive/WALK_* --label WALK --out models/ \\
-      --alphabet diff_drive --contexts recency,parity,y1 \\
-      --context-params strength=0.5,adapt=1,population=0.3
+  ros2 run lfo_recognizer train bags/diff_drive/WALK_* --label WALK --out dd_models/ \\
+      --alphabet diff_drive
   ros2 run lfo_recognizer train /shared/fleet_bags/ --label patrol --out models/ --workers 2
   ros2 run lfo_recognizer train /shared/fleet_bags/ --label patrol --out models/ \\
       --scheduler tcp://10.0.0.5:8786"""
@@ -78,22 +78,35 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--alphabet", default="grid", metavar="NAME_OR_FILE",
                         help="observation alphabet: grid, diff_drive or a YAML/JSON alphabet "
                              "file (default: grid)")
-    parser.add_argument("--contexts", type=_checked(parse_contexts), default=DEFAULT_CONTEXTS,
+    parser.add_argument("--contexts", type=_checked(parse_contexts), default=None,
                         metavar="F1,F2,..",
-                        help="context model features, coarse to fine (default: "
-                             f"{','.join(DEFAULT_CONTEXTS)}, the grid's selection; "
-                             "'experiment --world diff_drive --context' prints the "
-                             "diff-drive one)")
+                        help="context model features, coarse to fine (default: the selection "
+                             "made for the alphabet: with --alphabet diff_drive "
+                             f"{','.join(DIFF_DRIVE_CONTEXTS)}, by 'experiment --world "
+                             f"diff_drive --context'; otherwise {','.join(DEFAULT_CONTEXTS)}, "
+                             "the grid's)")
     parser.add_argument("--context-params", type=_checked(parse_context_params), default={},
                         metavar="strength=S,adapt=A,population=P",
-                        help="context model hyper-parameters (any subset; default: "
-                             f"strength={DEFAULT_STRENGTH:g},adapt={DEFAULT_ADAPT:g},"
-                             f"population={DEFAULT_POPULATION:g})")
+                        help="context model hyper-parameters (any subset; default: the "
+                             "alphabet's selection, as --contexts: with diff_drive "
+                             + ",".join(f"{k}={v:g}" for k, v in DIFF_DRIVE_CONTEXT_PARAMS.items())
+                             + f", otherwise strength={DEFAULT_STRENGTH:g},"
+                             f"adapt={DEFAULT_ADAPT:g},population={DEFAULT_POPULATION:g})")
     parser.add_argument("--concatenate", action="store_true",
                         help="merge the bags' traces into one before counting (paper §3.3)")
     add_cluster_arguments(parser)
     parser.add_argument("--quiet", action="store_true", help="no per-bag lines, no progress bar")
     return parser
+
+
+def context_defaults(alphabet, contexts: tuple[str, ...] | None, params: dict
+                     ) -> tuple[tuple[str, ...], dict]:
+    """The context model's features and hyper-parameters: those given, the rest from the
+    selection made for the alphabet (the ``diff_drive`` preset's by the diff-drive experiment,
+    any other alphabet's the grid's, which are the estimator's defaults)."""
+    if alphabet.to_dict() == load_alphabet("diff_drive").to_dict():
+        return (contexts or DIFF_DRIVE_CONTEXTS), {**DIFF_DRIVE_CONTEXT_PARAMS, **params}
+    return (contexts or DEFAULT_CONTEXTS), dict(params)
 
 
 def _checked(parse):
@@ -137,7 +150,8 @@ def main(argv: Sequence[str] | None = None) -> int:
 
     pfa_families = [PFAFamily(model, args.label, args.concatenate, alphabet)
                     for model in sorted(set(args.model or MEMORY_MODELS))]
-    context_family = ContextFamily(args.label, alphabet, args.contexts, **args.context_params)
+    contexts, context_params = context_defaults(alphabet, args.contexts, args.context_params)
+    context_family = ContextFamily(args.label, alphabet, contexts, **context_params)
     result = train_counts(args.bags, [*pfa_families, context_family],
                           BagSettings(args.scan_topic, args.cmd_topic, args.obstacle_range,
                                       alphabet),

@@ -170,6 +170,33 @@ def test_context_family_takes_contexts_and_hyper_parameters():
     assert built.to_dict() == fitted.to_dict()
 
 
+def test_train_context_defaults_follow_the_alphabet(tmp_path):
+    """--alphabet diff_drive: the diff-drive experiment's selection; grid: the grid's; what is
+    given on the command line wins, parameter by parameter."""
+    from lfo_recognizer import train
+    from lfo_recognizer.context import DEFAULT_CONTEXTS, ContextModel
+    from lfo_recognizer.diff_drive import DIFF_DRIVE_CONTEXT_PARAMS, DIFF_DRIVE_CONTEXTS
+
+    assert DIFF_DRIVE_CONTEXTS != DEFAULT_CONTEXTS
+    bag = BAGS / "diff_drive" / "CRASH_world101"
+    assert train.main([str(bag), "--label", "CRASH", "--out", str(tmp_path / "dd"), "--model",
+                       "1", "--alphabet", "diff_drive", "--quiet"]) == 0
+    model = ContextModel.load(tmp_path / "dd" / "CRASH.context.json")
+    assert model.contexts == DIFF_DRIVE_CONTEXTS
+    assert {k: getattr(model, k) for k in DIFF_DRIVE_CONTEXT_PARAMS} == DIFF_DRIVE_CONTEXT_PARAMS
+    assert train.main([str(bag), "--label", "CRASH", "--out", str(tmp_path / "mixed"),
+                       "--model", "1", "--alphabet", "diff_drive", "--context-params",
+                       "adapt=1", "--quiet"]) == 0
+    model = ContextModel.load(tmp_path / "mixed" / "CRASH.context.json")
+    assert (model.contexts, model.strength, model.adapt) == (
+        DIFF_DRIVE_CONTEXTS, DIFF_DRIVE_CONTEXT_PARAMS["strength"], 1.0)
+    grid_bag = sorted(p.parent for p in BAGS.glob("CRASH_*/metadata.yaml"))[0]
+    assert train.main([str(grid_bag), "--label", "CRASH", "--out", str(tmp_path / "grid"),
+                       "--model", "1", "--quiet"]) == 0
+    assert ContextModel.load(tmp_path / "grid" / "CRASH.context.json").contexts == \
+        DEFAULT_CONTEXTS
+
+
 def test_train_cli_contexts_and_params(tmp_path, capsys):
     from lfo_recognizer import train
     from lfo_recognizer.context import ContextModel
