@@ -121,8 +121,9 @@ class ContextCloner:
     def __init__(self, contexts: Sequence[str] = DEFAULT_CONTEXTS,
                  strength: float = DEFAULT_STRENGTH, adapt: float = DEFAULT_ADAPT,
                  population: float = DEFAULT_POPULATION, run_cap: int = DEFAULT_RUN_CAP,
-                 alphabet=None):
+                 alphabet=None, discount: float = 0.0):
         self.contexts = tuple(contexts)
+        self.discount = discount
         self.strength = strength
         self.adapt = adapt
         self.population = population
@@ -131,7 +132,8 @@ class ContextCloner:
 
     def fit(self, traces, y=None) -> ContextCloner:
         self.model_ = ContextModel(self.contexts, self.strength, self.adapt, self.population,
-                                   self.run_cap, alphabet=self.alphabet).fit(traces)
+                                   self.run_cap, alphabet=self.alphabet,
+                                   discount=self.discount).fit(traces)
         return self
 
     def _check_fitted(self) -> ContextModel:
@@ -188,12 +190,15 @@ def _dense(levels: Sequence[LevelTables], sizes: Sequence[int], n_actions: int
     return out
 
 
-def _step(n_ca, n_c, u, parent_p, prior, strength, mix):
-    """One Witten–Bell level for all actions, in the order of ContextStream's arithmetic."""
+def _step(n_ca, n_c, u, parent_p, prior, strength, mix, freed=None):
+    """One Witten–Bell level for all actions, in the order of ContextStream's arithmetic
+    (``freed``: the discounted mass d · u_train(c) also given to the parent)."""
     parent = (1 - mix) * parent_p + mix * prior
     mass = strength * u
     denom = n_c + mass
     empty = denom == 0
+    if freed is not None:
+        return (n_ca + (mass + freed + empty)[..., None] * parent) / (denom + empty)[..., None]
     return (n_ca + (mass + empty)[..., None] * parent) / (denom + empty)[..., None]
 
 
@@ -258,7 +263,13 @@ def context_predict_proba(model: ContextModel, traces) -> list[np.ndarray]:
             n_ca = counts + model.adapt * earlier
             n_c = counts.sum(axis=1) + model.adapt * earlier.sum(axis=1)
             u = ((counts > 0) | (earlier > 0)).sum(axis=1)
-            p = _step(n_ca, n_c, u, p, priors[k][ctx], model.strength, model.population)
+            if model.discount:      # ContextModel.discount: the training counts' discount
+                n_ca = n_ca - model.discount * (counts > 0)
+                freed = model.discount * (counts > 0).sum(axis=1)
+                p = _step(n_ca, n_c, u, p, priors[k][ctx], model.strength, model.population,
+                          freed)
+            else:
+                p = _step(n_ca, n_c, u, p, priors[k][ctx], model.strength, model.population)
         out.extend(np.split(p, np.cumsum(lengths)[:-1]))
     return out
 
@@ -309,6 +320,7 @@ class ContextPolicy(Policy):
         self.strength_ = np.array([m.strength for m in self.models])
         self.adapt_ = np.array([m.adapt for m in self.models])
         self.mix_ = np.array([m.population for m in self.models])
+        self.discount_ = np.array([m.discount for m in self.models])
 
     def reset(self, n_agents: int) -> None:
         groups = np.arange(n_agents) if self.groups is None else self.groups
@@ -383,8 +395,13 @@ class ContextPolicy(Policy):
             n_ca = counts + adapt * seen
             n_c = counts.sum(axis=1) + adapt[:, 0] * seen.sum(axis=1)
             u = ((counts > 0) | (seen > 0)).sum(axis=1)
+            freed = None
+            if self.discount_.any():   # ContextModel.discount: the training counts' discount
+                d = self.discount_[g]
+                n_ca = n_ca - d[:, None] * (counts > 0)
+                freed = d * (counts > 0).sum(axis=1)
             p = _step(n_ca, n_c, u, p, self.priors_[k][g, c], self.strength_[g],
-                      self.mix_[g][:, None])
+                      self.mix_[g][:, None], freed)
         return p, contexts
 
     def act(self, percepts: np.ndarray, uniforms: np.ndarray) -> np.ndarray:

@@ -329,6 +329,8 @@ def _context_params(clone: ContextCloner) -> dict:
     params = {k: v for k, v in vars(clone).items() if not k.endswith("_") and k != "alphabet"}
     params["strength"], params["adapt"] = float(params["strength"]), float(params["adapt"])
     params["contexts"] = list(params["contexts"])
+    if not params.get("discount"):       # an estimator option off by default: not recorded
+        params.pop("discount", None)
     return params
 
 

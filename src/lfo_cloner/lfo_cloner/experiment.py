@@ -279,6 +279,8 @@ def _context_run(train, maps, test, steps: int, seed: int, n_maps: int,
     params = {k: v for k, v in vars(clones[0]).items() if not k.endswith("_")}
     params["contexts"] = list(params["contexts"])
     params.pop("alphabet", None)
+    if not params.get("discount"):       # an estimator option off by default: not recorded
+        params.pop("discount", None)
     reference, validation_rollout, record = grid_validation(seed, steps, validation_maps)
     chosen, trail = select_rollout_settings(train, params, validation_rollout, reference,
                                             validation_maps, (1, 2, 3))

@@ -76,6 +76,27 @@ def test_rollout_policy_reproduces_context_stream_choose(train, strategy, greedy
         stream.update(x, chosen)
 
 
+@pytest.mark.parametrize("greedy", [False, True])
+def test_discounted_model_batch_rollout_and_stream_agree(train, greedy):
+    """ContextModel.discount > 0: the vectorised rows and the rollout policy equal the stream."""
+    learner = ContextCloner(discount=0.5).fit(train["RND_CRASH"])
+    assert learner.model_.discount == 0.5
+    traces = train["RND_WALK"][:1] + train["RND_CRASH"][:1]
+    for ours, stream in zip(learner.predict_proba(traces),
+                            learner.model_.predict_proba(traces), strict=True):
+        assert np.abs(ours - stream).max() < 1e-12
+    plain = ContextCloner().fit(train["RND_CRASH"])
+    assert np.abs(plain.predict_proba(traces)[0] - learner.predict_proba(traces)[0]).max() > 1e-6
+    grid = random_maps(3, 1)[0]
+    result = simulate([grid], learner.policy(greedy), 300, [99])
+    stream = ContextStream([learner.model_])
+    rng = None if greedy else np.random.default_rng(99)
+    for x, action in zip(result.percepts[0].tolist(), result.actions[0].tolist()):
+        chosen = stream.choose(x, rng)
+        assert chosen == action
+        stream.update(x, chosen)
+
+
 def test_policy_keys_equal_the_stream_history_for_every_feature():
     """Every feature the recognizer knows (grid and diff-drive candidates) gives the rollout
     policy the context keys ContextHistory gives the stream, agent by agent."""

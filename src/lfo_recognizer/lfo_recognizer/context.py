@@ -81,9 +81,10 @@ the training data and the stream so far; it also answers contexts first met at t
 Training is a sum of per-trace count tables (:func:`trace_counts`, :class:`ContextCounts`,
 ``+``) and :meth:`ContextModel.from_counts`, so it runs as map/reduce over bags.
 
-Model file (JSON, ``format: lfo-context``, ``version: 1``, :data:`CONTEXT_FILE`): the hyper-
-parameters, the alphabet sizes (``n_percepts``, ``n_actions``, ``alphabet``), and the finest-
-level counts of the behaviour and of the population as sparse ``[context, action, count]``
+Model file (JSON, ``format: lfo-context``, ``version: 1``, :data:`CONTEXT_FILE`; version 2,
+:data:`CONTEXT_FILE_V2`, adds ``discount`` when a model has one, see :class:`ContextModel`):
+the hyper-parameters, the alphabet sizes (``n_percepts``, ``n_actions``, ``alphabet``), and the
+finest-level counts of the behaviour and of the population as sparse ``[context, action, count]``
 triples, sealed with a SHA-256 like the PFA files.
 
 For a cloning policy: ``stream = ContextStream([model])`` is the per-step state of one rollout;
@@ -114,6 +115,10 @@ CONTEXT_VERSION = 1
 CONTEXT_FILE = FileKind(CONTEXT_FORMAT, CONTEXT_VERSION, "model file", ModelFileError,
                         "train one with 'ros2 run lfo_recognizer train'", "retrain",
                         "lfo_recognizer")
+#: version 2: a model with ``discount`` > 0 (the field ``discount``); others stay version 1
+CONTEXT_FILE_V2 = FileKind(CONTEXT_FORMAT, 2, "model file", ModelFileError,
+                           "train one with 'ros2 run lfo_recognizer train'", "retrain",
+                           "lfo_recognizer")
 FEATURES = ("x", "y1", "x1", "d1", "d2", "run", "parity", "recency")
 #: longer-history features (see the module doc); the diff-drive experiment's candidates
 LONG_RUN_FEATURES = ("run_log2", "prev_run_log2")
@@ -173,8 +178,9 @@ def parse_contexts(text: str) -> tuple[str, ...]:
 
 
 def parse_context_params(text: str) -> dict[str, float]:
-    """``"strength=0.5,adapt=1,population=0.3"`` (any subset) -> the hyper-parameters."""
-    names = ("strength", "adapt", "population")
+    """``"strength=0.5,adapt=1,population=0.3"`` (any subset; also ``discount``) -> the
+    hyper-parameters."""
+    names = ("strength", "adapt", "population", "discount")
     params = {}
     for item in filter(None, (i.strip() for i in text.split(","))):
         name, sep, value = item.partition("=")
@@ -187,9 +193,10 @@ def parse_context_params(text: str) -> dict[str, float]:
             raise ContextError(f"context parameter {item!r}: {value!r} is not a number"
                                ) from None
     model = ContextModel(**params)
-    if not model.strength > 0 or not model.adapt >= 0 or not 0 <= model.population <= 1:
-        raise ContextError(f"strength must be > 0, adapt >= 0 and population in [0, 1] "
-                           f"(got {text!r})")
+    if not model.strength > 0 or not model.adapt >= 0 or not 0 <= model.population <= 1 \
+            or not 0 <= model.discount <= 1:
+        raise ContextError(f"strength must be > 0, adapt >= 0, population in [0, 1] and "
+                           f"discount in [0, 1] (got {text!r})")
     return params
 
 
@@ -423,13 +430,19 @@ class ContextModel:
     label : the behaviour's name, stored in the model file.
     alphabet : the traces' alphabet (an Alphabet, a preset name or file), stored in the model
         file as ``alphabet_`` (None: the grid's when the traces have its sizes), as the PFA's.
+    discount : d in [0, 1], absolute discounting of the behaviour's training counts (0 = off,
+        the model of the module doc): every training count n_train(c, a) > 0 gives d to the
+        parent, so a level's back-off weight is (β u(c) + d u_train(c)) / (n(c) + β u(c)):
+        sparse contexts back off more, well-visited ones hardly change. The population's
+        chain is not discounted. Written to the model file (version 2) only when d > 0.
     """
 
     def __init__(self, contexts: Sequence[str] = DEFAULT_CONTEXTS,
                  strength: float = DEFAULT_STRENGTH, adapt: float = DEFAULT_ADAPT,
                  population: float = DEFAULT_POPULATION, run_cap: int = DEFAULT_RUN_CAP,
-                 label: str = "", alphabet=None):
+                 label: str = "", alphabet=None, discount: float = 0.0):
         self.alphabet = alphabet
+        self.discount = discount
         self.contexts = tuple(contexts)
         self.strength = strength
         self.adapt = adapt
@@ -476,6 +489,8 @@ class ContextModel:
         if not self.strength > 0 or not self.adapt >= 0 or not 0 <= self.population <= 1:
             raise ContextError(f"strength must be > 0, adapt >= 0 and population in [0, 1] "
                                f"(got {self.strength}, {self.adapt}, {self.population})")
+        if not 0 <= self.discount <= 1:
+            raise ContextError(f"discount must be in [0, 1] (got {self.discount})")
         if self.alphabet is not None or getattr(self, "alphabet_", None) is None:
             # (a loaded model keeps its file's alphabet when its population is rebuilt)
             self.alphabet_ = stored_alphabet(self.alphabet, own.n_percepts, own.n_actions)
@@ -549,6 +564,8 @@ class ContextModel:
             "counts": triples(self.counts_), "population_counts": triples(
                 self.population_counts_),
         }
+        if self.discount:       # version 2: a reader of version 1 would ignore the discount
+            return CONTEXT_FILE_V2.seal({**content, "discount": float(self.discount)})
         return CONTEXT_FILE.seal(content)
 
     def save(self, path: str | Path) -> Path:
@@ -558,12 +575,14 @@ class ContextModel:
     @classmethod
     def from_dict(cls, data: dict, source: str = "model") -> ContextModel:
         """Rebuild a fitted model from :meth:`to_dict` output, checking every field."""
-        CONTEXT_FILE.check(data, source)
+        version2 = isinstance(data, dict) and data.get("version") == CONTEXT_FILE_V2.version
+        (CONTEXT_FILE_V2 if version2 else CONTEXT_FILE).check(data, source)
         try:
             model = cls(contexts=[str(c) for c in data["contexts"]],
                         strength=float(data["strength"]), adapt=float(data["adapt"]),
                         population=float(data["population"]), run_cap=int(data["run_cap"]),
-                        label=str(data["label"]))
+                        label=str(data["label"]),
+                        discount=float(data["discount"]) if version2 else 0.0)
             n_x, n_y = int(data["n_percepts"]), int(data["n_actions"])
             if n_x < 1 or n_y < 1:
                 raise ValueError("alphabet size")
@@ -722,7 +741,8 @@ def _runs(groups: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
 def _chain(union: UnionTables, level_keys: list[np.ndarray], actions: np.ndarray,
            trace_ids: np.ndarray, strength: np.ndarray, adapt: np.ndarray,
            base: np.ndarray, priors: list[np.ndarray] | None = None,
-           mix: np.ndarray | None = None) -> list[np.ndarray]:
+           mix: np.ndarray | None = None, discount: np.ndarray | None = None
+           ) -> list[np.ndarray]:
     """P_k(y_t | c_k) (N, M) of every level k by the Witten–Bell chain, with adaptive counts.
 
     The parent of level k is P_{k-1} (``base`` for k = 1), or with ``priors`` (the population's
@@ -731,6 +751,9 @@ def _chain(union: UnionTables, level_keys: list[np.ndarray], actions: np.ndarray
     Adaptive counts of step t are the trace's own steps s < t in the same context:
     n(c, a) gains w · #(earlier (c, a)), n(c) gains w · #(earlier c), and u(c) gains the
     actions first seen in c earlier in the trace that the model had never seen in c.
+
+    ``discount`` (per model, None: none): d subtracted from every training count n(c, a) > 0
+    and given to the parent, d · u_train(c) (absolute discounting of the training counts).
     """
     p = base
     out = []
@@ -741,6 +764,9 @@ def _chain(union: UnionTables, level_keys: list[np.ndarray], actions: np.ndarray
         n_ca = union.by_action[k][rows, actions]                                     # (N, M)
         n_c = union.totals[k][rows]
         u = union.distinct[k][rows]
+        if discount is not None:        # absolute discount of the training counts only
+            cut = discount * (n_ca > 0)
+            freed = discount * u
         if adaptive:
             group = trace_ids * (int(ctx.max()) + 1) + ctx
             ca_key = group * n_a + actions
@@ -760,7 +786,10 @@ def _chain(union: UnionTables, level_keys: list[np.ndarray], actions: np.ndarray
         mass = strength * u
         denom = n_c + mass
         empty = denom == 0                       # no evidence at this level: keep the parent
-        p = (n_ca + (mass + empty) * p) / (denom + empty)
+        if discount is None:
+            p = (n_ca + (mass + empty) * p) / (denom + empty)
+        else:
+            p = (n_ca - cut + (mass + freed + empty) * p) / (denom + empty)
         out.append(p)
     return out
 
@@ -789,6 +818,8 @@ def context_log_proba(models: Sequence[ContextModel], traces, adaptive: bool = T
                                 else (strength, np.arange(len(models))))
     adapt = np.array([m.adapt if adaptive else 0.0 for m in models], np.float64)
     mix = np.array([m.population for m in models], np.float64)
+    discount = np.array([m.discount for m in models], np.float64)
+    discount = discount if discount.any() else None
     out: list[np.ndarray] = []
     chunk: list[Trace] = []
     size = 0
@@ -809,7 +840,7 @@ def context_log_proba(models: Sequence[ContextModel], traces, adaptive: bool = T
                   _chain(pop, level_keys, ys, ids, pop_strength, np.zeros(n_pop),
                          uniform[:, :n_pop])]
         log_p = np.log(_chain(own, level_keys, ys, ids, strength, adapt, uniform, priors,
-                              mix)[-1]).T
+                              mix, discount)[-1]).T
         out.extend(np.split(log_p, np.cumsum(lengths)[:-1], axis=1))
         chunk.clear()
 
@@ -934,6 +965,7 @@ class ContextStream:
         self._strength = [float(m.strength) for m in models]
         self._adapt = [float(m.adapt) for m in models]
         self._mix = [float(m.population) for m in models]
+        self._discount = [float(m.discount) for m in models]
         own = union_tables([m.levels_ for m in models])
         self._pop = union_tables([m.population_levels_ for m in models])
         # per level: context -> (counts [model][action], totals [model], action bits [model])
@@ -1006,7 +1038,13 @@ class ContextStream:
                 parent = (1 - mix[m]) * p[m] + mix[m] * prior[m][action]
                 mass = strength[m] * u[m]
                 denom = n_c[m] + mass
-                p[m] = (n_ca[m] + mass * parent) / denom if denom > 0 else parent
+                d = self._discount[m]
+                if d:       # the training counts' absolute discount (ContextModel.discount)
+                    p[m] = ((n_ca[m] - d * (counts[m][action] > 0)
+                             + (mass + d * _popcount(bits[m])) * parent) / denom
+                            if denom > 0 else parent)
+                else:
+                    p[m] = (n_ca[m] + mass * parent) / denom if denom > 0 else parent
         return p, contexts
 
     def predict_proba(self, percept: int) -> np.ndarray:

@@ -158,6 +158,7 @@ class ContextFamily:
     strength: float = DEFAULT_STRENGTH
     adapt: float = DEFAULT_ADAPT
     population: float = DEFAULT_POPULATION
+    discount: float = 0.0                     # ContextModel.discount (0: off)
 
     @property
     def suffix(self) -> str:
@@ -169,7 +170,8 @@ class ContextFamily:
 
     def build(self, counts: ContextCounts, n_traces: int) -> ContextModel:
         model = ContextModel.from_counts(counts, label=self.label, strength=self.strength,
-                                         adapt=self.adapt, population=self.population)
+                                         adapt=self.adapt, population=self.population,
+                                         discount=self.discount)
         alphabet = load_alphabet(self.alphabet)
         if (alphabet.n_percepts, alphabet.n_actions) != (counts.n_percepts, counts.n_actions):
             raise LfoError(f"traces have {counts.n_percepts} percepts and {counts.n_actions} "

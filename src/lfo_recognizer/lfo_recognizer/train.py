@@ -88,7 +88,7 @@ def build_parser() -> argparse.ArgumentParser:
                         metavar="strength=S,adapt=A,population=P",
                         help="context model hyper-parameters (any subset; default: "
                              f"strength={DEFAULT_STRENGTH:g},adapt={DEFAULT_ADAPT:g},"
-                             f"population={DEFAULT_POPULATION:g})")
+                             f"population={DEFAULT_POPULATION:g},discount=0: off)")
     parser.add_argument("--concatenate", action="store_true",
                         help="merge the bags' traces into one before counting (paper §3.3)")
     add_cluster_arguments(parser)

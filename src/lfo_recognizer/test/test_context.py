@@ -15,11 +15,13 @@ from lfo_recognizer.context import (
     EXACT_RUN_FEATURES,
     FEATURES,
     LONG_RUN_CAP,
+    ContextError,
     ContextHistory,
     ContextModel,
     ContextStream,
     context_keys,
     context_risks,
+    parse_context_params,
     sum_counts,
     trace_counts,
     trace_features,
@@ -403,3 +405,71 @@ def test_selection_insert_and_given_contexts(train, observed):
     given = select(train, validation, contexts=("y1", "x"), grid=grid)
     assert given.contexts == ("y1", "x")
     assert given.trail[0]["contexts"] == ["y1", "x"] and len(given.trail) == 2
+
+
+@pytest.fixture(scope="module")
+def discounted(train):
+    # mixed discounts (one model undiscounted) exercise both branches of the stream
+    models = fit_models(train, ("recency", "x", "parity"), strength=0.5, adapt=0.3,
+                        population=0.3, discount=0.5)
+    models[1].discount = 0.0
+    return models
+
+
+def test_discount_stream_equals_batch(discounted, observed):
+    stream = ContextStream(discounted, window=30)
+    for trace in observed[1::3]:
+        stream.reset()
+        for t in range(len(trace)):
+            stream.update(int(trace.percepts[t]), int(trace.actions[t]))
+            n = t + 1
+            if n in (1, 2, 31, 97, len(trace)):
+                sub = Trace(trace.percepts[:n], trace.actions[:n])
+                np.testing.assert_allclose(stream.risk, context_risks(discounted, [sub])[:, 0],
+                                           rtol=0, atol=1e-9)
+
+
+def test_discount_rows_sum_to_one_and_change_the_model(discounted, models, observed):
+    trace = Trace(observed[2].percepts[:80], observed[2].actions[:80])
+    rows = discounted[2].predict_proba(trace)[0]
+    np.testing.assert_allclose(rows.sum(axis=1), 1.0, atol=1e-12)
+    np.testing.assert_allclose(np.log(rows[np.arange(80), trace.actions]),
+                               discounted[2].log_proba(trace)[0], atol=1e-9)
+    assert not np.allclose(discounted[2].log_proba(trace)[0], models[2].log_proba(trace)[0])
+    # discount 0 is the undiscounted model exactly (and the same file, version 1)
+    plain = ContextModel(models[2].contexts, 0.5, 0.3, 0.3, label=models[2].label,
+                         discount=0.0).fit([trace], background=models[2].population_counts_)
+    same = ContextModel(models[2].contexts, 0.5, 0.3, 0.3, label=models[2].label).fit(
+        [trace], background=models[2].population_counts_)
+    assert plain.to_dict() == same.to_dict() and plain.to_dict()["version"] == 1
+    assert np.array_equal(plain.log_proba(observed[3])[0], same.log_proba(observed[3])[0])
+
+
+def test_discount_by_hand():
+    # one level, context seen with action 0 twice and action 1 once (no population, no
+    # adaptation): P(0) = (2 - d + (b u + d u) / A) / (n + b u), u = 2, n = 3, A = 2
+    x = np.zeros(4, np.int64)
+    y = np.array([0, 0, 1, 0])
+    train = Trace(x[:3], y[:3], 1, 2)
+    d, b = 0.5, 1.0
+    model = ContextModel(("x",), strength=b, adapt=0.0, population=0.0,
+                         discount=d).fit([train])
+    expected = (2 - d + (b * 2 + d * 2) / 2) / (3 + b * 2)
+    assert model.log_proba(Trace(x[:1], y[:1], 1, 2))[0][0] == pytest.approx(np.log(expected))
+
+
+def test_discount_file_round_trip_and_version(discounted, models, tmp_path):
+    path = discounted[2].save(tmp_path / "d.json")
+    data = json.loads(path.read_text())
+    assert data["version"] == 2 and data["discount"] == 0.5
+    loaded = ContextModel.load(path)
+    assert loaded.discount == 0.5
+    assert models[2].to_dict()["version"] == 1 and "discount" not in models[2].to_dict()
+    assert ContextModel.load(models[2].save(tmp_path / "p.json")).discount == 0.0
+    for bad in (-0.1, 1.5):
+        with pytest.raises(ContextError, match="discount"):
+            ContextModel(("x",), discount=bad).fit([Trace(np.zeros(3, np.int64),
+                                                          np.zeros(3, np.int64), 1, 2)])
+    assert parse_context_params("discount=0.25") == {"discount": 0.25}
+    with pytest.raises(ContextError, match="discount"):
+        parse_context_params("discount=2")
