@@ -263,7 +263,7 @@ def context_predict_proba(model: ContextModel, traces) -> list[np.ndarray]:
             n_ca = counts + model.adapt * earlier
             n_c = counts.sum(axis=1) + model.adapt * earlier.sum(axis=1)
             u = ((counts > 0) | (earlier > 0)).sum(axis=1)
-            if model.discount:      # ContextModel.discount: the training counts' discount
+            if getattr(model, "discount", 0.0):    # ContextModel.discount (training counts)
                 n_ca = n_ca - model.discount * (counts > 0)
                 freed = model.discount * (counts > 0).sum(axis=1)
                 p = _step(n_ca, n_c, u, p, priors[k][ctx], model.strength, model.population,
@@ -320,7 +320,7 @@ class ContextPolicy(Policy):
         self.strength_ = np.array([m.strength for m in self.models])
         self.adapt_ = np.array([m.adapt for m in self.models])
         self.mix_ = np.array([m.population for m in self.models])
-        self.discount_ = np.array([m.discount for m in self.models])
+        self.discount_ = np.array([getattr(m, "discount", 0.0) for m in self.models])
 
     def reset(self, n_agents: int) -> None:
         groups = np.arange(n_agents) if self.groups is None else self.groups

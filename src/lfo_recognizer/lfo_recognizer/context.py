@@ -818,7 +818,7 @@ def context_log_proba(models: Sequence[ContextModel], traces, adaptive: bool = T
                                 else (strength, np.arange(len(models))))
     adapt = np.array([m.adapt if adaptive else 0.0 for m in models], np.float64)
     mix = np.array([m.population for m in models], np.float64)
-    discount = np.array([m.discount for m in models], np.float64)
+    discount = np.array([getattr(m, "discount", 0.0) for m in models], np.float64)
     discount = discount if discount.any() else None
     out: list[np.ndarray] = []
     chunk: list[Trace] = []
@@ -965,7 +965,7 @@ class ContextStream:
         self._strength = [float(m.strength) for m in models]
         self._adapt = [float(m.adapt) for m in models]
         self._mix = [float(m.population) for m in models]
-        self._discount = [float(m.discount) for m in models]
+        self._discount = [float(getattr(m, "discount", 0.0)) for m in models]
         own = union_tables([m.levels_ for m in models])
         self._pop = union_tables([m.population_levels_ for m in models])
         # per level: context -> (counts [model][action], totals [model], action bits [model])
