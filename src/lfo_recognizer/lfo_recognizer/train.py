@@ -91,7 +91,8 @@ def build_parser() -> argparse.ArgumentParser:
                              "alphabet's selection, as --contexts: with diff_drive "
                              + ",".join(f"{k}={v:g}" for k, v in DIFF_DRIVE_CONTEXT_PARAMS.items())
                              + f", otherwise strength={DEFAULT_STRENGTH:g},"
-                             f"adapt={DEFAULT_ADAPT:g},population={DEFAULT_POPULATION:g})")
+                             f"adapt={DEFAULT_ADAPT:g},population={DEFAULT_POPULATION:g}; "
+                             "discount=D, default 0: off)")
     parser.add_argument("--concatenate", action="store_true",
                         help="merge the bags' traces into one before counting (paper §3.3)")
     add_cluster_arguments(parser)
