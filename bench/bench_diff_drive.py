@@ -10,7 +10,8 @@ Same run both ways: one world (``--seed``), one strategy and seed, ``--steps`` s
   logs its steps per second from its first scan to ``max_steps``.
 
 Both runs must end in the same pose (the node pipeline reproduces the in-process run).
-Exits 1 when DDS / raw < ``--bar`` (default 0.6) or the poses differ.
+Exits 1 when DDS / raw < ``--bar`` (default 0.6; the median over ``--rounds`` interleaved
+pairs, default 3) or the poses differ.
 
 Usage (after `make`): .venv/bin/python bench/bench_diff_drive.py [--steps 600] [--bar 0.6]
 """
@@ -97,16 +98,26 @@ def main() -> int:
     parser.add_argument("--seed", type=int, default=7, help="the strategy's seed")
     parser.add_argument("--bar", type=float, default=0.6, help="minimum DDS / raw ratio")
     parser.add_argument("--domain", type=int, default=157, help="ROS_DOMAIN_ID of the DDS run")
+    parser.add_argument("--rounds", type=int, default=3,
+                        help="raw, DDS, raw, DDS, ... this many pairs; the median of their ratios "
+                             "is judged (one pair swings 0.5x-0.9x on this shared machine)")
     args = parser.parse_args()
 
-    raw, raw_pose = raw_rate(args.world_seed, args.strategy, args.seed, args.steps)
-    dds, dds_pose = dds_rate(args.world_seed, args.strategy, args.seed, args.steps, args.domain)
-    ratio = dds / raw
-    same = np.allclose(raw_pose, dds_pose, atol=0.006)        # the sim logs 2 decimals
-    print(f"{args.strategy} on world {args.world_seed}, {args.steps} steps: raw IR-SIM "
-          f"{raw:.0f} steps/s, sim + strategy over DDS (lockstep) {dds:.0f} steps/s: "
-          f"{ratio:.2f}x (bar {args.bar}x); final pose raw {np.round(raw_pose, 2).tolist()}, "
-          f"DDS {dds_pose.tolist()} ({'same' if same else 'DIFFERENT'})")
+    ratios, same = [], True
+    for _ in range(max(1, args.rounds)):
+        raw, raw_pose = raw_rate(args.world_seed, args.strategy, args.seed, args.steps)
+        dds, dds_pose = dds_rate(args.world_seed, args.strategy, args.seed, args.steps,
+                                 args.domain)
+        ratios.append(dds / raw)
+        same &= bool(np.allclose(raw_pose, dds_pose, atol=0.006))   # the sim logs 2 decimals
+        print(f"{args.strategy} on world {args.world_seed}, {args.steps} steps: raw IR-SIM "
+              f"{raw:.0f} steps/s, sim + strategy over DDS (lockstep) {dds:.0f} steps/s: "
+              f"{dds / raw:.2f}x; final pose raw {np.round(raw_pose, 2).tolist()}, "
+              f"DDS {dds_pose.tolist()}")
+    ratio = float(np.median(ratios))
+    print(f"DDS / raw, median of {len(ratios)} interleaved pairs: {ratio:.2f}x (bar {args.bar}x; "
+          f"pairs {', '.join(f'{r:.2f}' for r in ratios)}); final poses "
+          f"{'the same' if same else 'DIFFERENT'} both ways")
     return 0 if ratio >= args.bar and same else 1
 
 

@@ -7,8 +7,9 @@ Both measurements run in this one invocation on a private ROS_DOMAIN_ID (localho
 2. the real nodes: ``install/.../sim`` (lockstep, ``max_steps``) and ``strategy``; the sim
    logs its own steps/s from its first scan to its last step.
 
-Target: sim <-> strategy >= 0.6 x the raw round trips/s. Usage: ``python bench/bench_lockstep.py
-[--steps N]`` (after ``make``; takes well under a minute).
+Target: sim <-> strategy >= 0.6 x the raw round trips/s, the median over ``--rounds`` (3)
+interleaved pairs. Usage: ``python bench/bench_lockstep.py [--steps N] [--rounds 3]``
+(after ``make``; takes well under a minute).
 """
 
 from __future__ import annotations
@@ -19,6 +20,8 @@ import re
 import subprocess
 import sys
 from pathlib import Path
+
+import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -102,40 +105,54 @@ def stop(proc: subprocess.Popen) -> None:
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--steps", type=int, default=2000, help="round trips / steps to time")
+    parser.add_argument("--rounds", type=int, default=3,
+                        help="raw, lockstep, raw, lockstep, ... this many pairs; the median of "
+                             "their ratios is judged (one pair swings 0.4-0.75 here)")
     args = parser.parse_args()
     env = dict(os.environ, ROS_DOMAIN_ID=str(os.getpid() % 100 + 120),
                ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST", PYTHONUNBUFFERED="1")
 
+    rounds = []
+    for _ in range(max(1, args.rounds)):          # raw, lockstep, raw, lockstep, ...
+        rounds.append((raw_round_trips(env, args.steps), lockstep_steps(env, args.steps)))
+    ratios = [steps / raw for raw, steps in rounds]
+    for (raw, steps), ratio in zip(rounds, ratios):
+        print(f"raw rclpy ping-pong (LaserScan -> TwistStamped): {raw:8.0f} round trips/s; "
+              f"sim <-> strategy lockstep: {steps:8.0f} steps/s; ratio {ratio:.2f}")
+    ratio = float(np.median(ratios))
+    print(f"ratio, median of {len(ratios)} interleaved pairs: {ratio:.2f} (target >= 0.60) "
+          f"{'OK' if ratio >= 0.6 else 'BELOW TARGET'}")
+    return 0 if ratio >= 0.6 else 1
+
+
+def raw_round_trips(env: dict, steps: int) -> float:
     pong = subprocess.Popen([sys.executable, "-c", PING_PONG, "pong", "0"], env=env,
                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     try:
-        out = subprocess.run([sys.executable, "-c", PING_PONG, "ping", str(args.steps)], env=env,
+        out = subprocess.run([sys.executable, "-c", PING_PONG, "ping", str(steps)], env=env,
                              capture_output=True, text=True, timeout=90).stdout
     finally:
         stop(pong)
     result = re.search(r"RESULT ([\d.]+)", out)
     if result is None:
         sys.exit("bench_lockstep: the raw ping-pong did not finish")
-    raw = float(result.group(1))
+    return float(result.group(1))
 
+
+def lockstep_steps(env: dict, steps: int) -> float:
     strategy = subprocess.Popen([exe("roomba_sim", "strategy"), "--ros-args", "-p",
                                  "strategy:=RND_WALK", "-p", "seed:=1"], env=env,
                                 stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     try:
         sim = subprocess.run([exe("roomba_sim", "sim"), "--ros-args", "-p", "seed:=1", "-p",
-                              f"max_steps:={args.steps}", "-p", "wait_subscribers:=1"],
+                              f"max_steps:={steps}", "-p", "wait_subscribers:=1"],
                              env=env, capture_output=True, text=True, timeout=90)
     finally:
         stop(strategy)
     match = re.search(r"\(([\d.]+) steps/s\)", sim.stdout + sim.stderr)
     if sim.returncode != 0 or not match:
         sys.exit(f"bench_lockstep: sim failed (exit {sim.returncode}): {sim.stderr[-500:]}")
-    steps = float(match.group(1))
-    ratio = steps / raw
-    print(f"raw rclpy ping-pong (LaserScan -> TwistStamped): {raw:8.0f} round trips/s")
-    print(f"sim <-> strategy lockstep:                      {steps:8.0f} steps/s")
-    print(f"ratio: {ratio:.2f} (target >= 0.60) {'OK' if ratio >= 0.6 else 'BELOW TARGET'}")
-    return 0 if ratio >= 0.6 else 1
+    return float(match.group(1))
 
 
 if __name__ == "__main__":
