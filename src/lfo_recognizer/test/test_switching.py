@@ -196,6 +196,22 @@ def test_stream_fixed_log_proba_equals_batch(models):
     assert np.abs(batch[0] - adaptive[0]).max() > 1e-3
 
 
+def live_switches(stream, live, x, y, check=None) -> list:
+    """Reset the stream and detector, feed them (x, y) as recognize does, return the switches
+    (``check(switch or None)`` after every observation)."""
+    stream.reset()
+    live.reset()
+    got = []
+    for xt, yt in zip(x.tolist(), y.tolist()):
+        stream.update(xt, yt)
+        switch = live.update(stream.last_fixed_log_proba, xt, yt)
+        if switch:
+            got.append(switch)
+        if check is not None:
+            check(switch)
+    return got
+
+
 @pytest.mark.parametrize("name_first", [False, True])
 def test_stream_namer_equals_trace_namer(models, name_first):
     result = recognition.test_traces(recognition.test_maps(n_maps=1), steps=300)
@@ -210,17 +226,13 @@ def test_stream_namer_equals_trace_namer(models, name_first):
     stream = ContextStream(models)
     namer = StreamNamer(models, shared=stream)
     live = SwitchDetector(labels, 5.0, namer=namer, name_first=name_first)
+    def check(switch):
+        if switch:
+            np.testing.assert_allclose(namer.totals, batch_totals(models, trace, namer),
+                                       rtol=0, atol=1e-8)
+
     for _ in range(2):                      # reset: the same again
-        stream.reset()
-        live.reset()
-        got = []
-        for xt, yt in zip(x.tolist(), y.tolist()):
-            stream.update(xt, yt)
-            s = live.update(stream.last_fixed_log_proba, xt, yt)
-            if s:
-                got.append(s)
-                np.testing.assert_allclose(namer.totals, batch_totals(models, trace, namer),
-                                           rtol=0, atol=1e-8)
+        got = live_switches(stream, live, x, y, check)
         assert got == expected and expected
         assert len(namer._buffer) <= live.steps - int(live._since.min())
 
@@ -241,16 +253,11 @@ def test_stream_glr_equals_trace_glr(models, threshold):
     glr = StreamGLR(models, 25, 100)
     live = SwitchDetector(labels, threshold, namer=StreamNamer(models, shared=stream), glr=glr,
                           **rule)
+    def bounded(_):
+        assert len(glr.candidates()) <= 100 // 25 + 1
+
     for _ in range(2):
-        stream.reset()
-        live.reset()
-        got = []
-        for xt, yt in zip(x.tolist(), y.tolist()):
-            stream.update(xt, yt)
-            s = live.update(stream.last_fixed_log_proba, xt, yt)
-            if s:
-                got.append(s)
-            assert len(glr.candidates()) <= 100 // 25 + 1
+        got = live_switches(stream, live, x, y, bounded)
         assert got == expected and expected
     # the GLR's candidates are fresh models since tau: their totals are the batch segment's
     stream.reset()
