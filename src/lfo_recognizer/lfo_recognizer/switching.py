@@ -240,6 +240,13 @@ class TraceNamer:
         return self._at(0, self._whole)
 
 
+def _check_grid(every: int, window: int) -> None:
+    """The GLR grid's candidates start every ``every`` steps and live ``window`` steps."""
+    if every < 1 or window < every:
+        raise LfoError(f"GLR grid needs every >= 1 and window >= every (got {every}, "
+                       f"{window})")
+
+
 class StreamGLR:
     """Fresh adaptive models started at a grid of candidate change points (the GLR test of
     :class:`SwitchDetector`): every ``every`` observations a new :class:`ContextStream`
@@ -248,9 +255,7 @@ class StreamGLR:
     ``candidates()`` gives (tau, totals since tau per model); ``clear()`` drops them all."""
 
     def __init__(self, models: Sequence[ContextModel], every: int, window: int):
-        if every < 1 or window < every:
-            raise LfoError(f"GLR grid needs every >= 1 and window >= every (got {every}, "
-                           f"{window})")
+        _check_grid(every, window)
         self.models, self.every, self.window = list(models), int(every), int(window)
         self._spare: list[ContextStream] = []
         self.reset()
@@ -290,9 +295,7 @@ class TraceGLR:
     """:class:`StreamGLR` for a recorded trace, vectorised: the same candidates and totals."""
 
     def __init__(self, models: Sequence[ContextModel], trace: Trace, every: int, window: int):
-        if every < 1 or window < every:
-            raise LfoError(f"GLR grid needs every >= 1 and window >= every (got {every}, "
-                           f"{window})")
+        _check_grid(every, window)
         self.every, self.window = int(every), int(window)
         t = trace
         self._taus = list(range(self.every, len(t), self.every))
