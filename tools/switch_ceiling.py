@@ -46,7 +46,7 @@ import time
 from collections import Counter
 from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "bench"))  # bench_switch
 
 import numpy as np  # noqa: E402
 from bench_switch import KeepStatePolicy, SwitchingPolicy, runs  # noqa: E402
