@@ -117,8 +117,40 @@ def at_least(name: str, value, minimum, strict: bool = False):
 
 
 
-def spin(node, future=None) -> None:
-    """Spin ``node`` on the SingleThreadedExecutor (until ``future`` completes, if given).
+class StopRequest:
+    """The SIGINT handler while a node runs: Ctrl-C becomes a request to stop, which
+    :func:`spin` answers at its loop's next turn, instead of a ``KeyboardInterrupt``.
+
+    Python raises ``KeyboardInterrupt`` at whatever bytecode the main thread is running.
+    Inside rclpy's executor that left a half-built ``Task`` (``'Task' object has no
+    attribute '_exception'``, printed at exit by ``record``) and turned ``take_message`` into
+    pybind11's ``RuntimeError: Unable to convert call argument '0'`` (a traceback and exit 1
+    from ``strategy``), both seen in CI. Installed before ``rclpy.init``, so rclpy's own
+    handler first wakes the executor, then calls this one; the guard condition then ends
+    the wait that follows.
+    """
+
+    def __init__(self) -> None:
+        self.requested = False
+        self.guard = None
+
+    def __call__(self, signum, frame) -> None:
+        self.requested = True
+        guard = self.guard
+        if guard is not None:
+            try:
+                guard.trigger()
+            except Exception:      # noqa: BLE001  (the node is being destroyed: nothing waits)
+                pass
+
+    def attach(self, node) -> None:
+        """Wake ``node``'s executor on a request (a guard condition with no work)."""
+        self.guard = node.create_guard_condition(lambda: None)
+
+
+def spin(node, future=None, stop: StopRequest | None = None) -> None:
+    """Spin ``node`` on the SingleThreadedExecutor until ``stop`` is requested (SIGINT), the
+    context shuts down (SIGTERM), or ``future`` completes, if given.
 
     (rclpy's experimental EventsExecutor was tried: in these wheels it busy-loops with a
     timer and ignores SIGTERM, so it is not used.)
@@ -126,18 +158,27 @@ def spin(node, future=None) -> None:
     import rclpy
     from rclpy.executors import ExternalShutdownException
 
+    executor = rclpy.get_global_executor()
+    executor.add_node(node)
+    if future is not None:
+        future.add_done_callback(lambda _: executor.wake())
     try:
-        if future is None:
-            rclpy.spin(node)
-        else:
-            rclpy.spin_until_future_complete(node, future)
+        while node.context.ok() and not (stop is not None and stop.requested):
+            if future is None:
+                executor.spin_once()
+            elif future.done():
+                break
+            else:
+                executor.spin_once_until_future_complete(future)
     except RuntimeError:
-        # SIGTERM/SIGINT shut the context down while the executor was building its wait
-        # set: rclpy raises RCLError ("the given context is not valid") instead of
+        # SIGTERM shut the context down while the executor was building its wait set:
+        # rclpy raises RCLError ("the given context is not valid") instead of
         # ExternalShutdownException. Report it as the shutdown it is (the node exits 0).
         if node.context.ok():
             raise
         raise ExternalShutdownException() from None
+    finally:
+        executor.remove_node(node)
 
 
 def init(name: str, args=None) -> bool:
@@ -235,9 +276,9 @@ def run_node(name: str, make_node, args=None, until=None, finish=None,
 
     ``-h``/``--help`` (before any ``--ros-args``) prints :func:`help_text` of ``parameters``
     (the spec the node declares) and ``example``, and returns 0 without initialising ROS.
-    Bad input (:class:`LfoError`) is one ``[ERROR]`` line and exit code 2; SIGINT and SIGTERM
-    (``KeyboardInterrupt``/``ExternalShutdownException``) are a clean exit 0. ``finish(node)``
-    runs before the node is destroyed (e.g. to close a bag or log a summary).
+    Bad input (:class:`LfoError`) is one ``[ERROR]`` line and exit code 2; SIGINT (a
+    :class:`StopRequest`) and SIGTERM (``ExternalShutdownException``) are a clean exit 0.
+    ``finish(node)`` runs before the node is destroyed (e.g. to close a bag or log a summary).
     """
     user_args = _user_args(args)
     if "-h" in user_args or "--help" in user_args:
@@ -247,15 +288,28 @@ def run_node(name: str, make_node, args=None, until=None, finish=None,
         package = getattr(make_node, "__module__", name).split(".")[0]
         print(help_text(package, name, parameters or {}, " ".join(doc.split()), example))
         return 0
+    import signal
+
+    stop = StopRequest()
+    previous_handler = signal.signal(signal.SIGINT, stop)   # before rclpy.init: it chains
+    try:
+        if not init(name, args):
+            return 2
+        return _run(name, args, make_node, until, finish, stop)
+    finally:
+        signal.signal(signal.SIGINT, previous_handler)
+
+
+def _run(name: str, args, make_node, until, finish, stop: StopRequest) -> int:
+    """:func:`run_node` once ``rclpy.init`` succeeded: build, spin, finish, shut down."""
     import rclpy
     from rclpy.executors import ExternalShutdownException
 
-    if not init(name, args):
-        return 2
     node, code = None, 0
     try:
         node = make_node()
-        spin(node, until(node) if until else None)
+        stop.attach(node)
+        spin(node, until(node) if until else None, stop)
     except LfoError as exc:
         logger = node.get_logger() if node is not None else rclpy.logging.get_logger(
             logger_name(name, args))
@@ -272,6 +326,7 @@ def run_node(name: str, make_node, args=None, until=None, finish=None,
         if node is not None:
             if finish is not None:
                 finish(node)
+            stop.guard = None
             node.destroy_node()
         rclpy.try_shutdown()
     return code
