@@ -226,9 +226,12 @@ def recorded(bag) -> dict[str, int]:
 
 # Failed once in about ten full-suite runs (2026-12-18, fresh clone at b4394cb): the bag held
 # every /scan and /cmd_vel but 1349 /odom and 1350 /obstacles of 1500, with no ack-timeout
-# warning from the sim; it passed 8 times alone, 2 of them beside 4 more busy loops. Loss
-# in a keep-last-1000 history (the recorder's reader or the sim's writer) while the
-# recorder lags is the suspect, not confirmed. A rerun still fails a systematic loss.
+# warning from the sim; it passed 8 times alone, 2 of them beside 4 more busy loops. The
+# recorder learns those two topics' types from the graph, so it subscribes them only once the
+# sim's publishers appear; the sim started start_delay after scan matched, before that under
+# load, and the first ~150 steps went to no one. The sim now also waits until no reader
+# joined obstacles or odom for start_delay (test_sim_start_waits_until_no_reader_joined...).
+# The reruns stay for DDS timing on a loaded machine; a systematic loss still fails.
 @pytest.mark.flaky(reruns=2)
 def test_lockstep_recording_under_cpu_load_holds_every_step(processes, tmp_path):
     """README: start record and strategy, then the sim with wait_subscribers:=2; stop
@@ -288,3 +291,42 @@ def test_first_build_prints_no_colcon_warnings(tmp_path):
     assert result.returncode == 0, result.stdout + result.stderr
     assert (tmp_path / "install" / "roomba_sim").is_dir()
     assert "WARNING" not in result.stdout + result.stderr, result.stdout + result.stderr
+
+
+# ----------------------------------------------------- the sim's start: readers settled
+class _Publisher:
+    def __init__(self, count: int = 0):
+        self.count = count
+
+    def get_subscription_count(self) -> int:
+        return self.count
+
+
+def test_sim_start_waits_until_no_reader_joined_for_start_delay(monkeypatch):
+    """wait_subscribers counts scan's readers; a reader joining obstacles or odom (a recorder
+    that learns their types from the graph subscribes them late) restarts the start_delay."""
+    from types import SimpleNamespace
+
+    from roomba_sim import sim_node
+
+    clock = [100.0]
+    monkeypatch.setattr(sim_node.time, "monotonic", lambda: clock[0])
+    sim = SimpleNamespace(scan_pub=_Publisher(), obstacles_pub=_Publisher(),
+                          odom_pub=_Publisher(), wait_subscribers=2, start_delay=0.5,
+                          ready_since=None, ready_counts=())
+    ready = lambda: sim_node.SimNode.subscribers_ready(sim)      # noqa: E731
+    sim.scan_pub.count = 1
+    assert not ready()
+    sim.scan_pub.count = 2                   # strategy and recorder on scan
+    assert not ready()
+    clock[0] += 0.4
+    sim.odom_pub.count = sim.obstacles_pub.count = 1        # the recorder, 0.4 s later
+    assert not ready()
+    clock[0] += 0.4                          # 0.8 s after scan matched, 0.4 s after odom
+    assert not ready()
+    clock[0] += 0.11
+    assert ready()
+    sim.scan_pub.count = 1                   # a reader left before the start: wait again
+    assert not ready()
+    sim.wait_subscribers = 0                 # no wait asked: start at once
+    assert ready()

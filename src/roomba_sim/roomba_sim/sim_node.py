@@ -70,8 +70,9 @@ PARAMETERS = {
     "max_steps": (0, "stop after this many steps (0 = unlimited)"),
     "stamped_cmd_vel": (True, "cmd_vel is TwistStamped (true) or Twist (false)"),
     "wait_subscribers": (0, "publish the first scan only once scan has this many subscribers"),
-    "start_delay": (0.5, "with wait_subscribers: wait this many more seconds, so that the "
-                         "readers' side of discovery completes too"),
+    "start_delay": (0.5, "with wait_subscribers: start once no reader joined scan, obstacles "
+                         "or odom for this many seconds (the readers' side of discovery "
+                         "completes too)"),
     "republish_period": (0.5, "lockstep: republish the waiting scan after this many seconds"),
     "frame_id": ("base_link", "frame of scan and child frame of odom"),
     "ack_timeout": (5.0, "at max_steps: wait up to this many seconds until every reliable "
@@ -92,6 +93,7 @@ class SimNode(Node):
         self.wait_subscribers = at_least("wait_subscribers", p["wait_subscribers"], 0)
         self.start_delay = at_least("start_delay", p["start_delay"], 0.0)
         self.ready_since: float | None = None
+        self.ready_counts: tuple[int, ...] = ()
         self.republish_ns = int(at_least("republish_period", p["republish_period"], 0.0,
                                          strict=True) * 1e9)
         rate_hz = at_least("rate_hz", p["rate_hz"], 0.0, strict=True)
@@ -201,17 +203,24 @@ class SimNode(Node):
                     f"last steps")
 
     def subscribers_ready(self) -> bool:
-        """``wait_subscribers`` matched, ``start_delay`` ago. A writer sees a reader match
-        before that reader has matched the writer; samples sent in between never reach it
-        (volatile), which once cost a recorder the first 54 steps of a session."""
-        if self.scan_pub.get_subscription_count() < self.wait_subscribers:
+        """``wait_subscribers`` matched on scan, and no reader joined any streamed topic for
+        ``start_delay`` s. A writer sees a reader match before that reader has matched the
+        writer; samples sent in between never reach it (volatile), which once cost a
+        recorder the first 54 steps of a session. A recorder that learns a topic's type from
+        the graph subscribes obstacles and odom only once this sim's publishers appear: on a
+        loaded machine that came after the first ~150 steps (1349 /odom of 1500), so a new
+        reader on any of them restarts the wait."""
+        counts = tuple(pub.get_subscription_count()
+                       for pub in (self.scan_pub, self.obstacles_pub, self.odom_pub)
+                       if pub is not None)
+        if counts[0] < self.wait_subscribers:
             self.ready_since = None
             return False
         if self.wait_subscribers == 0:
             return True
         now = time.monotonic()
-        if self.ready_since is None:
-            self.ready_since = now
+        if self.ready_since is None or counts != self.ready_counts:
+            self.ready_since, self.ready_counts = now, counts
         return now - self.ready_since >= self.start_delay
 
     def parse(self, msg):
