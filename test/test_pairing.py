@@ -401,3 +401,104 @@ def test_unstamped_command_with_no_scan_of_its_own_is_a_duplicate():
     now[0] = 1.5
     assert pairer.expire() == [] and pairer.stats.duplicate_commands == 3
     assert pairer.pending == 0
+
+
+# ------------------------------------------- whole-bag pairing: numpy path = event by event
+def _whole_bag_pairer(**stats) -> ObservationPairer:
+    from lfo_recognizer.observations import PairingStats
+
+    return ObservationPairer(stamped=True, pair_timeout=None, max_pending=None,
+                             stats=PairingStats(**stats))
+
+
+def _both_ways(monkeypatch, scans, commands, pairer_of=_whole_bag_pairer):
+    """(observations, stats, final released stamp) of pair_by_stamp, checked to take the
+    numpy path, and of feeding each event; asserted equal."""
+    from lfo_recognizer import observations as obs
+
+    slow = pairer_of()
+    expected = obs._pair_by_feeding(list(scans), list(commands), slow)
+    fast = pairer_of()
+    with monkeypatch.context() as m:
+        m.setattr(obs, "_pair_by_feeding", lambda *a: pytest.fail("fed event by event"))
+        got = obs.pair_by_stamp(iter(scans), iter(commands), fast)
+    assert got == expected
+    assert fast.stats == slow.stats
+    assert fast._released_up_to == slow._released_up_to and fast.pending == 0
+    return got, fast.stats
+
+
+def test_whole_bag_pairing_of_clean_streams(monkeypatch, episode):
+    scans = [(t, x) for t, x, _, _ in episode]
+    commands = [(t, y) for t, _, y, _ in episode]
+    got, stats = _both_ways(monkeypatch, scans[::-1], commands)      # any input order
+    assert [(o.stamp_ns, o.percept, o.action) for o in got] == [s[:3] for s in episode]
+    assert stats.paired == 60 and stats.as_dict() == {**stats.as_dict(), "late": 0,
+                                                      "duplicate_scans": 0}
+
+
+@pytest.mark.parametrize("case", ["empty", "scans only", "commands only", "one pair"])
+def test_whole_bag_pairing_edge_cases(monkeypatch, case):
+    scans = {"empty": [], "scans only": [(5, 1), (3, 2)], "commands only": [],
+             "one pair": [(7, 3)]}[case]
+    commands = {"empty": [], "scans only": [], "commands only": [(4, 0), (4, 0), (9, 1)],
+                "one pair": [(7, 2), (7, 1)]}[case]
+    got, stats = _both_ways(monkeypatch, scans, commands)
+    assert len(got) == stats.paired == (case == "one pair")
+    if case == "one pair":         # the smaller action pairs; the other command is late
+        assert (got[0].action, stats.late, stats.duplicate_commands) == (1, 1, 0)
+    if case == "commands only":
+        assert (stats.unpaired_commands, stats.duplicate_commands) == (2, 1)
+
+
+def test_whole_bag_duplicates_before_and_after_an_unpaired_stamp(monkeypatch):
+    """A second command of a paired stamp is late while nothing waits before it (its pair was
+    released), a duplicate after an unpaired stamp (its pair is held back until the flush)."""
+    scans = [(1, 0), (1, 5), (2, 1), (4, 2), (4, 2)]            # stamp 3: command only
+    commands = [(1, 3), (1, 3), (2, 0), (3, 1), (3, 2), (4, 1), (4, 0), (6, 2)]
+    got, stats = _both_ways(monkeypatch, scans, commands)
+    assert [(o.stamp_ns, o.percept, o.action) for o in got] == [(1, 0, 3), (2, 1, 0),
+                                                                (4, 2, 0)]
+    assert stats.as_dict() == {"paired": 3, "unpaired_scans": 0, "unpaired_commands": 2,
+                               "duplicate_scans": 2, "duplicate_commands": 2, "late": 1,
+                               "invalid": 0}
+
+
+def test_whole_bag_pairing_keeps_counts_already_made(monkeypatch):
+    _, stats = _both_ways(monkeypatch, [(1, 0)], [(2, 0)],
+                          pairer_of=lambda: _whole_bag_pairer(invalid=4, paired=1))
+    assert (stats.invalid, stats.paired, stats.unpaired_scans) == (4, 1, 1)
+
+
+@pytest.mark.parametrize("seed", range(300))
+def test_whole_bag_pairing_equals_feeding_on_random_streams(monkeypatch, seed):
+    """Lost, repeated and re-stamped messages of both topics, any order: the same
+    observations and statistics as feeding each event."""
+    rng = random.Random(seed)
+    n = rng.randrange(0, 30)
+    span = rng.choice([n + 1, 2 * n + 2, 10 * n + 10])        # how often stamps collide
+    scans = [(BASE_NS + rng.randrange(span), rng.randrange(16)) for _ in range(n)]
+    commands = [(BASE_NS + rng.randrange(span), rng.randrange(4))
+                for _ in range(rng.randrange(0, 30))]
+    commands += [(t, rng.randrange(4)) for t, _ in rng.sample(scans, len(scans) // 2)]
+    scans += rng.sample(scans, rng.randrange(0, 1 + len(scans) // 4))   # exact repeats
+    rng.shuffle(scans)
+    rng.shuffle(commands)
+    _both_ways(monkeypatch, scans, commands)
+
+
+def test_other_pairers_and_huge_stamps_are_fed_event_by_event(monkeypatch):
+    from lfo_recognizer import observations as obs
+
+    for pairer in (ObservationPairer(pair_timeout=1.0, max_pending=None),
+                   ObservationPairer(pair_timeout=None, max_pending=10),
+                   ObservationPairer(pair_timeout=None, max_pending=None, in_order=True)):
+        assert not obs._whole_stream_pairer(pairer)
+    used = _whole_bag_pairer()
+    used.add_scan(0, 1)
+    assert not obs._whole_stream_pairer(used)
+    huge = 2 ** 64
+    a, b = _whole_bag_pairer(), _whole_bag_pairer()
+    assert obs.pair_by_stamp([(huge, 1)], [(huge, 2)], a) == \
+        obs._pair_by_feeding([(huge, 1)], [(huge, 2)], b) == [obs.Observation(huge, 1, 2)]
+    assert a.stats == b.stats

@@ -359,13 +359,82 @@ def pair_by_stamp(scans: Iterable[tuple[int, int]], commands: Iterable[tuple[int
     With both streams at hand, a command pairs with its scan however far apart they were
     received (a lagging recorder may log commands hundreds of steps after their scans, beyond
     any live reorder window); each step's scan comes just before its command.
+
+    A fresh pairer without timeout or bound (the whole-bag pairing of ``read_traces``) takes
+    :func:`_pair_whole_streams`, which gives the same observations, statistics and final
+    state as feeding the events one by one, with numpy.
     """
+    scans, commands = list(scans), list(commands)
+    if _whole_stream_pairer(pairer):
+        observations = _pair_whole_streams(scans, commands, pairer)
+        if observations is not None:
+            return observations
+    return _pair_by_feeding(scans, commands, pairer)
+
+
+def _pair_by_feeding(scans: list[tuple[int, int]], commands: list[tuple[int, int]],
+                     pairer: ObservationPairer) -> list[Observation]:
+    """:func:`pair_by_stamp` one event at a time (any pairer)."""
     events = sorted([(s, 0, v) for s, v in scans] + [(s, 1, v) for s, v in commands])
     observations: list[Observation] = []
     for stamp, kind, value in events:
         observations += (pairer.add_scan(value, stamp) if kind == 0
                          else pairer.add_command(value, stamp))
     return observations + pairer.flush()
+
+
+def _whole_stream_pairer(pairer: ObservationPairer) -> bool:
+    """A stamped pairer with no timeout, no bound, no order rule, holding nothing yet."""
+    return (pairer.stamped and pairer.pair_timeout is None and pairer.max_pending is None
+            and not pairer.in_order and pairer.pending == 0 and not pairer._waiting
+            and not pairer._given_up and pairer._released_up_to is None)
+
+
+def _stamp_groups(events: list[tuple[int, int]]):
+    """(stamps, smallest value, count) per distinct stamp of (stamp, value) events, by stamp."""
+    a = np.array(events, dtype=np.int64).reshape(-1, 2)
+    a = a[np.lexsort((a[:, 1], a[:, 0]))]
+    first = np.ones(len(a), dtype=bool)
+    first[1:] = a[1:, 0] != a[:-1, 0]
+    starts = np.flatnonzero(first)
+    return a[starts, 0], a[starts, 1], np.diff(np.append(starts, len(a)))
+
+
+def _pair_whole_streams(scans: list[tuple[int, int]], commands: list[tuple[int, int]],
+                        pairer: ObservationPairer) -> list[Observation] | None:
+    """What feeding every event in (stamp, kind, value) order to a fresh pairer without
+    timeout or bound gives, computed per stamp (None: a stamp outside int64, feed instead).
+
+    With nothing ever timed out, the events of one stamp decide it alone: its first scan
+    (smallest percept) waits, its first command (smallest action) pairs with it; further
+    scans of the stamp are duplicates; a stamp with scans only or commands only is unpaired
+    at the flush and, waiting until then, holds back the release of every later pair. So a
+    further command of a paired stamp is late (its pair was released) before the first
+    unpaired stamp, and a duplicate (its pair still held) after it; further commands of an
+    unpaired stamp are duplicates.
+    """
+    try:
+        scan_t, scan_v, scan_n = _stamp_groups(scans)
+        cmd_t, cmd_v, cmd_n = _stamp_groups(commands)
+    except OverflowError:
+        return None
+    scan_paired = np.isin(scan_t, cmd_t, assume_unique=True)
+    cmd_paired = np.isin(cmd_t, scan_t, assume_unique=True)
+    unpaired = np.concatenate([scan_t[~scan_paired], cmd_t[~cmd_paired]])
+    held = (cmd_t > unpaired.min()) if len(unpaired) else np.zeros(len(cmd_t), dtype=bool)
+    extra = cmd_n - 1
+    stats = pairer.stats
+    stats.paired += int(scan_paired.sum())
+    stats.unpaired_scans += int((~scan_paired).sum())
+    stats.unpaired_commands += int((~cmd_paired).sum())
+    stats.duplicate_scans += int((scan_n - 1).sum())
+    stats.duplicate_commands += int(extra[~cmd_paired | held].sum())
+    stats.late += int(extra[cmd_paired & ~held].sum())
+    stamps = scan_t[scan_paired].tolist()
+    if stamps:
+        pairer._released_up_to = stamps[-1]
+    return [Observation(t, x, y) for t, x, y in zip(stamps, scan_v[scan_paired].tolist(),
+                                                   cmd_v[cmd_paired].tolist())]
 
 
 def observations_to_trace(observations: Sequence[Observation],
