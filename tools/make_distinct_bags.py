@@ -12,7 +12,7 @@ ranges, the sim's layout) and the ``cmd_vel`` TwistStamped answering it (same st
 :class:`lfo_recognizer.bags.BagWriter`. ``--check`` reads every bag back and compares its trace
 with the simulated one.
 
-Usage: /work/wt/env.sh python tools/make_distinct_bags.py OUT [--bags 720] [--steps 1500]
+Usage (after `make`): .venv/bin/python tools/make_distinct_bags.py OUT [--bags 720] [--steps 1500]
 (about 1 minute per 100 bags here, two processes); then e.g.
 ``train OUT/* --label ALL --out models/ [--workers 2]``.
 """
@@ -23,6 +23,13 @@ import argparse
 import multiprocessing
 import sys
 from pathlib import Path
+
+try:
+    import lfo_recognizer  # noqa: F401
+    import roomba_sim  # noqa: F401
+except ImportError:                     # not installed: use the sources next to this script
+    _SRC = Path(__file__).resolve().parents[1] / "src"
+    sys.path[:0] = [str(_SRC / "roomba_sim"), str(_SRC / "lfo_recognizer")]
 
 import numpy as np
 

@@ -10,7 +10,7 @@ tracks, messages deserialised (memo misses), and the driver's CPU.
 Run the modes one after another (A/B/A/B): this VM's speed drifts, so compare figures taken
 minutes apart only with care.
 
-Usage: /work/wt/env.sh python tools/profile_train_map.py 360 serial|pool|dask
+Usage (after `make`): .venv/bin/python tools/profile_train_map.py 360 serial|pool|dask
 """
 
 from __future__ import annotations
@@ -19,10 +19,18 @@ import argparse
 import gc
 import multiprocessing
 import os
+import sys
 import time
 from pathlib import Path
 
-from lfo_recognizer.distributed import (
+try:
+    import lfo_recognizer  # noqa: F401
+    import roomba_sim  # noqa: F401
+except ImportError:                     # not installed: use the sources next to this script
+    _SRC = Path(__file__).resolve().parents[1] / "src"
+    sys.path[:0] = [str(_SRC / "roomba_sim"), str(_SRC / "lfo_recognizer")]
+
+from lfo_recognizer.distributed import (  # noqa: E402
     BagSettings,
     ContextFamily,
     PFAFamily,
