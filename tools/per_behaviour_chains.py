@@ -15,8 +15,9 @@ candidate list (``CHAINS``), all on the experiment's default-distribution valida
 * the same on the 15 + 40 maps.
 
 Each is then scored on the diagnosis maps of ``tools/crash_diagnostics.py`` (seed streams
-5/6: 100 default maps of 150 cells and 100 twice-as-cluttered maps of 300 cells), which
-are disjoint from the test and validation maps. The test maps are never scored here. Every
+5/6: 100 maps each of 150 cells (the default), of 300 cells, and of 40 obstacles of 3 × 3
+cells), which are disjoint from the test and validation maps. The test maps are never
+scored here: no rule held up on all three distributions (docs/recognition.md). Every
 model keeps the committed hyper-parameters (β 0.5, w 0.3, μ 0.3, RND_ZIGZAG β 1), and each
 model is scored alone, because ``context_log_proba`` takes one chain for all the models it
 scores.
@@ -70,13 +71,18 @@ def flatten(by_name: dict[str, list[Trace]]) -> tuple[list[Trace], np.ndarray]:
     return traces, np.repeat(np.arange(len(NAMES)), [len(by_name[n]) for n in NAMES])
 
 
-def diagnosis_maps(obstacles: int, n_maps: int) -> tuple[list[Trace], np.ndarray]:
+#: (name, obstacles, obstacle size) of the scored map distributions
+DISTRIBUTIONS = (("150 cells", 150, 1), ("300 cells", 300, 1), ("40 of 3 x 3", 40, 3))
+
+
+def scored_maps(obstacles: int, size: int, n_maps: int) -> tuple[list[Trace], np.ndarray]:
     """Every strategy on the diagnosis maps (streams 5/6, as tools/crash_diagnostics.py)."""
-    maps = test_maps(DEFAULT_SEED, n_maps, obstacles, 1, stream=5)
+    map_stream, agent_stream = 5, 6
+    maps = test_maps(DEFAULT_SEED, n_maps, obstacles, size, stream=map_stream)
     grids = [g for _ in NAMES for g in maps]
     labels = [s for s in NAMES for _ in maps]
     sim = simulate_strategies(grids, labels, DEFAULT_STEPS,
-                              derive_seeds(DEFAULT_SEED, len(grids), 6))
+                              derive_seeds(DEFAULT_SEED, len(grids), agent_stream))
     return ([Trace(x, y) for x, y in zip(sim.percepts, sim.actions)],
             np.repeat(np.arange(len(NAMES)), n_maps))
 
@@ -92,14 +98,14 @@ def main() -> int:
     parser = argparse.ArgumentParser(
         description=__doc__.splitlines()[0],
         epilog="example: .venv/bin/python tools/per_behaviour_chains.py --maps 100")
-    parser.add_argument("--maps", type=int, default=100, help="diagnosis maps per distribution")
+    parser.add_argument("--maps", type=int, default=100, help="maps per distribution")
     args = parser.parse_args()
     started = time.perf_counter()
     train = training_traces(DEFAULT_STEPS, DEFAULT_SEED)
     sets = {"V": flatten(validation_set(DEFAULT_SEED, DEFAULT_VALIDATION_MAPS, DEFAULT_STEPS)[0]),
             "R": flatten(validation_set(DEFAULT_SEED, DEFAULT_REFINE_MAPS, DEFAULT_STEPS)[0]),
-            "150 cells": diagnosis_maps(150, args.maps),
-            "300 cells": diagnosis_maps(300, args.maps)}
+            **{name: scored_maps(obstacles, size, args.maps)
+               for name, obstacles, size in DISTRIBUTIONS}}
     summed = {}                              # (chain, set) -> (models, traces) log-likelihoods
     for chain in CHAINS:
         models = fit_models(train, chain, STRENGTHS, **PARAMS)
@@ -130,21 +136,21 @@ def main() -> int:
         "coordinate descent on V": descend(("V",)),
         "coordinate descent on V + R": descend(("V", "R")),
     }
-    print(f"diagnosis maps: {args.maps} per distribution, streams 5/6; rates per strategy "
+    print(f"diagnosis maps, streams 5/6: {args.maps} per distribution; rates per strategy "
           f"({', '.join(NAMES)})\n")
     print("| rule | chains that differ from the committed one | V log-loss | R log-loss | "
-          "150 cells | 300 cells |")
-    print("|---|---|---|---|---|---|")
+          + " | ".join(name for name, _, _ in DISTRIBUTIONS) + " |")
+    print("|---|---|---|---|" + "---|" * len(DISTRIBUTIONS))
     for rule, choice in rules.items():
         differ = "; ".join(f"{NAMES[j]} `{','.join(c)}`" for j, c in enumerate(choice)
                            if c != CHAINS[0]) or "-"
         rates = []
-        for name in ("150 cells", "300 cells"):
+        for name, _, _ in DISTRIBUTIONS:
             winner, truth = scores(choice, name).argmax(axis=0), sets[name][1]
             rates.append(" ".join(f"{(winner[truth == j] == j).mean():.2f}"
                                   for j in range(len(NAMES))))
         print(f"| {rule} | {differ} | {log_loss(scores(choice, 'V'), truth_v):.4f} | "
-              f"{log_loss(scores(choice, 'R'), sets['R'][1]):.4f} | {rates[0]} | {rates[1]} |")
+              f"{log_loss(scores(choice, 'R'), sets['R'][1]):.4f} | " + " | ".join(rates) + " |")
     print(f"\n_{time.perf_counter() - started:.1f} s_")
     return 0
 
