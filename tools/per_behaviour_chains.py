@@ -23,7 +23,8 @@ model is scored alone, because ``context_log_proba`` takes one chain for all the
 scores.
 
 Usage (after ``make``, in the shell of the README's ROS-native way):
-``.venv/bin/python tools/per_behaviour_chains.py`` (about 30 s on the 2-core machine).
+``.venv/bin/python tools/per_behaviour_chains.py [--refine-maps 40]`` (about 30 s on the
+2-core machine; 45 s with ``--refine-maps 120``).
 """
 
 from __future__ import annotations
@@ -99,11 +100,14 @@ def main() -> int:
         description=__doc__.splitlines()[0],
         epilog="example: .venv/bin/python tools/per_behaviour_chains.py --maps 100")
     parser.add_argument("--maps", type=int, default=100, help="maps per distribution")
+    parser.add_argument("--refine-maps", type=int, default=DEFAULT_REFINE_MAPS,
+                        help="validation maps of the second set R (default: the experiment's "
+                             f"{DEFAULT_REFINE_MAPS}-map refinement set)")
     args = parser.parse_args()
     started = time.perf_counter()
     train = training_traces(DEFAULT_STEPS, DEFAULT_SEED)
     sets = {"V": flatten(validation_set(DEFAULT_SEED, DEFAULT_VALIDATION_MAPS, DEFAULT_STEPS)[0]),
-            "R": flatten(validation_set(DEFAULT_SEED, DEFAULT_REFINE_MAPS, DEFAULT_STEPS)[0]),
+            "R": flatten(validation_set(DEFAULT_SEED, args.refine_maps, DEFAULT_STEPS)[0]),
             **{name: scored_maps(obstacles, size, args.maps)
                for name, obstacles, size in DISTRIBUTIONS}}
     summed = {}                              # (chain, set) -> (models, traces) log-likelihoods
