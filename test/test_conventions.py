@@ -15,7 +15,7 @@ import time
 
 import pytest
 import yaml
-from conftest import executable, wait_for
+from conftest import ROOT, executable, wait_for
 from test_live_recognition import rclpy_node  # noqa: F401  (fixture)
 
 from lfo_cloner.clone_node import PARAMETERS as CLONE_PARAMETERS
@@ -65,6 +65,22 @@ def test_node_help_lists_every_declared_parameter_and_touches_nothing(
 def test_tool_help_shows_an_example(ros_env, tmp_path, package, name):
     result = run(ros_env, tmp_path, package, name, "--help")
     assert result.returncode == 0 and "example" in result.stdout, result.stderr
+    assert list(tmp_path.iterdir()) == []
+
+
+#: the scripts of bench/ and tools/ (run with the venv's python, not installed)
+SCRIPTS = sorted(p.relative_to(ROOT).as_posix()
+                 for p in [*ROOT.glob("bench/*.py"), *ROOT.glob("tools/*.py")])
+
+
+@pytest.mark.parametrize("script", SCRIPTS)
+def test_script_help_starts_nothing(ros_env, tmp_path, script):
+    """``--help`` of every bench and tool prints its usage and exits 0 before any work
+    (tools/make_maps.py once wrote into a directory named --help)."""
+    result = subprocess.run([sys.executable, str(ROOT / script), "--help"], env=ros_env,
+                            cwd=tmp_path, capture_output=True, text=True, timeout=60)
+    assert result.returncode == 0, result.stderr
+    assert result.stdout.startswith("usage:") and "Traceback" not in result.stderr
     assert list(tmp_path.iterdir()) == []
 
 

@@ -4,6 +4,7 @@ The paper shows its maps only as a figure, so ours are designed after their desc
 usage ``python tools/make_maps.py src/roomba_sim/roomba_sim/maps``.
 """
 
+import argparse
 import sys
 from pathlib import Path
 
@@ -130,10 +131,22 @@ def maze():
 MAPS = {"empty": empty, "messy_room": messy_room, "office": office, "passage": passage,
         "museum": museum, "maze": maze}
 
-if __name__ == "__main__":
-    out = Path(sys.argv[1])
+def main() -> int:
+    parser = argparse.ArgumentParser(
+        description=__doc__.splitlines()[0],
+        epilog="example: python tools/make_maps.py src/roomba_sim/roomba_sim/maps")
+    parser.add_argument("out", type=Path, help="directory to write NAME.txt into")
+    args = parser.parse_args()
+    if not args.out.is_dir():
+        print(f"make_maps: {args.out} is not a directory", file=sys.stderr)
+        return 2
     for name, build in MAPS.items():
         grid = build()
         text = "\n".join("".join("#" if v else "." for v in row) for row in grid) + "\n"
-        (out / f"{name}.txt").write_text(text)
+        (args.out / f"{name}.txt").write_text(text)
         print(name, int(grid.sum()), "obstacle cells")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
