@@ -1,28 +1,32 @@
 """The live demo (``make demo`` = ``python -m lfo_recognizer.demo``), for a fresh machine.
 
-1. trains one memory-model-1 PFA per strategy from the sample bags in ``bags/`` (with
+1. trains one model per strategy from the sample bags in ``bags/`` (with
    :func:`lfo_recognizer.bags.read_traces`, the pipeline ``train`` uses; without bags, from
-   simulated training traces, with a note);
-2. starts ``recognize``, ``strategy`` and ``sim`` (a random map, a randomly chosen RND_
-   strategy that the recognizer is not told) as separate processes from ``install/``, on a
-   private ROS_DOMAIN_ID with localhost-only discovery;
+   simulated training traces, with a note), as ``train`` does by default: the context model
+   ``NAME.context.json`` (the recogniser's default method), and the paper's memory-model-1
+   PFA ``NAME.model1.json`` for ``--method pfa``;
+2. starts ``recognize``, ``strategy`` and ``sim`` (a random map, a strategy drawn from all
+   six, or ``--strategy``, that the recognizer is not told) as separate processes from
+   ``install/``, on a private ROS_DOMAIN_ID with localhost-only discovery;
 3. prints the streaming risks every 100 steps, then the recognised behaviour beside the
    truth, ends every process cleanly and writes ``out/demo.png`` (map + trajectory beside
-   the per-PFA risk over time);
-4. act 2: the PFA of that same strategy, trained from the bags, drives a robot on a new random
-   map through ``lfo_cloner clone`` (the executable: no import of lfo_cloner, which depends on
-   this package), and a fresh ``recognize`` names the behaviour it clones
-   (``out/demo_clone.png``). A Model-1 clone has no memory, so it reproduces its strategy's
-   action statistics per percept, which is what a Model-1 recognizer sees.
+   the per-model risk over time);
+4. act 2: the model of that same strategy, trained from the bags, drives a robot on a new
+   random map through ``lfo_cloner clone`` (the executable: no import of lfo_cloner, which
+   depends on this package), and a fresh ``recognize`` names the behaviour it clones
+   (``out/demo_clone.png``). With ``--method pfa`` the clone is the Model-1 PFA: it has no
+   memory, so it reproduces its strategy's action statistics per percept, which is what a
+   Model-1 recognizer sees.
 5. act 3 (:func:`act3_diff_drive`): the continuous robot (``world:=diff_drive``, IR-SIM, a 360°
    lidar, ``linear.x``/``angular.z``) with a hidden strategy drawn from all six, recognised live
    with the ``diff_drive`` alphabet by context models trained from ``bags/diff_drive/``
-   (the PFA names ZIGZAG on 7 of 100 test worlds, the context model on 85; see
+   (the PFA names ZIGZAG on 7 of 100 test worlds, the context model on 99; see
    docs/diff_drive.md) (``out/demo_diff_drive.png``: the trajectory on the room's map beside
    the running risks).
 
-Options: ``--seed`` (the draw of map and strategy; default: new every run), ``--steps``
-(1500), ``--score`` (policy), ``--out`` (out/demo.png), ``--bags`` (bags).
+Options: ``--seed`` (the draw of map and strategy; default: new every run), ``--strategy``
+(instead of the draw), ``--method`` (context, or pfa: the paper's Model-1 PFAs), ``--steps``
+(1500), ``--score`` (pfa: policy or joint), ``--out`` (out/demo.png), ``--bags`` (bags).
 """
 
 from __future__ import annotations
@@ -40,12 +44,11 @@ import numpy as np
 
 from lfo_recognizer import cli
 from lfo_recognizer.cli import any_case, natural
+from lfo_recognizer.context import DEFAULT_CONTEXTS, ContextModel
 from lfo_recognizer.pfa import PFA
 from roomba_sim.errors import LfoError
 from roomba_sim.strategies import STRATEGY_NAMES
 from roomba_sim.world import random_map
-
-RANDOM_STRATEGIES = ("RND_WALK", "RND_CRASH", "RND_ZIGZAG")
 
 
 def find_root() -> Path:
@@ -84,24 +87,30 @@ def bags_by_strategy(bags: Path) -> dict[str, list[Path]]:
 
 
 def train(bags: Path, out: Path) -> str:
-    """Write one Model-1 PFA per strategy into ``out``; return where the traces came from."""
+    """Write, per strategy, the context model ``NAME.context.json`` and the Model-1 PFA
+    ``NAME.model1.json`` into ``out`` (what ``train`` writes by default, with its default
+    contexts and hyper-parameters); return where the traces came from."""
     out.mkdir(parents=True, exist_ok=True)
+    for stale in out.glob("*.json"):            # a set of models is what this run trained
+        stale.unlink()
     groups = bags_by_strategy(bags)
     try:
         from lfo_recognizer.bags import read_traces
     except ImportError:
         read_traces = None
     if read_traces is not None and set(groups) == set(STRATEGY_NAMES):
-        for strategy, paths in groups.items():
-            traces, _ = read_traces(paths)
-            PFA(model=1, label=strategy).fit(traces).save(out / f"{strategy}.json")
-        return f"{sum(map(len, groups.values()))} bags in {bags}/"
-    print(f"note: no complete set of sample bags in {bags}/ (or no bag reader); training from "
-          f"simulated traces on the six training maps instead", flush=True)
-    from lfo_recognizer.recognition import training_traces
-    for strategy, traces in training_traces().items():
-        PFA(model=1, label=strategy).fit(traces).save(out / f"{strategy}.json")
-    return "simulated training traces"
+        traces = {strategy: read_traces(paths)[0] for strategy, paths in groups.items()}
+        source = f"{sum(map(len, groups.values()))} bags in {bags}/"
+    else:
+        print(f"note: no complete set of sample bags in {bags}/ (or no bag reader); training "
+              f"from simulated traces on the six training maps instead", flush=True)
+        from lfo_recognizer.recognition import training_traces
+        traces, source = training_traces(), "simulated training traces"
+    for strategy, items in traces.items():
+        PFA(model=1, label=strategy).fit(items).save(out / f"{strategy}.model1.json")
+        ContextModel(DEFAULT_CONTEXTS, label=strategy).fit(items).save(
+            out / f"{strategy}.context.json")
+    return source
 
 
 class Watcher:
@@ -216,7 +225,7 @@ def live_run(session: Session, models: Path, args, driver: tuple[str, str, tuple
         sim_params = ("map:=random", f"seed:={map_seed}")
     try:
         recognize = session.start("lfo_recognizer", "recognize", f"models:={models}",
-                                  f"score:={args.score}", "log_every:=0", *recognize_params)
+                                  "log_every:=0", *recognize_params)
         procs.append(recognize)
         wait_until(lambda: watcher.labels and watcher.risk_sub.get_publisher_count(), 30,
                    "recognize to come up", procs)
@@ -243,6 +252,13 @@ def live_run(session: Session, models: Path, args, driver: tuple[str, str, tuple
         watcher.close()
 
 
+def grid_params(args) -> tuple[str, ...]:
+    """recognize's method parameters for acts 1-2."""
+    if args.method == "context":
+        return ("method:=context",)
+    return ("method:=pfa", "model:=1", f"score:={args.score}")
+
+
 def report(root: Path, args, watcher: Watcher, truth: str, map_seed: int, what: str,
            png: Path) -> None:
     recognised = watcher.recognized
@@ -252,9 +268,13 @@ def report(root: Path, args, watcher: Watcher, truth: str, map_seed: int, what: 
     from lfo_recognizer.plot import plot_run
     out = plot_run(random_map(map_seed), watcher.positions, np.array(watcher.risks),
                    watcher.labels, root / png,
-                   title=f"{what} on random map {map_seed} ({args.score} score, Model 1)",
-                   truth=truth, risk_label="running risk R (Eq. 5)" if args.score == "joint"
-                   else "running policy risk −mean log P(y|q)")
+                   title=f"{what} on random map {map_seed} ("
+                         + ("context models)" if args.method == "context" else
+                            f"{args.score} score, Model 1)"),
+                   truth=truth, risk_label=(
+                       "running risk −mean log P(y | context)" if args.method == "context"
+                       else "running risk R (Eq. 5)" if args.score == "joint"
+                       else "running policy risk −mean log P(y|q)"))
     print(f"picture: {out.relative_to(root) if out.is_relative_to(root) else out}", flush=True)
 
 
@@ -282,9 +302,8 @@ def train_diff_drive(bags: Path, out: Path) -> str:
         traces = traces_by_strategy(training_runs(alphabet=alphabet), alphabet)
         source = "simulated training runs"
     # the context model with the contexts and hyper-parameters that the diff-drive recognition
-    # experiment selected on validation worlds (docs/diff_drive.md): 0.93 on its test worlds,
+    # experiment selected on validation worlds (docs/diff_drive.md): 0.973 on its test worlds,
     # the PFA 0.77 (it names ZIGZAG 7 times in 100); the population prior is all six
-    from lfo_recognizer.context import ContextModel
     background = [t for items in traces.values() for t in items]
     for strategy, items in traces.items():
         ContextModel(DIFF_DRIVE_CONTEXTS, label=strategy, alphabet="diff_drive",
@@ -335,12 +354,16 @@ def run(args) -> int:
     t0 = time.monotonic()
     models = root / "out" / "demo_models"
     source = train(root / args.bags, models)
-    print(f"trained {len(STRATEGY_NAMES)} PFAs (memory model 1) from {source} "
+    kind = ("context models (contexts " + " < ".join(DEFAULT_CONTEXTS) + ")"
+            if args.method == "context" else "PFAs (memory model 1)")
+    print(f"trained {len(STRATEGY_NAMES)} {kind} from {source} "
           f"in {time.monotonic() - t0:.1f} s -> {models}/", flush=True)
 
     seed = args.seed if args.seed is not None else random.SystemRandom().randrange(10**6)
     rng = np.random.default_rng(seed)
-    truth = str(rng.choice(RANDOM_STRATEGIES))
+    truth = str(rng.choice(STRATEGY_NAMES))
+    if args.strategy is not None:
+        truth = args.strategy
     map_seed, clone_map_seed = (int(s) for s in rng.integers(2**31, size=2))
     session = Session(root)
     if args.act3:
@@ -353,14 +376,16 @@ def run(args) -> int:
         print(f"\n== act 1: recognition. Demo seed {seed}: a robot with a hidden strategy on a "
               f"random map (seed {map_seed}), {args.steps} lockstep steps", flush=True)
         watcher = live_run(session, models, args, ("roomba_sim", "strategy", (
-            f"strategy:={truth}", f"seed:={map_seed}")), map_seed)
+            f"strategy:={truth}", f"seed:={map_seed}")), map_seed, grid_params(args))
         report(root, args, watcher, truth, map_seed, "live recognition", Path(args.out))
         if args.no_clone:
             if not args.no_diff_drive:
                 act3_diff_drive(root, session, args, rng)
             return 0
-        clone_model = models / f"{truth}.json"
-        print(f"\n== act 2: cloning. The {truth} PFA ({clone_model.name}, trained from the "
+        clone_model = models / (f"{truth}.context.json" if args.method == "context"
+                                else f"{truth}.model1.json")
+        what = "context model" if args.method == "context" else "PFA"
+        print(f"\n== act 2: cloning. The {truth} {what} ({clone_model.name}, trained from the "
               f"bags) drives a robot on a new random map (seed {clone_map_seed}) through "
               f"'lfo_cloner clone'; recognize is not told what it clones", flush=True)
         try:
@@ -371,7 +396,8 @@ def run(args) -> int:
                 act3_diff_drive(root, session, args, rng)
             return 0
         watcher = live_run(session, models, args, ("lfo_cloner", "clone", (
-            f"model:={clone_model}", f"seed:={clone_map_seed}")), clone_map_seed)
+            f"model:={clone_model}", f"seed:={clone_map_seed}")), clone_map_seed,
+            grid_params(args))
         clone_png = Path(args.out).with_name(Path(args.out).stem + "_clone.png")
         report(root, args, watcher, truth, clone_map_seed, f"clone of {truth}", clone_png)
         if not args.no_diff_drive:
@@ -388,8 +414,16 @@ def main(argv=None) -> int:
         epilog="example: make demo   (or: python -m lfo_recognizer.demo --seed 7)")
     parser.add_argument("--seed", type=natural, default=None, help="draw of map and strategy")
     parser.add_argument("--steps", type=natural, default=1500, help="lockstep steps (1500)")
+    parser.add_argument("--strategy", type=any_case(STRATEGY_NAMES), choices=STRATEGY_NAMES,
+                        default=None, help="the hidden strategy of acts 1-2 (default: drawn "
+                        "from all six by --seed)")
+    parser.add_argument("--method", type=any_case(("context", "pfa")),
+                        choices=("context", "pfa"), default="context",
+                        help="acts 1-2: the recogniser's default context models, or the "
+                             "paper's Model-1 PFAs (context)")
     parser.add_argument("--score", type=any_case(("policy", "joint")),
-                        choices=("policy", "joint"), default="policy")
+                        choices=("policy", "joint"), default="policy",
+                        help="--method pfa: the PFA score (policy)")
     parser.add_argument("--bags", default="bags", help="sample bags directory (bags)")
     parser.add_argument("--out", default="out/demo.png", help="PNG to write (act 2 writes "
                         "the same name with _clone)")
