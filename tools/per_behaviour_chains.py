@@ -46,7 +46,7 @@ from lfo_recognizer.context_experiment import (
     DEFAULT_VALIDATION_MAPS,
     validation_set,
 )
-from lfo_recognizer.context_select import fit_models
+from lfo_recognizer.context_select import fit_models, loss_of
 from lfo_recognizer.recognition import (
     DEFAULT_SEED,
     DEFAULT_STEPS,
@@ -89,10 +89,8 @@ def scored_maps(obstacles: int, size: int, n_maps: int) -> tuple[list[Trace], np
 
 
 def log_loss(log_lik: np.ndarray, truth: np.ndarray) -> float:
-    """Mean −log posterior of the true behaviour (equal priors), nats."""
-    top = log_lik.max(axis=0)
-    total = top + np.log(np.exp(log_lik - top).sum(axis=0))
-    return float(np.mean(total - log_lik[truth, np.arange(truth.size)]))
+    """Mean −log posterior of the true behaviour (equal priors), nats: the selection's own."""
+    return loss_of(log_lik, truth)[1]
 
 
 def main() -> int:

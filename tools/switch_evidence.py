@@ -21,7 +21,7 @@ Candidates:
 The findings are in docs/recognition.md ("Why the twins' evidence has the wrong sign").
 
 Usage (after ``make``, in the shell of the README's ROS-native way):
-``.venv/bin/python tools/switch_evidence.py [--runs 100]`` (about 90 s on the 2-core machine).
+``.venv/bin/python tools/switch_evidence.py [--runs 100]`` (60-90 s on the 2-core machine).
 """
 
 from __future__ import annotations
@@ -37,7 +37,10 @@ import numpy as np  # noqa: E402
 from bench_switch import SEED, STEPS, THRESHOLDS, detect, runs, score  # noqa: E402
 
 from lfo_recognizer.context import DEFAULT_ADAPT, DEFAULT_CONTEXTS, context_log_proba  # noqa: E402
-from lfo_recognizer.context_experiment import validation_set  # noqa: E402
+from lfo_recognizer.context_experiment import (  # noqa: E402
+    DEFAULT_VALIDATION_MAPS,
+    validation_set,
+)
 from lfo_recognizer.context_select import fit_models  # noqa: E402
 from lfo_recognizer.recognition import training_traces  # noqa: E402
 
@@ -93,7 +96,7 @@ def main() -> int:
     print(f"validation runs ({args.runs} switching, {args.runs} not):")
     for chain in CHAINS:
         report(",".join(chain), fitted[chain])
-    own, _ = validation_set(SEED, 15, STEPS)
+    own, _ = validation_set(SEED, DEFAULT_VALIDATION_MAPS, STEPS)
     chosen = []
     for j, label in enumerate(labels):
         def own_fit(chain, j=j, label=label):
