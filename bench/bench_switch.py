@@ -74,7 +74,7 @@ from lfo_recognizer.context import (  # noqa: E402
     DEFAULT_CONTEXTS,
     context_log_proba,
 )
-from lfo_recognizer.context_select import fit_models  # noqa: E402
+from lfo_recognizer.context_select import fit_mixtures, fit_models  # noqa: E402
 from lfo_recognizer.recognition import derive_seeds, training_traces  # noqa: E402
 from lfo_recognizer.switching import (  # noqa: E402
     DEFAULT_MARGIN,
@@ -236,6 +236,9 @@ def main() -> int:
     parser.add_argument("--adapt", type=float, default=DEFAULT_ADAPT,
                         help="the models' adaptive-count weight (default: the model default, "
                              "as recognize uses it; 0 = no adaptation)")
+    parser.add_argument("--model", choices=("mixture", "chain"), default="mixture",
+                        help="the behaviour models: chain mixtures (default, what train "
+                             "writes) or one context chain (recency,x,parity; the model before)")
     parser.add_argument("--evidence", choices=("fixed", "adaptive"), default="fixed",
                         help="the detector's per-step log-likelihoods: the models' fixed part "
                              "(default, as recognize uses it) or the adaptive predictions")
@@ -290,8 +293,11 @@ def main() -> int:
                          f"and VALUE > 0")
     adaptive = args.evidence == "adaptive"
     started = time.perf_counter()
-    models = fit_models(training_traces(STEPS, SEED), DEFAULT_CONTEXTS, strengths,
-                        adapt=args.adapt)
+    if args.model == "mixture":
+        models = fit_mixtures(training_traces(STEPS, SEED), None, strengths, adapt=args.adapt)
+    else:
+        models = fit_models(training_traces(STEPS, SEED), DEFAULT_CONTEXTS, strengths,
+                            adapt=args.adapt)
     labels = [m.label for m in models]
     rule = ({} if args.naming == "fixed" else
             {"models": models, "name_first": args.name_first, "debias": args.debias,

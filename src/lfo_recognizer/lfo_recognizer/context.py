@@ -621,16 +621,48 @@ def is_context_file(data) -> bool:
     return isinstance(data, dict) and data.get("format") == CONTEXT_FORMAT
 
 
+def _mixtures(models) -> bool:
+    """True if ``models`` are chain mixtures (:mod:`lfo_recognizer.mixture`)."""
+    models = list(models)
+    return bool(models) and hasattr(models[0], "components_") and not isinstance(
+        models[0], ContextModel)
+
+
+def load_context_model(path: str | Path):
+    """One context model file: a :class:`ContextModel` (versions 1 and 2) or a
+    :class:`lfo_recognizer.mixture.ChainMixture` (version 3)."""
+    data = CONTEXT_FILE.read(path)
+    if isinstance(data, dict) and data.get("format") == CONTEXT_FORMAT \
+            and data.get("version") == 3:
+        from lfo_recognizer.mixture import ChainMixture
+        return ChainMixture.from_dict(data, source=f"model file {str(path)!r}")
+    return ContextModel.from_dict(data, source=f"model file {str(path)!r}")
+
+
+def open_stream(models, window: int = 100):
+    """The running risks of one stream under ``models``: a :class:`ContextStream`, or a
+    :class:`lfo_recognizer.mixture.MixtureStream` for chain mixtures (the same API)."""
+    if _mixtures(models):
+        from lfo_recognizer.mixture import MixtureStream
+        return MixtureStream(models, window=window)
+    return ContextStream(models, window=window)
+
+
 def load_context_models(paths) -> list[ContextModel]:
     """Load several context model files; they must share contexts and alphabet.
 
     ``train`` fits one behaviour at a time, so the population prior is rebuilt here from the
     loaded behaviours together: the sum of their counts (what ``experiment`` uses too).
     """
-    models = [ContextModel.load(p) for p in paths]
+    models = [load_context_model(p) for p in paths]
     if not models:
         raise ModelFileError("no context model files given; pass NAME.context.json files "
                              "written by 'ros2 run lfo_recognizer train'")
+    if _mixtures(models):
+        from lfo_recognizer.mixture import check_mixtures, rebuild_populations
+        check_mixtures(models)
+        rebuild_populations(models)
+        return models
     check_compatible(models)
     population = sum_counts([m.counts_ for m in models])
     for m in models:
@@ -800,7 +832,12 @@ def context_log_proba(models: Sequence[ContextModel], traces, adaptive: bool = T
 
     ``adaptive=False``: the models' fixed part only (training counts and population prior,
     the trace's own past ignored, as with ``adapt=0``): the evidence of
-    :mod:`lfo_recognizer.switching`, ``ContextStream.last_fixed_log_proba`` in a stream."""
+    :mod:`lfo_recognizer.switching`, ``ContextStream.last_fixed_log_proba`` in a stream.
+    Chain mixtures (:class:`lfo_recognizer.mixture.ChainMixture`) are scored by
+    :func:`lfo_recognizer.mixture.mixture_log_proba`."""
+    if _mixtures(models):
+        from lfo_recognizer.mixture import mixture_log_proba
+        return mixture_log_proba(models, traces, adaptive)
     check_compatible(models)
     first = models[0]
     traces = as_traces(traces)

@@ -16,7 +16,14 @@ import numpy as np
 
 from lfo_recognizer.cli import markdown_table
 from lfo_recognizer.context import GRID_FEATURES, context_log_proba
-from lfo_recognizer.context_select import GRID, Selection, fit_models, select
+from lfo_recognizer.context_select import (
+    GRID,
+    Selection,
+    fit_mixtures,
+    fit_models,
+    select,
+    validation_loss,
+)
 from lfo_recognizer.paper_tables import TABLE3_CONFUSION
 from lfo_recognizer.recognition import (
     VALIDATION_STREAMS,
@@ -44,10 +51,36 @@ class ContextResult:
     selection: Selection
     validation: dict
     ablation: list[dict] = field(default_factory=list)
+    #: the chain mixture of the same hyper-parameters (None: not run)
+    mixture: MixtureResult | None = None
 
     @property
     def diagonal(self) -> np.ndarray:
         return np.diag(self.confusion)
+
+
+@dataclass
+class MixtureResult:
+    """The chain mixture's test results (:mod:`lfo_recognizer.mixture`)."""
+
+    confusion: np.ndarray
+    decision_steps: np.ndarray
+    chains: tuple[tuple[str, ...], ...]
+    validation_log_loss: float
+    validation_errors: int
+
+    @property
+    def diagonal(self) -> np.ndarray:
+        return np.diag(self.confusion)
+
+
+def mixture_chains(selected: Sequence[str]) -> tuple[tuple[str, ...], ...]:
+    """The mixture's chains: the selected chain first, then the other candidates of
+    :data:`lfo_recognizer.mixture.DEFAULT_CHAINS` (fixed before any test map is scored)."""
+    from lfo_recognizer.mixture import DEFAULT_CHAINS
+
+    chains = [tuple(selected)] + [c for c in DEFAULT_CHAINS if c != tuple(selected)]
+    return tuple(chains)
 
 
 def validation_set(seed: int, n_maps: int, steps: int) -> tuple[dict[str, list[Trace]], dict]:
@@ -123,8 +156,8 @@ def ablation_variants(selection: Selection
 
 def run_context(train: dict[str, list[Trace]], test: BatchResult, n_maps: int, seed: int,
                 steps: int, validation_maps: int = DEFAULT_VALIDATION_MAPS,
-                ablation: bool = True, bar=None, refine_maps: int = DEFAULT_REFINE_MAPS
-                ) -> ContextResult:
+                ablation: bool = True, bar=None, refine_maps: int = DEFAULT_REFINE_MAPS,
+                mixture: bool = True) -> ContextResult:
     """Select on validation, fit on the training maps, report the test set once."""
     validation, record = validation_set(seed, validation_maps, steps)
     refine_maps = max(refine_maps, validation_maps)
@@ -138,6 +171,16 @@ def run_context(train: dict[str, list[Trace]], test: BatchResult, n_maps: int, s
     if bar is not None:
         bar.update()
     result = ContextResult(confusion, decisions, selection, record)
+    if mixture:
+        chains = mixture_chains(selection.contexts)
+        mixed = fit_mixtures(train, chains, selection.strengths, **selection.params)
+        flat = [t for name in STRATEGY_NAMES for t in refine[name]]
+        truth = np.repeat(np.arange(len(STRATEGY_NAMES)), [len(refine[n]) for n in
+                                                           STRATEGY_NAMES])
+        errors, loss = validation_loss(mixed, flat, truth)
+        result.mixture = MixtureResult(*evaluate(mixed, test, n_maps), chains, loss, errors)
+        if bar is not None:
+            bar.update()
     if ablation:
         for name, contexts, params, own in ablation_variants(selection):
             if name == "selected model":
@@ -159,7 +202,7 @@ def stages(ablation: bool) -> int:
     selection = sum(range(n_features - 4, n_features + 1)) + int(np.prod(
         [len(v) for v in GRID.values()]))
     refine = 2 * 6                                   # step 3: two factors per behaviour
-    return selection + refine + 1 + (6 if ablation else 0)
+    return selection + refine + 2 + (6 if ablation else 0)
 
 
 def format_context(result: ContextResult, pfa: dict[int, RecognitionTables],
@@ -201,6 +244,10 @@ def format_context(result: ContextResult, pfa: dict[int, RecognitionTables],
                     + [f"{d.mean():.3f}"])
     d = result.diagonal
     rows.append(["**context model**"] + [f"**{v:.2f}**" for v in d] + [f"**{d.mean():.3f}**"])
+    if result.mixture is not None:
+        d = result.mixture.diagonal
+        rows.append(["**context model, chain mixture**"] + [f"**{v:.2f}**" for v in d]
+                     + [f"**{d.mean():.3f}**"])
     out += ["#### Recognition rate (diagonal of Table 3) by method\n",
             markdown_table(header, rows)]
     med, p90 = decision_summary(result.decision_steps)
@@ -211,6 +258,27 @@ def format_context(result: ContextResult, pfa: dict[int, RecognitionTables],
             "decision is right and stays right\n",
             markdown_table(["true strategy", "median", "90th percentile", "right at the end"],
                            rows)]
+    mix = result.mixture
+    if mix is not None:
+        med, p90 = decision_summary(mix.decision_steps)
+        rows = [[name, _steps(med[n]), _steps(p90[n]),
+                 f"{np.isfinite(mix.decision_steps[n]).mean():.2f}"]
+                for n, name in enumerate(names)]
+        out += ["\n#### The chain mixture (lfo_recognizer.mixture)\n",
+                f"Each behaviour is the Bayesian average, uniform prior, of {len(mix.chains)} "
+                f"context models with the selection's hyper-parameters, one per chain: "
+                + "; ".join(" < ".join(c) for c in mix.chains)
+                + f" (the selected chain and the fixed candidates, no selection among them; "
+                f"log-loss on the {val.get('refine_maps', 0)} validation maps "
+                f"{mix.validation_log_loss:.4f} nats, {mix.validation_errors} errors).\n",
+                "Confusion (recognised row, true column):\n",
+                markdown_table(["recognised \\ true"] + names,
+                               [[name] + [f"{mix.confusion[m, n]:.2f}"
+                                          for n in range(len(names))]
+                                for m, name in enumerate(names)]),
+                "\nSteps to decision (chain mixture):\n",
+                markdown_table(["true strategy", "median", "90th percentile",
+                                "right at the end"], rows)]
     if result.ablation:
         rows = [[a["variant"]] + [f"{v:.2f}" for v in a["diagonal"]] + [f"{a['mean']:.3f}"]
                 for a in result.ablation]
@@ -238,7 +306,14 @@ def context_json(result: ContextResult) -> dict:
     return {"selection": result.selection.as_dict(), "validation": result.validation,
             "steps_to_decision": {"median": finite(med), "p90": finite(p90),
                                   "per_map": [finite(r) for r in result.decision_steps]},
-            "ablation": result.ablation}
+            "ablation": result.ablation,
+            **({} if result.mixture is None else {"mixture": {
+                "chains": [list(c) for c in result.mixture.chains],
+                "refine_log_loss": round(result.mixture.validation_log_loss, 6),
+                "refine_errors": result.mixture.validation_errors,
+                "steps_to_decision": dict(zip(("median", "p90"), (
+                    finite(v) for v in decision_summary(result.mixture.decision_steps)))),
+            }})}
 
 
 def plot_decisions(result: ContextResult, directory: Path) -> Path:

@@ -90,6 +90,22 @@ def fit_models(train: dict[str, list[Trace]], contexts: Sequence[str],
             traces, background=population) for name, traces in train.items()]
 
 
+def fit_mixtures(train: dict[str, list[Trace]], chains: Sequence[Sequence[str]] | None = None,
+                 strengths: dict[str, float] | None = None, **params) -> list:
+    """One :class:`lfo_recognizer.mixture.ChainMixture` per behaviour (``chains``: default
+    :data:`lfo_recognizer.mixture.DEFAULT_CHAINS`), each component backing off to the pooled
+    population counts of its chain; ``strengths`` as :func:`fit_models`."""
+    from lfo_recognizer.mixture import DEFAULT_CHAINS, ChainMixture
+
+    chains = DEFAULT_CHAINS if chains is None else chains
+    pooled = [t for traces in train.values() for t in traces]
+    population = ChainMixture(chains, **params).counts_of(pooled)
+    strengths = strengths or {}
+    return [ChainMixture(chains, label=name, **{**params, **(
+        {"strength": strengths[name]} if name in strengths else {})}).fit(
+            traces, background=population) for name, traces in train.items()]
+
+
 def validation_loss(models: Sequence[ContextModel], traces: Sequence[Trace],
                     truth: np.ndarray) -> tuple[int, float]:
     """(misrecognised traces, mean −log posterior of the true behaviour in nats)."""

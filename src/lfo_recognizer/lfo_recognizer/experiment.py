@@ -124,6 +124,8 @@ def tables_to_json(tables: dict[int, RecognitionTables], config: dict,
     methods += [method(f"pfa-model{m}-policy", t.confusion) for m, t in (policy or {}).items()]
     if context is not None:
         methods.append(method("context", context.confusion))
+        if context.mixture is not None:
+            methods.append(method("context-mixture", context.mixture.confusion))
     return {
         "methods": methods,
         **({"context": context_json(context)} if context is not None else {}),

@@ -70,7 +70,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from lfo_recognizer.context import ContextModel, ContextStream, context_log_proba
+from lfo_recognizer.context import ContextModel, ContextStream, context_log_proba, open_stream
 from lfo_recognizer.traces import Trace
 from roomba_sim.errors import LfoError
 
@@ -113,9 +113,9 @@ class StreamNamer:
     def __init__(self, models: Sequence[ContextModel], shared: ContextStream | None = None):
         self.models = list(models)
         self.shared = shared
-        self._own = ContextStream(self.models)
-        self._probe = ContextStream(self.models)
-        self._base = ContextStream(self.models) if shared is None else None
+        self._own = open_stream(self.models)
+        self._probe = open_stream(self.models)
+        self._base = open_stream(self.models) if shared is None else None
         self._probe_start = 0
         self.reset()
 
@@ -278,7 +278,7 @@ class StreamGLR:
             stream.update(percept, action)
         if self.steps % self.every:
             return False
-        stream = self._spare.pop() if self._spare else ContextStream(self.models)
+        stream = self._spare.pop() if self._spare else open_stream(self.models)
         stream.reset()
         live.append((self.steps, stream))
         return True
