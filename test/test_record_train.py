@@ -10,7 +10,7 @@ import yaml
 from conftest import wait_for
 
 from lfo_recognizer.bags import BagReader, read_traces
-from lfo_recognizer.context import ContextModel
+from lfo_recognizer.context import load_context_model
 from lfo_recognizer.pfa import PFA
 
 
@@ -79,7 +79,7 @@ def test_sim_strategy_record_then_train(processes, tmp_path):
                            "--out", str(models))
     assert result.returncode == 0, result.stderr
     assert result.stdout.count("300 steps") == 4, result.stdout    # 3 PFAs + context model
-    assert ContextModel.load(models / "RND_WALK.context.json").label == "RND_WALK"
+    assert load_context_model(models / "RND_WALK.context.json").label == "RND_WALK"
     for n in (1, 2, 3):
         pfa = PFA.load(models / f"RND_WALK.model{n}.json")
         assert pfa.model == n and pfa.label == "RND_WALK"

@@ -20,6 +20,7 @@ from lfo_cloner.context_learner import ContextPolicy
 from lfo_cloner.learners import LEARNER_FORMAT, LearnerFileError, learner_from_dict
 from lfo_cloner.rollout import TablePolicy
 from lfo_recognizer.context import CONTEXT_FORMAT, ContextModel
+from lfo_recognizer.mixture import MIXTURE_FILE, ChainMixture
 from lfo_recognizer.pfa import MODEL_FORMAT, PFA, ModelFileError
 
 
@@ -70,7 +71,13 @@ def load_policy(path: str | Path) -> LoadedPolicy:
         return LoadedPolicy(learner.action_table(), learner.model, learner.name, stored,
                             (learner.n_percepts_, learner.n_actions_))
     if kind == CONTEXT_FORMAT:
-        model = ContextModel.from_dict(data, source=f"model file {str(path)!r}")
+        if data.get("version") == MIXTURE_FILE.version:
+            # a chain mixture (the recogniser's default) acts by its first chain, the one the
+            # recognition experiment selected: a mixture policy is not built (docs/cloning.md)
+            model = ChainMixture.from_dict(data, source=f"model file {str(path)!r}"
+                                           ).components_[0]
+        else:
+            model = ContextModel.from_dict(data, source=f"model file {str(path)!r}")
         return LoadedPolicy(None, 0, f"CTX {model.label}".strip(), model.alphabet_,
                             (model.n_percepts_, model.n_actions_), model)
     raise LearnerFileError(f"{str(path)!r} is neither an lfo-pfa or lfo-context model file nor "

@@ -358,25 +358,43 @@ def trace_counts(trace, contexts: Sequence[str] = DEFAULT_CONTEXTS, n_percepts: 
     ``cache=False`` keeps the trace's features out of the feature cache: training over many
     bags sees each trace once, and the cache would hold up to 8192 of them.
     """
+    return chains_trace_counts(trace, [contexts], n_percepts, n_actions, run_cap, cache)[0]
+
+
+def chains_trace_counts(trace, chains: Sequence[Sequence[str]], n_percepts: int | None = None,
+                        n_actions: int | None = None, run_cap: int = DEFAULT_RUN_CAP,
+                        cache: bool = True) -> list[ContextCounts]:
+    """:func:`trace_counts` under each of several chains (the features computed once)."""
     trace = as_traces(trace)[0]
     n_percepts = n_percepts or getattr(trace, "n_percepts", 16)
     n_actions = n_actions or getattr(trace, "n_actions", 4)
-    contexts = tuple(contexts)
-    sizes = feature_sizes(contexts, n_percepts, n_actions, run_cap)
-    counts = ContextCounts(contexts, n_percepts, n_actions, run_cap, {}, 1)
-    if len(trace) == 0:
-        return counts
-    feats = (cached_features(trace, n_percepts, n_actions, run_cap) if cache else
-             {k: v[0] for k, v in trace_features(trace.percepts, trace.actions, n_percepts,
-                                                 n_actions, run_cap).items()})
-    key = context_keys(feats, contexts, sizes) * n_actions + trace.actions
+    feats = None
+    out = []
+    for contexts in chains:
+        contexts = tuple(contexts)
+        counts = ContextCounts(contexts, n_percepts, n_actions, run_cap, {}, 1)
+        out.append(counts)
+        if len(trace) == 0:
+            continue
+        if feats is None:
+            feats = (cached_features(trace, n_percepts, n_actions, run_cap) if cache else
+                     {k: v[0] for k, v in trace_features(trace.percepts, trace.actions,
+                                                         n_percepts, n_actions,
+                                                         run_cap).items()})
+        _count_keys(counts, context_keys(feats, contexts, feature_sizes(
+            contexts, n_percepts, n_actions, run_cap)), trace.actions)
+    return out
+
+
+def _count_keys(counts: ContextCounts, keys: np.ndarray, actions: np.ndarray) -> None:
+    n_actions = counts.n_actions
+    key = keys * n_actions + actions
     unique, number = np.unique(key, return_counts=True)
     ctx, act = np.divmod(unique, n_actions)
     for c in np.unique(ctx).tolist():
         counts.table[c] = np.zeros(n_actions, np.int64)
     for c, a, k in zip(ctx.tolist(), act.tolist(), number.tolist()):
         counts.table[c][a] += k
-    return counts
 
 
 def sum_counts(parts: Sequence[ContextCounts]) -> ContextCounts:
@@ -673,6 +691,9 @@ def load_context_models(paths) -> list[ContextModel]:
 def check_compatible(models: Sequence[ContextModel]) -> None:
     first = models[0]
     for m in models:
+        if not isinstance(m, ContextModel):
+            raise ModelFileError(f"context model {first.label!r} has one chain and "
+                                 f"{m.label!r} is a chain mixture; retrain them together")
         m._check_fitted()
         if (m.contexts, m.n_percepts_, m.n_actions_, m.run_cap,
                 getattr(m, "alphabet_", None)) != (

@@ -45,6 +45,7 @@ import numpy as np
 from lfo_recognizer import cli
 from lfo_recognizer.cli import any_case, natural
 from lfo_recognizer.context import DEFAULT_CONTEXTS, ContextModel
+from lfo_recognizer.mixture import ChainMixture
 from lfo_recognizer.pfa import PFA
 from roomba_sim.errors import LfoError
 from roomba_sim.strategies import STRATEGY_NAMES
@@ -108,8 +109,7 @@ def train(bags: Path, out: Path) -> str:
         traces, source = training_traces(), "simulated training traces"
     for strategy, items in traces.items():
         PFA(model=1, label=strategy).fit(items).save(out / f"{strategy}.model1.json")
-        ContextModel(DEFAULT_CONTEXTS, label=strategy).fit(items).save(
-            out / f"{strategy}.context.json")
+        ChainMixture(label=strategy).fit(items).save(out / f"{strategy}.context.json")
     return source
 
 

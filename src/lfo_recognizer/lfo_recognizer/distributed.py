@@ -51,6 +51,7 @@ from lfo_recognizer.context import (
     DEFAULT_STRENGTH,
     ContextCounts,
     ContextModel,
+    chains_trace_counts,
 )
 from lfo_recognizer.context import trace_counts as context_trace_counts
 from lfo_recognizer.observations import DEFAULT_OBSTACLE_RANGE, PairingStats
@@ -177,6 +178,53 @@ class ContextFamily:
             raise LfoError(f"traces have {counts.n_percepts} percepts and {counts.n_actions} "
                            f"actions but alphabet {alphabet.name!r} has {alphabet.n_percepts} "
                            f"and {alphabet.n_actions}")
+        model.alphabet_ = alphabet.to_dict()
+        return model
+
+
+class ChainCounts(tuple):
+    """Per-chain :class:`~lfo_recognizer.context.ContextCounts` that add chain by chain."""
+
+    def __add__(self, other: ChainCounts) -> ChainCounts:
+        return ChainCounts(a + b for a, b in zip(self, other, strict=True))
+
+
+@dataclass(frozen=True)
+class MixtureFamily:
+    """The chain mixture (:mod:`lfo_recognizer.mixture`) as a count family: one count table
+    per chain (:class:`ChainCounts`), each adding up exactly over traces. Writes the same
+    ``NAME.context.json`` a :class:`ContextFamily` does (version 3)."""
+
+    label: str = ""
+    alphabet: Any = None
+    chains: tuple[tuple[str, ...], ...] = ()
+    strength: float = DEFAULT_STRENGTH
+    adapt: float = DEFAULT_ADAPT
+    population: float = DEFAULT_POPULATION
+    discount: float = 0.0
+
+    @property
+    def suffix(self) -> str:
+        return "context"
+
+    def count(self, trace: Trace) -> ChainCounts:
+        return ChainCounts(chains_trace_counts(trace, self.chains, trace.n_percepts,
+                                               trace.n_actions, DEFAULT_RUN_CAP, cache=False))
+
+    def build(self, counts: ChainCounts, n_traces: int):
+        from lfo_recognizer.mixture import ChainMixture
+
+        alphabet = load_alphabet(self.alphabet)
+        first = counts[0]
+        if (alphabet.n_percepts, alphabet.n_actions) != (first.n_percepts, first.n_actions):
+            raise LfoError(f"traces have {first.n_percepts} percepts and {first.n_actions} "
+                           f"actions but alphabet {alphabet.name!r} has {alphabet.n_percepts} "
+                           f"and {alphabet.n_actions}")
+        model = ChainMixture.from_counts(list(counts), label=self.label,
+                                         strength=self.strength, adapt=self.adapt,
+                                         population=self.population, discount=self.discount)
+        for component in model.components_:
+            component.alphabet_ = alphabet.to_dict()
         model.alphabet_ = alphabet.to_dict()
         return model
 
@@ -566,6 +614,7 @@ def read_traces_mapped(paths: Sequence[str | os.PathLike],
     return [found[i][0] for i in order], [found[i][1] for i in order]
 
 
-__all__ = ["BagFailedError", "BagFailure", "BagSettings", "CountFamily", "CountTables",
+__all__ = ["BagFailedError", "BagFailure", "BagSettings", "ChainCounts", "CountFamily",
+           "CountTables", "MixtureFamily",
            "PFAFamily", "TrainingResult", "count_bags", "dask_client", "map_bags",
            "read_traces_mapped", "train_counts", "trace_edges"]

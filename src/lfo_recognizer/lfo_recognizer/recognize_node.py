@@ -77,7 +77,7 @@ from sensor_msgs.msg import LaserScan
 from std_msgs.msg import Float64MultiArray, String
 
 from lfo_recognizer.alphabets import check_alphabet, load_alphabet
-from lfo_recognizer.context import ContextStream, load_context_models
+from lfo_recognizer.context import ContextStream, load_context_models, open_stream
 from lfo_recognizer.observations import (
     DEFAULT_OBSTACLE_RANGE,
     ObservationError,
@@ -282,8 +282,9 @@ def load_recognizer_models(p: dict, warn=print) -> tuple[str, list, str, str]:
         method = found.pop() if found else method
     if method == "context":
         models = load_context_models(paths)
-        return method, models, "", (f"{len(models)} context models "
-                                f"({' < '.join(models[0].contexts)})")
+        shape = (f"chain mixtures of {len(models[0].chains)} chains"
+                 if hasattr(models[0], "chains") else " < ".join(models[0].contexts))
+        return method, models, "", f"{len(models)} context models ({shape})"
     score = choice("score", p["score"], SCORES)
     pfas = load_models(paths, model=model if directory else None)
     return method, pfas, score, f"{len(pfas)} PFAs of memory model {pfas[0].model}, score {score}"
@@ -293,7 +294,7 @@ def new_stream(method: str, models: list, window: int, score: str = ""
                ) -> RiskStream | ContextStream:
     """A fresh risk stream over ``models`` (what :func:`load_recognizer_models` gave)."""
     if method == "context":
-        return ContextStream(models, window=window)
+        return open_stream(models, window=window)
     return RiskStream(models, window=window, score=score)
 
 

@@ -5,8 +5,10 @@
 one (x, y) trace per bag with the same pairing and discretising code the live nodes use
 (:mod:`lfo_recognizer.bags` -> :mod:`lfo_recognizer.observations`), fits one PFA per memory
 model and writes ``DIR/NAME.model{N}.json``, and the adaptive context model
-(:mod:`lfo_recognizer.context`, the contexts and hyper-parameters ``experiment`` selected)
-``DIR/NAME.context.json``. Bags from other robots work as long as they hold a
+``DIR/NAME.context.json``: with the grid alphabet a chain mixture (:mod:`lfo_recognizer.mixture`,
+the Bayesian average over the candidate chains, with the hyper-parameters ``experiment``
+selected), with ``--contexts`` or the diff_drive alphabet one chain
+(:mod:`lfo_recognizer.context`). Bags from other robots work as long as they hold a
 sensor_msgs/LaserScan topic and a geometry_msgs/Twist or TwistStamped topic (``--scan-topic``,
 ``--cmd-topic``; relative names also match a namespaced topic such as /robot1/scan). The
 alphabet (``--alphabet``: ``grid``, ``diff_drive`` or a YAML/JSON file, see
@@ -40,7 +42,14 @@ from lfo_recognizer.context import (
     parse_contexts,
 )
 from lfo_recognizer.diff_drive import DIFF_DRIVE_CONTEXT_PARAMS, DIFF_DRIVE_CONTEXTS
-from lfo_recognizer.distributed import BagSettings, ContextFamily, PFAFamily, train_counts
+from lfo_recognizer.distributed import (
+    BagSettings,
+    ContextFamily,
+    MixtureFamily,
+    PFAFamily,
+    train_counts,
+)
+from lfo_recognizer.mixture import DEFAULT_CHAINS, parse_chains
 from lfo_recognizer.observations import DEFAULT_OBSTACLE_RANGE
 from lfo_recognizer.traces import MEMORY_MODELS
 from roomba_sim.errors import LfoError
@@ -85,6 +94,13 @@ def build_parser() -> argparse.ArgumentParser:
                              f"{','.join(DIFF_DRIVE_CONTEXTS)}, by 'experiment --world "
                              f"diff_drive --context'; otherwise {','.join(DEFAULT_CONTEXTS)}, "
                              "the grid's)")
+    parser.add_argument("--chains", type=_checked(parse_chains), default=None,
+                        metavar="F1,F2;F1,F2,..",
+                        help="write the context model as a chain mixture over these chains "
+                             "(';' between chains; default with the grid alphabet: the "
+                             f"{len(DEFAULT_CHAINS)} chains of lfo_recognizer.mixture, the "
+                             "recogniser's default; a single chain with --contexts or the "
+                             "diff_drive alphabet)")
     parser.add_argument("--context-params", type=_checked(parse_context_params), default={},
                         metavar="strength=S,adapt=A,population=P",
                         help="context model hyper-parameters (any subset; default: the "
@@ -108,6 +124,22 @@ def context_defaults(alphabet, contexts: tuple[str, ...] | None, params: dict
     if alphabet.to_dict() == load_alphabet("diff_drive").to_dict():
         return (contexts or DIFF_DRIVE_CONTEXTS), {**DIFF_DRIVE_CONTEXT_PARAMS, **params}
     return (contexts or DEFAULT_CONTEXTS), dict(params)
+
+
+def mixture_chains(alphabet, contexts: tuple[str, ...] | None,
+                   chains: tuple[tuple[str, ...], ...] | None
+                   ) -> tuple[tuple[str, ...], ...] | None:
+    """The chains of the context model's mixture, or None for a single-chain model: those
+    given; by default the mixture's candidates (:data:`lfo_recognizer.mixture.DEFAULT_CHAINS`,
+    measured on the grid) unless --contexts names one chain or the alphabet is diff_drive
+    (whose experiment selected one chain; the mixture is not measured there)."""
+    if chains is not None:
+        if contexts is not None:
+            raise LfoError("--contexts (one chain) and --chains (a mixture): give one")
+        return chains
+    if contexts is not None or alphabet.to_dict() == load_alphabet("diff_drive").to_dict():
+        return None
+    return DEFAULT_CHAINS
 
 
 def _checked(parse):
@@ -152,7 +184,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     pfa_families = [PFAFamily(model, args.label, args.concatenate, alphabet)
                     for model in sorted(set(args.model or MEMORY_MODELS))]
     contexts, context_params = context_defaults(alphabet, args.contexts, args.context_params)
-    context_family = ContextFamily(args.label, alphabet, contexts, **context_params)
+    chains = mixture_chains(alphabet, args.contexts, args.chains)
+    context_family = (ContextFamily(args.label, alphabet, contexts, **context_params)
+                      if chains is None else
+                      MixtureFamily(args.label, alphabet, chains, **context_params))
     result = train_counts(args.bags, [*pfa_families, context_family],
                           BagSettings(args.scan_topic, args.cmd_topic, args.obstacle_range,
                                       alphabet),
@@ -187,7 +222,9 @@ def main(argv: Sequence[str] | None = None) -> int:
               + f"; read in {elapsed:.2f} s")
     context = result.models["context"]
     path = save(context, args.out / f"{args.label}.context.json")
-    print(f"{path}: context model ({' < '.join(context.contexts)}; strength "
+    shape = (" < ".join(context.contexts) if chains is None else
+             f"a mixture of {len(chains)} chains")
+    print(f"{path}: context model ({shape}; strength "
           f"{context.strength:g}, adapt {context.adapt:g}, population {context.population:g}), "
           f"{args.label}, alphabet "
           f"{alphabet.name}, {steps} steps from {result.bags} bag(s)")

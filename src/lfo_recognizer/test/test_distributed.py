@@ -193,8 +193,19 @@ def test_train_context_defaults_follow_the_alphabet(tmp_path):
     grid_bag = sorted(p.parent for p in BAGS.glob("CRASH_*/metadata.yaml"))[0]
     assert train.main([str(grid_bag), "--label", "CRASH", "--out", str(tmp_path / "grid"),
                        "--model", "1", "--quiet"]) == 0
-    assert ContextModel.load(tmp_path / "grid" / "CRASH.context.json").contexts == \
-        DEFAULT_CONTEXTS
+    # the grid's default is the chain mixture, its first chain the grid's selection
+    from lfo_recognizer.context import load_context_model
+    from lfo_recognizer.mixture import DEFAULT_CHAINS, ChainMixture
+    mixture = load_context_model(tmp_path / "grid" / "CRASH.context.json")
+    assert isinstance(mixture, ChainMixture) and mixture.chains == DEFAULT_CHAINS
+    assert mixture.chains[0] == DEFAULT_CONTEXTS
+    assert train.main([str(grid_bag), "--label", "CRASH", "--out", str(tmp_path / "one"),
+                       "--model", "1", "--contexts", "x,y1", "--quiet"]) == 0
+    assert ContextModel.load(tmp_path / "one" / "CRASH.context.json").contexts == ("x", "y1")
+    assert train.main([str(grid_bag), "--label", "CRASH", "--out", str(tmp_path / "two"),
+                       "--model", "1", "--chains", "x,y1;recency,x", "--quiet"]) == 0
+    assert load_context_model(tmp_path / "two" / "CRASH.context.json").chains == (
+        ("x", "y1"), ("recency", "x"))
 
 
 def test_train_cli_contexts_and_params(tmp_path, capsys):
