@@ -109,15 +109,16 @@ def private_domain() -> dict[str, str]:
 
 def train_models(model: int = 1, context: bool = False) -> Path:
     """6 PFAs (one per strategy) from the training maps, in a temporary directory; with
-    ``context`` also the 6 context models (as ``train`` writes them, ``NAME.context.json``)."""
-    from lfo_recognizer.context import ContextModel
+    ``context`` also the 6 context models (as ``train`` writes them for the grid,
+    ``NAME.context.json``: chain mixtures over the nine default chains)."""
+    from lfo_recognizer.mixture import ChainMixture
     from lfo_recognizer.pfa import PFA
     from lfo_recognizer.recognition import training_traces
     models = Path(tempfile.mkdtemp(prefix="bench_models_"))
     for name, traces in training_traces().items():
         PFA(model=model, label=name).fit(traces).save(models / f"{name}.json")
         if context:
-            ContextModel(label=name).fit(traces).save(models / f"{name}.context.json")
+            ChainMixture(label=name).fit(traces).save(models / f"{name}.context.json")
     return models
 
 

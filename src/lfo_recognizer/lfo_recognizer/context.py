@@ -954,7 +954,15 @@ class ContextHistory:
         self._parity3_used = "parity3" in self.contexts
 
     def key(self, percept: int) -> int:
-        values = {"x": percept, "y1": self.y1, "x1": self.x1, "d1": self.d1, "d2": self.d2,
+        values = self.values(percept)
+        key = 0
+        for name, size in zip(self.contexts, self.sizes):
+            key = key * size + values[name]
+        return key
+
+    def values(self, percept: int) -> dict[str, int]:
+        """Every feature's value for the next step, given its percept."""
+        return {"x": percept, "y1": self.y1, "x1": self.x1, "d1": self.d1, "d2": self.d2,
                   "run": min(self.length, self.run_cap),
                   "parity": self.length % 2 if self.length else 2, "recency": self._recency,
                   "run_log2": min(self.length.bit_length(), LOG2_CAP),
@@ -968,10 +976,6 @@ class ContextHistory:
                   "long_prev2_run": (min(self.previous2, LONG_RUN_CAP)
                                      if self.length >= LONG_RUN_CAP else 0),
                   "parity3": self._parity3() if self._parity3_used else 0}
-        key = 0
-        for name, size in zip(self.contexts, self.sizes):
-            key = key * size + values[name]
-        return key
 
     def _parity3(self) -> int:
         third = self.last_use[self.order[2]] if self.n_actions >= 3 else -1

@@ -32,11 +32,13 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
 from lfo_recognizer.context import (
+    _POPCOUNT,
     CONTEXT_FORMAT,
     DEFAULT_ADAPT,
     DEFAULT_CONTEXTS,
@@ -45,9 +47,11 @@ from lfo_recognizer.context import (
     DEFAULT_STRENGTH,
     ContextCounts,
     ContextError,
+    ContextHistory,
     ContextModel,
-    ContextStream,
+    _rows,
     sum_counts,
+    union_tables,
 )
 from lfo_recognizer.model_files import FileKind, write_json
 from lfo_recognizer.pfa import ModelFileError, NotFittedError
@@ -288,53 +292,167 @@ def mixture_log_proba(models: Sequence[ChainMixture], traces, adaptive: bool = T
 
 
 def _log_mean_exp(values: np.ndarray) -> np.ndarray:
-    """log((1/C) Σ_c exp(values[c])) over the first axis, stably."""
+    """log((1/C) Σ_c exp(values[c])) over the first axis, stably (values are finite)."""
     top = values.max(axis=0)
-    top = np.where(np.isfinite(top), top, 0.0)
-    return top + np.log(np.exp(values - top).mean(axis=0))
+    return top + np.log(np.exp(values - top).sum(axis=0)) - math.log(values.shape[0])
+
+
+@dataclass
+class _Node:
+    """One context of the chains' prefix trie: a back-off level shared by every chain that
+    starts with its prefix (its predictions depend on the prefix only)."""
+
+    parent: int                          # index of the parent node, -1 for a first level
+    feature: str                         # the feature this level appends
+    size: int                            # its number of values
+    rows: dict                           # context -> (counts [model][action], totals, bits)
+    population: object                   # UnionTables of one level: the population's counts
+    priors: dict = field(default_factory=dict)    # context -> population P(· | c) [model][a]
+    test: dict = field(default_factory=dict)      # context -> [counts per action, sum, bits]
 
 
 class MixtureStream:
-    """:class:`~lfo_recognizer.context.ContextStream` for chain mixtures: one stream per
-    chain, combined by each behaviour's posterior over its chains (the same API, the same
-    risks as the batch :func:`mixture_log_proba`)."""
+    """:class:`~lfo_recognizer.context.ContextStream` for chain mixtures (the same API, the
+    same risks as the batch :func:`mixture_log_proba`).
+
+    The chains' levels form a prefix trie: chains that start alike (``y1 < x`` begins five of
+    the nine default chains) share their first levels, whose counts, priors and predictions
+    depend on the prefix only, so each shared level is computed once per observation. One
+    :class:`~lfo_recognizer.context.ContextHistory` gives every feature; each chain's
+    prediction is that of its last level, and each behaviour's components are combined by its
+    posterior over them (the chains' running log-likelihoods)."""
 
     def __init__(self, models: Sequence[ChainMixture], window: int = 100):
         check_mixtures(models)
         self.models = list(models)
         self.labels = [m.label for m in models]
         self.window = max(int(window), 1)
-        self.n_actions = models[0].n_actions_
-        self.streams = [ContextStream(parts, window=self.window)
-                        for parts in components_of(self.models)]
+        first = models[0]
+        self.n_actions = first.n_actions_
+        self.n_models = len(models)
+        part = first.components_[0]
+        self.history = ContextHistory(part)
+        self.history.contexts = tuple(sorted({f for c in first.chains for f in c}))
+        self._strength = [float(m.strength) for m in models]
+        self._adapt = [float(m.adapt) for m in models]
+        self._mix = [float(m.population) for m in models]
+        self._discount = [float(getattr(m, "discount", 0.0)) for m in models]
+        self._params = list(zip(self._strength, self._adapt, self._mix, self._discount))
+        if first.n_actions_ > 16:
+            raise ContextError("chain mixtures stream at most 16 actions")
+        self.nodes: list[_Node] = []
+        self.leaves: list[int] = []
+        index: dict[tuple[str, ...], int] = {}
+        for c, chain in enumerate(first.chains):
+            parts = [m.components_[c] for m in models]
+            for k in range(len(chain)):
+                prefix = chain[:k + 1]
+                if prefix in index:
+                    continue
+                own = union_tables([[m.levels_[k]] for m in parts])
+                rows = {int(key): (own.counts[0][i].tolist(), own.totals[0][i].tolist(),
+                                   own.action_bits[0][i].tolist())
+                        for i, key in enumerate(own.keys[0].tolist())}
+                index[prefix] = len(self.nodes)
+                self.nodes.append(_Node(index[prefix[:-1]] if k else -1, chain[k],
+                                        parts[0].sizes_[k], rows,
+                                        union_tables([[m.population_levels_[k]]
+                                                      for m in parts])))
+            self.leaves.append(index[chain])
+        zeros = [0.0] * self.n_models
+        self._unseen = ([[0.0] * self.n_actions for _ in models], zeros, [0] * self.n_models)
+        self._uniform = [1.0 / self.n_actions] * self.n_models
+        self._fixed: dict[tuple, np.ndarray] = {}
         self.reset()
 
     def reset(self) -> None:
         """Forget the stream: the next observation starts a trace."""
         k = len(self.labels)
-        for stream in self.streams:
-            stream.reset()
+        self.history.reset()
+        for node in self.nodes:
+            node.test = {}
         self.steps = 0
+        self._chains = np.zeros((len(self.leaves), k))   # Σ_t log P_{j,c}: (C, M)
         self._total = np.zeros(k)
         self._terms = np.zeros((self.window, k))
         self._window_sum = np.zeros(k)
-        self._fixed_sums = np.zeros((len(self.streams), k))
+        self._fixed_chains = np.zeros((len(self.leaves), k))
         self._fixed_total = np.zeros(k)
         self.last_log_proba = np.zeros(k)
         self.last_fixed_log_proba = np.zeros(k)
 
-    def _component_totals(self) -> np.ndarray:
-        """Σ_t log P_{j,c}(y_t | h_t) so far: (C, M)."""
-        return np.stack([s._total for s in self.streams])
+    # ------------------------------------------------------------------ one step
+    def _keys(self, percept: int) -> list[int]:
+        values = self.history.values(percept)
+        keys = []
+        for node in self.nodes:
+            base = keys[node.parent] if node.parent >= 0 else 0
+            keys.append(base * node.size + values[node.feature])
+        return keys
+
+    def _prior(self, i: int, key: int) -> list:
+        """The population chain's P(· | c) at node i: [model][action] (memoised)."""
+        node = self.nodes[i]
+        p = node.priors.get(key)
+        if p is None:
+            parent = (np.array(self._prior(node.parent, key // node.size))
+                      if node.parent >= 0 else
+                      np.full((self.n_models, self.n_actions), 1.0 / self.n_actions))
+            pop = node.population
+            row = _rows(pop.keys[0], np.array([key]))[0]
+            n_ca, n_c = pop.counts[0][row], pop.totals[0][row][:, None]
+            mass = np.array(self._strength)[:, None] * pop.distinct[0][row][:, None]
+            denom = n_c + mass
+            empty = denom == 0
+            p = node.priors[key] = ((n_ca + (mass + empty) * parent) / (denom + empty)).tolist()
+        return p
+
+    def _proba(self, keys: list[int], action: int, adaptive: bool = True) -> list[list[float]]:
+        """P_k(action | c_k) per node and model (the Witten-Bell chain of ContextStream,
+        the same formula and order of operations)."""
+        out: list[list[float]] = []
+        params = self._params
+        popcount = _POPCOUNT
+        for i, node in enumerate(self.nodes):
+            key = keys[i]
+            p = out[node.parent] if node.parent >= 0 else self._uniform
+            counts, totals, bits = node.rows.get(key, self._unseen)
+            test = node.test.get(key) if adaptive else None
+            prior = node.priors.get(key) or self._prior(i, key)
+            level = []
+            if test is None:
+                seen_a = seen = seen_bits = 0
+            else:
+                seen_a, seen, seen_bits = test[0][action], test[1], test[2]
+            for m, (strength, adapt, mix, d) in enumerate(params):
+                parent = (1 - mix) * p[m] + mix * prior[m][action]
+                if test is None:
+                    n_ca, n_c, u = counts[m][action], totals[m], popcount[bits[m]]
+                else:
+                    n_ca = counts[m][action] + adapt * seen_a
+                    n_c = totals[m] + adapt * seen
+                    u = popcount[bits[m] | seen_bits]
+                mass = strength * u
+                denom = n_c + mass
+                if denom <= 0:
+                    level.append(parent)
+                elif d:     # the training counts' absolute discount (ContextModel.discount)
+                    level.append((n_ca - d * (counts[m][action] > 0)
+                                  + (mass + d * popcount[bits[m]]) * parent) / denom)
+                else:
+                    level.append((n_ca + mass * parent) / denom)
+            out.append(level)
+        return out
 
     def predict_proba(self, percept: int) -> np.ndarray:
         """P(a | history so far, x_t = percept) per model: (M, |Y|), each behaviour's
         components weighted by its posterior over them."""
-        totals = self._component_totals()
-        weights = np.exp(totals - totals.max(axis=0))
-        weights /= weights.sum(axis=0)                                     # C, M
-        rows = np.stack([s.predict_proba(percept) for s in self.streams])  # C, M, A
-        return np.einsum("cm,cma->ma", weights, rows)
+        keys = self._keys(percept)
+        rows = np.array([[self._proba(keys, a)[leaf] for leaf in self.leaves]
+                         for a in range(self.n_actions)])                   # A, C, M
+        weights = np.exp(self._chains - self._chains.max(axis=0))
+        weights /= weights.sum(axis=0)                                      # C, M
+        return np.einsum("cm,acm->ma", weights, rows)
 
     def choose(self, percept: int, rng: np.random.Generator | None = None,
                model: int = 0) -> int:
@@ -346,14 +464,29 @@ class MixtureStream:
 
     def update(self, percept: int, action: int) -> None:
         """Add one observation (x_t, y_t)."""
-        for stream in self.streams:
-            stream.update(percept, action)
-        total = _log_mean_exp(self._component_totals())
-        log_p = total - self._total
-        self._fixed_sums += np.stack([s.last_fixed_log_proba for s in self.streams])
-        fixed_total = _log_mean_exp(self._fixed_sums)
+        keys = self._keys(percept)
+        levels = self._proba(keys, action)
+        self._chains += np.log([levels[leaf] for leaf in self.leaves])
+        bit = 1 << action
+        for node, key in zip(self.nodes, keys):
+            test = node.test.get(key)
+            if test is None:
+                test = node.test[key] = [[0] * self.n_actions, 0, 0]
+            test[0][action] += 1
+            test[1] += 1
+            test[2] |= bit
+        self.history.push(percept, action)
+        memo = (*keys, action)
+        fixed = self._fixed.get(memo)
+        if fixed is None:       # depends on the contexts and the action only: memoised
+            fixed_levels = self._proba(keys, action, adaptive=False)
+            fixed = self._fixed[memo] = np.log([fixed_levels[leaf] for leaf in self.leaves])
+        self._fixed_chains += fixed
+        fixed_total = _log_mean_exp(self._fixed_chains)
         self.last_fixed_log_proba = fixed_total - self._fixed_total
         self._fixed_total = fixed_total
+        total = _log_mean_exp(self._chains)
+        log_p = total - self._total
         slot = self.steps % self.window
         self._window_sum += log_p - self._terms[slot]
         self._terms[slot] = log_p
