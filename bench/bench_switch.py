@@ -2,7 +2,7 @@
 
 A switching run is a robot on a random test map that runs strategy A and, at a random step
 (uniform in 300..1200 of 1500), changes to strategy B != A (fresh internal state, same
-position). Context models (the defaults of :mod:`lfo_recognizer.context`, fitted on the six
+position). Context models (the chain mixtures of :mod:`lfo_recognizer.mixture`, fitted on the six
 training maps, as ``train`` writes them) score every step, exactly as the live stream does,
 and :class:`lfo_recognizer.switching.SwitchDetector` watches the per-step log-likelihoods of
 the models' fixed part (``ContextStream.last_fixed_log_proba``; ``--evidence adaptive``: the
@@ -34,6 +34,10 @@ The threshold is chosen first on validation runs (seeds of their own): the small
 with at most 2 % false alarms there. Then the test runs are reported once.
 Targets (issue 8): detection >= 95 %, median delay <= 100 steps, false alarms <= 5 %.
 
+``--model``: the behaviour models, chain mixtures (default: what ``train`` writes for the
+grid, :mod:`lfo_recognizer.mixture`) or one chain (``chain``: ``recency,x,parity``, the
+models before).
+
 ``--strengths NAME=VALUE,..``: per-behaviour strengths (as ``train --label NAME
 --context-params strength=VALUE`` writes them), e.g. the recognition experiment's selection
 ``RND_ZIGZAG=1``.
@@ -43,7 +47,7 @@ Targets (issue 8): detection >= 95 %, median delay <= 100 steps, false alarms <=
 validation runs not detected and the non-switching validation runs with an alarm), for
 choosing a variant without looking at the test runs.
 
-Usage: ``python bench/bench_switch.py [--runs 25 | --full (100 runs)]
+Usage: ``python bench/bench_switch.py [--runs 25 | --full (100 runs)] [--model mixture|chain]
 [--evidence fixed|adaptive] [--naming restart|fixed] [--name-first] [--debias]
 [--no-veto] [--margin 2] [--settle 600] [--flip-margin inf] [--glr 50,300]
 [--glr-reference best|label|fresh] [--strengths RND_ZIGZAG=1] [--failures]

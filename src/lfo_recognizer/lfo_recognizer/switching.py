@@ -74,8 +74,9 @@ from lfo_recognizer.context import ContextModel, ContextStream, context_log_prob
 from lfo_recognizer.traces import Trace
 from roomba_sim.errors import LfoError
 
-#: the threshold bench/bench_switch.py chose on its validation runs (<= 2 % false alarms)
-DEFAULT_THRESHOLD = 16.0
+#: the threshold bench/bench_switch.py chose on its validation runs (<= 2 % false alarms) for
+#: the default models, the chain mixtures ``train`` writes (16 for the single chain before)
+DEFAULT_THRESHOLD = 12.0
 #: nats by which a look-alike must lead the segment's label before a correction is reported
 DEFAULT_MARGIN = 2.0
 #: steps after which the first segment's label stops following its winner silently (chosen
