@@ -324,18 +324,25 @@ def plot_decisions(result: ContextResult, directory: Path) -> Path:
 
     directory.mkdir(parents=True, exist_ok=True)
     fig, ax = plt.subplots(figsize=(7.5, 4.5), constrained_layout=True)
-    for n, name in enumerate(STRATEGY_NAMES):
-        steps = np.sort(result.decision_steps[n])
-        finite = steps[np.isfinite(steps)]
-        ax.step(np.r_[0, finite], np.arange(finite.size + 1) / steps.size, where="post",
-                label=name)
+    runs = [(result.decision_steps, "-", "one chain")]
+    if result.mixture is not None:
+        runs.insert(0, (result.mixture.decision_steps, "-", "chain mixture"))
+        runs[1] = (result.decision_steps, ":", "one chain")
+    for decisions, style, method in runs:
+        for n, name in enumerate(STRATEGY_NAMES):
+            steps = np.sort(decisions[n])
+            finite = steps[np.isfinite(steps)]
+            ax.step(np.r_[0, finite], np.arange(finite.size + 1) / steps.size, where="post",
+                    linestyle=style, color=f"C{n}",
+                    label=f"{name}" + (f" ({method})" if len(runs) > 1 else ""))
     ax.set_xscale("symlog", linthresh=10)
     ax.set_xlabel("observed steps")
     ax.set_ylabel("fraction of test maps decided right for good")
-    ax.set_title("Context model: steps to decision")
+    ax.set_title("Context model: steps to decision"
+                 + (" (solid: chain mixture, dotted: one chain)" if len(runs) > 1 else ""))
     ax.set_ylim(0, 1.02)
     ax.grid(alpha=0.3)
-    ax.legend(loc="lower right", fontsize=8)
+    ax.legend(loc="lower right", fontsize=7, ncol=2 if len(runs) > 1 else 1)
     path = directory / "steps_to_decision.png"
     fig.savefig(path, dpi=110)
     plt.close(fig)
