@@ -342,6 +342,29 @@ class ContextCounts:
             table[k] = table[k] + v if k in table else v.copy()
         return ContextCounts(*self.spec, table, self.n_traces + other.n_traces)
 
+    def __iadd__(self, other: ContextCounts) -> ContextCounts:
+        """Add ``other`` into this table (a running sum: no copy of what is already here)."""
+        if other.spec != self.spec:
+            raise ContextError("cannot add context counts of different contexts or alphabets")
+        table = self.table
+        for k, v in other.table.items():
+            if k in table:
+                table[k] += v
+            else:
+                table[k] = v.copy()
+        self.n_traces += other.n_traces
+        return self
+
+    def __getstate__(self) -> dict:
+        """Pickled as two arrays (what travels from a Dask worker), not one array per context."""
+        keys, counts = self.arrays()
+        return {"spec": self.spec, "n_traces": self.n_traces, "keys": keys, "counts": counts}
+
+    def __setstate__(self, state: dict) -> None:
+        self.contexts, self.n_percepts, self.n_actions, self.run_cap = state["spec"]
+        self.n_traces = state["n_traces"]
+        self.table = dict(zip(state["keys"].tolist(), state["counts"].copy()))
+
     def arrays(self) -> tuple[np.ndarray, np.ndarray]:
         """(sorted context keys (n,), counts (n, |Y|))."""
         keys = np.array(sorted(self.table), dtype=np.int64)

@@ -51,7 +51,9 @@ from lfo_recognizer.context import (
     DEFAULT_STRENGTH,
     ContextCounts,
     ContextModel,
-    chains_trace_counts,
+    context_keys,
+    feature_sizes,
+    trace_features,
 )
 from lfo_recognizer.context import trace_counts as context_trace_counts
 from lfo_recognizer.observations import DEFAULT_OBSTACLE_RANGE, PairingStats
@@ -182,11 +184,67 @@ class ContextFamily:
         return model
 
 
-class ChainCounts(tuple):
-    """Per-chain :class:`~lfo_recognizer.context.ContextCounts` that add chain by chain."""
+class ChainCounts:
+    """Finest-level counts #(c_K, a) under each of several chains, as sorted arrays.
+
+    The chain mixture's count family sums tables of nine chains per bag, then per chunk on
+    the driver: as arrays (sorted context keys, counts per action) a sum is a numpy merge and
+    a pickle is two arrays per chain, where a :class:`~lfo_recognizer.context.ContextCounts`
+    (one small array per context in a dict) costs a Python step per context for both."""
+
+    def __init__(self, specs: Sequence[tuple], keys: Sequence[np.ndarray],
+                 counts: Sequence[np.ndarray], n_traces: int):
+        self.specs, self.keys, self.counts = list(specs), list(keys), list(counts)
+        self.n_traces = n_traces
+
+    @classmethod
+    def of_trace(cls, trace: Trace, chains: Sequence[Sequence[str]], run_cap: int
+                 ) -> ChainCounts:
+        """One trace's counts under every chain (its context features computed once)."""
+        n_x, n_y = trace.n_percepts, trace.n_actions
+        specs, keys, counts = [], [], []
+        feats = None
+        for chain in chains:
+            chain = tuple(chain)
+            specs.append((chain, n_x, n_y, run_cap))
+            if len(trace) == 0:
+                keys.append(np.zeros(0, np.int64))
+                counts.append(np.zeros((0, n_y), np.int64))
+                continue
+            if feats is None:
+                feats = {k: v[0] for k, v in trace_features(trace.percepts, trace.actions,
+                                                            n_x, n_y, run_cap).items()}
+            cells, number = np.unique(
+                context_keys(feats, chain, feature_sizes(chain, n_x, n_y, run_cap)) * n_y
+                + trace.actions, return_counts=True)
+            contexts, row = np.unique(cells // n_y, return_inverse=True)
+            table = np.zeros((contexts.size, n_y), np.int64)
+            table[row, cells % n_y] = number
+            keys.append(contexts.astype(np.int64))
+            counts.append(table)
+        return cls(specs, keys, counts, 1)
 
     def __add__(self, other: ChainCounts) -> ChainCounts:
-        return ChainCounts(a + b for a, b in zip(self, other, strict=True))
+        out = ChainCounts(self.specs, self.keys, self.counts, self.n_traces)
+        out += other
+        return out
+
+    def __iadd__(self, other: ChainCounts) -> ChainCounts:
+        if self.specs != other.specs:
+            raise LfoError("cannot add the counts of different chains or alphabets")
+        for c, (keys, counts) in enumerate(zip(other.keys, other.counts)):
+            union = np.union1d(self.keys[c], keys)
+            table = np.zeros((union.size, counts.shape[1]), np.int64)
+            table[np.searchsorted(union, self.keys[c])] += self.counts[c]
+            table[np.searchsorted(union, keys)] += counts
+            self.keys[c], self.counts[c] = union, table
+        self.n_traces += other.n_traces
+        return self
+
+    def to_counts(self) -> list[ContextCounts]:
+        """The tables as :class:`~lfo_recognizer.context.ContextCounts`, one per chain."""
+        return [ContextCounts(*spec, dict(zip(keys.tolist(), counts.copy())), self.n_traces)
+                for spec, keys, counts in zip(self.specs, self.keys, self.counts)]
 
 
 @dataclass(frozen=True)
@@ -208,19 +266,19 @@ class MixtureFamily:
         return "context"
 
     def count(self, trace: Trace) -> ChainCounts:
-        return ChainCounts(chains_trace_counts(trace, self.chains, trace.n_percepts,
-                                               trace.n_actions, DEFAULT_RUN_CAP, cache=False))
+        return ChainCounts.of_trace(trace, self.chains, DEFAULT_RUN_CAP)
 
     def build(self, counts: ChainCounts, n_traces: int):
         from lfo_recognizer.mixture import ChainMixture
 
         alphabet = load_alphabet(self.alphabet)
-        first = counts[0]
+        tables = counts.to_counts()
+        first = tables[0]
         if (alphabet.n_percepts, alphabet.n_actions) != (first.n_percepts, first.n_actions):
             raise LfoError(f"traces have {first.n_percepts} percepts and {first.n_actions} "
                            f"actions but alphabet {alphabet.name!r} has {alphabet.n_percepts} "
                            f"and {alphabet.n_actions}")
-        model = ChainMixture.from_counts(list(counts), label=self.label,
+        model = ChainMixture.from_counts(tables, label=self.label,
                                          strength=self.strength, adapt=self.adapt,
                                          population=self.population, discount=self.discount)
         for component in model.components_:
@@ -326,7 +384,10 @@ def count_bags(paths: Sequence[str], settings: BagSettings, families: Sequence[C
             bags.append(BagFailure(str(path), str(exc)))
             continue
         for suffix, part in counts.items():
-            sums[suffix] = part if suffix not in sums else sums[suffix] + part
+            if suffix in sums:
+                sums[suffix] += part        # in place where the family's counts allow it
+            else:
+                sums[suffix] = part
         bags.append(BagSummary(str(path), stats, len(trace), trace_edges(trace, k) if k
                                else None))
     return ChunkCounts(bags, sums)
@@ -565,7 +626,10 @@ def train_counts(paths: Sequence[str | os.PathLike], families: Sequence[CountFam
         for first, chunk in map_bags(count_bags, bags, settings, families, client=client,
                                      progress=progress):
             for suffix, part in chunk.counts.items():
-                totals[suffix] = part if suffix not in totals else totals[suffix] + part
+                if suffix in totals:
+                    totals[suffix] += part
+                else:
+                    totals[suffix] = part
             for i, bag in enumerate(chunk.bags, start=first):
                 if not check_bag(bag, skip_bad, skipped):
                     continue

@@ -186,3 +186,22 @@ def test_parse_chains():
     assert parse_chains("recency,x,parity; y1,x") == (("recency", "x", "parity"), ("y1", "x"))
     with pytest.raises(LfoError):
         parse_chains(" ; ")
+
+
+def test_counts_pickle_compactly_and_add_in_place(train):
+    import pickle
+
+    from lfo_recognizer.context import trace_counts
+    traces = train["ZIGZAG"]
+    parts = [trace_counts(t, ("recency", "x", "parity")) for t in traces]
+    total = parts[0] + parts[1]
+    running = pickle.loads(pickle.dumps(parts[0]))
+    running += parts[1]
+    assert running.table.keys() == total.table.keys() and running.n_traces == 2
+    assert all(np.array_equal(running.table[k], total.table[k]) for k in total.table)
+    before = {k: v.copy() for k, v in parts[1].table.items()}
+    running += parts[1]                          # the added table is not changed
+    assert all(np.array_equal(parts[1].table[k], v) for k, v in before.items())
+    back = pickle.loads(pickle.dumps(total))
+    assert back.spec == total.spec and back.n_traces == total.n_traces
+    assert all(np.array_equal(back.table[k], total.table[k]) for k in total.table)
