@@ -50,6 +50,7 @@ from lfo_recognizer.context import (
     ContextHistory,
     ContextModel,
     _rows,
+    parse_contexts,
     sum_counts,
     union_tables,
 )
@@ -74,8 +75,7 @@ DEFAULT_CHAINS: tuple[tuple[str, ...], ...] = (
 
 def parse_chains(text: str) -> tuple[tuple[str, ...], ...]:
     """``"recency,x,parity;y1,x"`` -> chains (``;`` between chains, ``,`` within one)."""
-    chains = tuple(tuple(f.strip() for f in part.split(",") if f.strip())
-                   for part in text.split(";") if part.strip())
+    chains = tuple(parse_contexts(part) for part in text.split(";") if part.strip())
     if not chains or not all(chains):
         raise ContextError(f"chains {text!r}: give chains as 'f1,f2;f1,f2,f3'")
     return chains

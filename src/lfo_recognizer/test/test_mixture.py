@@ -186,6 +186,8 @@ def test_parse_chains():
     assert parse_chains("recency,x,parity; y1,x") == (("recency", "x", "parity"), ("y1", "x"))
     with pytest.raises(LfoError):
         parse_chains(" ; ")
+    with pytest.raises(LfoError, match="unknown context feature 'bogus'"):
+        parse_chains("x;bogus")
 
 
 def test_counts_pickle_compactly_and_add_in_place(train):
