@@ -410,14 +410,18 @@ def chains_trace_counts(trace, chains: Sequence[Sequence[str]], n_percepts: int 
 
 
 def _count_keys(counts: ContextCounts, keys: np.ndarray, actions: np.ndarray) -> None:
-    n_actions = counts.n_actions
-    key = keys * n_actions + actions
-    unique, number = np.unique(key, return_counts=True)
-    ctx, act = np.divmod(unique, n_actions)
-    for c in np.unique(ctx).tolist():
-        counts.table[c] = np.zeros(n_actions, np.int64)
-    for c, a, k in zip(ctx.tolist(), act.tolist(), number.tolist()):
-        counts.table[c][a] += k
+    contexts, table = count_arrays(keys, actions, counts.n_actions)
+    counts.table.update(zip(contexts.tolist(), table))
+
+
+def count_arrays(keys: np.ndarray, actions: np.ndarray, n_actions: int
+                 ) -> tuple[np.ndarray, np.ndarray]:
+    """(sorted distinct context keys (n,), counts per action (n, |Y|)) of one trace's steps."""
+    cells, number = np.unique(keys * n_actions + actions, return_counts=True)
+    contexts, row = np.unique(cells // n_actions, return_inverse=True)
+    table = np.zeros((contexts.size, n_actions), np.int64)
+    table[row, cells % n_actions] = number
+    return contexts.astype(np.int64), table
 
 
 def sum_counts(parts: Sequence[ContextCounts]) -> ContextCounts:

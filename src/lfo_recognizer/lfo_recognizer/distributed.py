@@ -52,6 +52,7 @@ from lfo_recognizer.context import (
     ContextCounts,
     ContextModel,
     context_keys,
+    count_arrays,
     feature_sizes,
     trace_features,
 )
@@ -214,13 +215,10 @@ class ChainCounts:
             if feats is None:
                 feats = {k: v[0] for k, v in trace_features(trace.percepts, trace.actions,
                                                             n_x, n_y, run_cap).items()}
-            cells, number = np.unique(
-                context_keys(feats, chain, feature_sizes(chain, n_x, n_y, run_cap)) * n_y
-                + trace.actions, return_counts=True)
-            contexts, row = np.unique(cells // n_y, return_inverse=True)
-            table = np.zeros((contexts.size, n_y), np.int64)
-            table[row, cells % n_y] = number
-            keys.append(contexts.astype(np.int64))
+            contexts, table = count_arrays(
+                context_keys(feats, chain, feature_sizes(chain, n_x, n_y, run_cap)),
+                trace.actions, n_y)
+            keys.append(contexts)
             counts.append(table)
         return cls(specs, keys, counts, 1)
 
