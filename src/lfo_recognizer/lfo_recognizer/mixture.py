@@ -276,8 +276,14 @@ def mixture_log_proba(models: Sequence[ChainMixture], traces, adaptive: bool = T
     Per chain, every behaviour's component is scored at once
     (:func:`lfo_recognizer.context.context_log_proba`); the mixture's cumulative
     log-likelihood is the log-mean-exp over chains of the components' cumulative sums, and
-    its per-step values are the differences. ``adaptive=False``: the components' fixed parts
-    (the switch detector's evidence), averaged the same way."""
+    its per-step values are the differences.
+
+    ``adaptive=False``: the switch detector's evidence, the components' fixed parts averaged
+    **per step** with fixed uniform weights, log((1/C) Σ_c P_{j,c}(y_t | h_t)). The posterior
+    weights of the average above learn from the stream like the adaptive counts do, which a
+    CUSUM's pre- and post-change densities must not (:mod:`lfo_recognizer.switching`); on the
+    bench's validation runs the per-step average detected more switches at the same false
+    alarms (docs/recognition.md)."""
     from lfo_recognizer.context import context_log_proba
 
     check_mixtures(models)
@@ -285,8 +291,11 @@ def mixture_log_proba(models: Sequence[ChainMixture], traces, adaptive: bool = T
     per_chain = [context_log_proba(parts, traces, adaptive) for parts in components_of(models)]
     out = []
     for i in range(len(traces)):
-        cumulative = np.cumsum(np.stack([rows[i] for rows in per_chain]), axis=2)  # C, M, m
-        total = _log_mean_exp(cumulative)                                           # M, m
+        steps = np.stack([rows[i] for rows in per_chain])                           # C, M, m
+        if not adaptive:
+            out.append(_log_mean_exp(steps) if steps.size else steps[0])
+            continue
+        total = _log_mean_exp(np.cumsum(steps, axis=2))                             # M, m
         out.append(np.diff(total, axis=1, prepend=0.0) if total.size else total)
     return out
 
@@ -376,8 +385,6 @@ class MixtureStream:
         self._total = np.zeros(k)
         self._terms = np.zeros((self.window, k))
         self._window_sum = np.zeros(k)
-        self._fixed_chains = np.zeros((len(self.leaves), k))
-        self._fixed_total = np.zeros(k)
         self.last_log_proba = np.zeros(k)
         self.last_fixed_log_proba = np.zeros(k)
 
@@ -480,11 +487,9 @@ class MixtureStream:
         fixed = self._fixed.get(memo)
         if fixed is None:       # depends on the contexts and the action only: memoised
             fixed_levels = self._proba(keys, action, adaptive=False)
-            fixed = self._fixed[memo] = np.log([fixed_levels[leaf] for leaf in self.leaves])
-        self._fixed_chains += fixed
-        fixed_total = _log_mean_exp(self._fixed_chains)
-        self.last_fixed_log_proba = fixed_total - self._fixed_total
-        self._fixed_total = fixed_total
+            fixed = self._fixed[memo] = _log_mean_exp(
+                np.log([fixed_levels[leaf] for leaf in self.leaves]))
+        self.last_fixed_log_proba = fixed
         total = _log_mean_exp(self._chains)
         log_p = total - self._total
         slot = self.steps % self.window
