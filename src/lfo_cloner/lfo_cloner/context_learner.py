@@ -438,6 +438,57 @@ class ContextPolicy(Policy):
         self.t_ += 1
 
 
+class MixturePolicy(Policy):
+    """Agents acting by chain mixtures (:class:`lfo_recognizer.mixture.ChainMixture`, the
+    recogniser's default model files): one :class:`ContextPolicy` per chain, and each agent's
+    action drawn from its components' predictions weighted by their posterior, i.e. each
+    component's likelihood of the agent's own actions so far (the mixture's predictive, as
+    :class:`lfo_recognizer.mixture.MixtureStream` gives it for one stream). Parameters as
+    :class:`ContextPolicy`."""
+
+    def __init__(self, mixtures: Sequence, groups: np.ndarray | None = None,
+                 greedy: bool | Sequence[bool] = False):
+        from lfo_recognizer.mixture import check_mixtures, components_of
+
+        check_mixtures(list(mixtures))
+        self.models = list(mixtures)
+        self.parts = [ContextPolicy(parts, groups, greedy)
+                      for parts in components_of(self.models)]
+        self.greedy_ = self.parts[0].greedy_
+        self.n_actions_ = self.parts[0].n_actions_
+
+    def reset(self, n_agents: int) -> None:
+        for part in self.parts:
+            part.reset(n_agents)
+        self.groups_ = self.parts[0].groups_
+        self.log_weights_ = np.zeros((len(self.parts), n_agents))   # Σ log P_c(own actions)
+
+    def predict_proba(self, percepts: np.ndarray) -> tuple[np.ndarray, list]:
+        """P(· | each agent's history, x_t) under its mixture: (n, |Y|), and the per-chain
+        predictions and contexts for :meth:`update`."""
+        parts = [part.predict_proba(percepts) for part in self.parts]
+        rows = np.stack([p for p, _ in parts])                             # C, n, A
+        weights = np.exp(self.log_weights_ - self.log_weights_.max(axis=0))
+        weights /= weights.sum(axis=0)
+        return np.einsum("cn,cna->na", weights, rows), parts
+
+    def act(self, percepts: np.ndarray, uniforms: np.ndarray) -> np.ndarray:
+        percepts = np.asarray(percepts, dtype=np.int64)
+        p, parts = self.predict_proba(percepts)
+        greedy = self.greedy_[self.groups_]
+        if greedy.all():
+            actions = np.argmax(p, axis=1)
+        else:
+            actions = np.minimum(sample_like_choice(p, uniforms), self.n_actions_ - 1)
+            if greedy.any():
+                actions = np.where(greedy, np.argmax(p, axis=1), actions)
+        agents = np.arange(actions.size)
+        for c, (part, (rows, contexts)) in enumerate(zip(self.parts, parts)):
+            self.log_weights_[c] += np.log(rows[agents, actions])
+            part.update(percepts, actions, contexts)
+        return actions
+
+
 def recency_transitions(n_actions: int) -> np.ndarray:
     """(A!, A): the Lehmer code of the actions ordered by last use after action a, from the
     order with code r (a moves to the front; the others keep their order)."""

@@ -16,7 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
-from lfo_cloner.context_learner import ContextPolicy
+from lfo_cloner.context_learner import ContextPolicy, MixturePolicy
 from lfo_cloner.learners import LEARNER_FORMAT, LearnerFileError, learner_from_dict
 from lfo_cloner.rollout import TablePolicy
 from lfo_recognizer.context import CONTEXT_FORMAT, ContextModel
@@ -28,16 +28,19 @@ from lfo_recognizer.pfa import MODEL_FORMAT, PFA, ModelFileError
 class LoadedPolicy:
     """What a policy file holds: its action table, memory model, a display name and the
     alphabet it was trained with (spec dict; None: a file from before alphabets, the grid).
-    A context model file gives ``context`` instead of a table (``table`` None, ``model`` 0)."""
+    A context model file gives ``context`` instead of a table (``table`` None, ``model`` 0):
+    a ContextModel, or a ChainMixture for a mixture file (``lfo-context`` version 3)."""
 
     table: np.ndarray | None
     model: int
     name: str
     alphabet: dict | None = None
     sizes: tuple[int, int] = (16, 4)
-    context: ContextModel | None = None
+    context: ContextModel | ChainMixture | None = None
 
-    def policy(self, greedy: bool = False) -> TablePolicy | ContextPolicy:
+    def policy(self, greedy: bool = False) -> TablePolicy | ContextPolicy | MixturePolicy:
+        if isinstance(self.context, ChainMixture):
+            return MixturePolicy([self.context], greedy=greedy)
         if self.context is not None:
             return ContextPolicy([self.context], greedy=greedy)
         return TablePolicy(self.table, self.model, greedy=greedy)
@@ -71,11 +74,8 @@ def load_policy(path: str | Path) -> LoadedPolicy:
         return LoadedPolicy(learner.action_table(), learner.model, learner.name, stored,
                             (learner.n_percepts_, learner.n_actions_))
     if kind == CONTEXT_FORMAT:
-        if data.get("version") == MIXTURE_FILE.version:
-            # a chain mixture (the recogniser's default) acts by its first chain, the one the
-            # recognition experiment selected: a mixture policy is not built (docs/cloning.md)
-            model = ChainMixture.from_dict(data, source=f"model file {str(path)!r}"
-                                           ).components_[0]
+        if data.get("version") == MIXTURE_FILE.version:   # a chain mixture: MixturePolicy
+            model = ChainMixture.from_dict(data, source=f"model file {str(path)!r}")
         else:
             model = ContextModel.from_dict(data, source=f"model file {str(path)!r}")
         return LoadedPolicy(None, 0, f"CTX {model.label}".strip(), model.alphabet_,

@@ -225,3 +225,25 @@ def test_rollout_settings_are_chosen_by_validation_h(train):
                  .mean() for r in (rollout(alone, False), rollout(alone, True))
                  for m in (1, 3)])
     assert trail[3]["mean_h"] == pytest.approx(h, abs=1e-12)
+
+
+@pytest.mark.parametrize("greedy", [False, True])
+def test_mixture_policy_reproduces_mixture_stream_choose(train, greedy, tmp_path):
+    """A chain mixture file (what train writes for the grid) clones by MixturePolicy: each
+    agent's components weighted by their posterior over its own rollout, as MixtureStream."""
+    from lfo_cloner.context_learner import MixturePolicy
+    from lfo_cloner.policies import load_policy
+    from lfo_recognizer.mixture import DEFAULT_CHAINS, ChainMixture, MixtureStream
+    mixture = ChainMixture(DEFAULT_CHAINS[:4], label="RND_CRASH").fit(train["RND_CRASH"])
+    loaded = load_policy(mixture.save(tmp_path / "RND_CRASH.context.json"))
+    policy = loaded.policy(greedy)
+    assert isinstance(policy, MixturePolicy) and loaded.memory == "context model"
+    grid = random_maps(3, 1)[0]
+    seed = 4321
+    result = simulate([grid], policy, 400, [seed])
+    stream = MixtureStream([mixture])
+    rng = None if greedy else np.random.default_rng(seed)
+    for x, action in zip(result.percepts[0].tolist(), result.actions[0].tolist()):
+        chosen = stream.choose(x, rng)
+        assert chosen == action
+        stream.update(x, chosen)
