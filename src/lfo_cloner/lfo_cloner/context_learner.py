@@ -178,6 +178,17 @@ def sample_like_choice(proba: np.ndarray, uniforms: np.ndarray) -> np.ndarray:
     return (uniforms[..., None] >= cdf).sum(axis=-1)
 
 
+def choose_actions(proba: np.ndarray, uniforms: np.ndarray, greedy: np.ndarray) -> np.ndarray:
+    """Each agent's action from its row of ``proba``: the argmax (ties to the lowest code)
+    where ``greedy``, else sampled with its uniform as ``Generator.choice`` would."""
+    if greedy.all():
+        return np.argmax(proba, axis=1)
+    actions = np.minimum(sample_like_choice(proba, uniforms), proba.shape[1] - 1)
+    if greedy.any():
+        actions = np.where(greedy, np.argmax(proba, axis=1), actions)
+    return actions
+
+
 # ------------------------------------------------------------------ batch predictions
 def _dense(levels: Sequence[LevelTables], sizes: Sequence[int], n_actions: int
            ) -> list[np.ndarray]:
@@ -407,13 +418,7 @@ class ContextPolicy(Policy):
     def act(self, percepts: np.ndarray, uniforms: np.ndarray) -> np.ndarray:
         percepts = np.asarray(percepts, dtype=np.int64)
         p, contexts = self.predict_proba(percepts)
-        greedy = self.greedy_[self.groups_]
-        if greedy.all():
-            actions = np.argmax(p, axis=1)
-        else:
-            actions = np.minimum(sample_like_choice(p, uniforms), self.n_actions_ - 1)
-            if greedy.any():
-                actions = np.where(greedy, np.argmax(p, axis=1), actions)
+        actions = choose_actions(p, uniforms, self.greedy_[self.groups_])
         self.update(percepts, actions, contexts)
         return actions
 
@@ -475,13 +480,7 @@ class MixturePolicy(Policy):
     def act(self, percepts: np.ndarray, uniforms: np.ndarray) -> np.ndarray:
         percepts = np.asarray(percepts, dtype=np.int64)
         p, parts = self.predict_proba(percepts)
-        greedy = self.greedy_[self.groups_]
-        if greedy.all():
-            actions = np.argmax(p, axis=1)
-        else:
-            actions = np.minimum(sample_like_choice(p, uniforms), self.n_actions_ - 1)
-            if greedy.any():
-                actions = np.where(greedy, np.argmax(p, axis=1), actions)
+        actions = choose_actions(p, uniforms, self.greedy_[self.groups_])
         agents = np.arange(actions.size)
         for c, (part, (rows, contexts)) in enumerate(zip(self.parts, parts)):
             self.log_weights_[c] += np.log(rows[agents, actions])

@@ -579,16 +579,7 @@ class ContextModel:
         """P(· | h_t) before each step of each trace: arrays (m, |Y|), adaptive counts included
         up to (not including) step t. The row for step t is what a cloning policy samples."""
         self._check_fitted()
-        out = []
-        stream = ContextStream([self])
-        for trace in as_traces(traces):
-            stream.reset()
-            rows = []
-            for x, a in zip(trace.percepts.tolist(), trace.actions.tolist()):
-                rows.append(stream.predict_proba(x)[0])
-                stream.update(x, a)
-            out.append(np.array(rows).reshape(-1, self.n_actions_))
-        return out
+        return stream_rows(ContextStream([self]), traces)
 
     # -------------------------------------------------------------- model files
     def to_dict(self) -> dict:
@@ -660,6 +651,20 @@ class ContextModel:
     def load(cls, path: str | Path) -> ContextModel:
         """Read a model file written by :meth:`save` (JSON only, nothing is executed)."""
         return cls.from_dict(CONTEXT_FILE.read(path), source=f"model file {str(path)!r}")
+
+
+def stream_rows(stream, traces) -> list[np.ndarray]:
+    """``stream.predict_proba(x_t)[0]`` before each step of each trace, each trace from a
+    reset stream: arrays (m, |Y|) (one model's rows, as a cloning policy samples them)."""
+    out = []
+    for trace in as_traces(traces):
+        stream.reset()
+        rows = []
+        for x, a in zip(trace.percepts.tolist(), trace.actions.tolist()):
+            rows.append(stream.predict_proba(x)[0])
+            stream.update(x, a)
+        out.append(np.array(rows).reshape(-1, stream.n_actions))
+    return out
 
 
 def is_context_file(data) -> bool:
@@ -1025,7 +1030,64 @@ class ContextHistory:
             self._recency = lehmer_rank(self.order)
 
 
-class ContextStream:
+class RunningRisk:
+    """The running risks of a stream of per-step log-probabilities, one per model (shared by
+    :class:`ContextStream` and :class:`lfo_recognizer.mixture.MixtureStream`): the subclass
+    sets ``labels``, ``window`` and ``n_actions``, gives ``predict_proba(percept)``, calls
+    :meth:`_reset_risks` when it resets and :meth:`_record` once per observation."""
+
+    def _reset_risks(self) -> None:
+        k = len(self.labels)
+        self.steps = 0
+        self._total = np.zeros(k)
+        self._terms = np.zeros((self.window, k))
+        self._window_sum = np.zeros(k)
+        self.last_log_proba = np.zeros(k)
+        self.last_fixed_log_proba = np.zeros(k)
+
+    def _record(self, log_p: np.ndarray, total: np.ndarray | None = None) -> None:
+        """Add one step's log P(y_t | h_t) per model (``total``: the new running sum, for a
+        stream that computes it directly)."""
+        slot = self.steps % self.window
+        self._window_sum += log_p - self._terms[slot]
+        self._terms[slot] = log_p
+        if total is None:
+            self._total += log_p
+        else:
+            self._total = total
+        self.steps += 1
+        self.last_log_proba = log_p
+
+    def choose(self, percept: int, rng: np.random.Generator | None = None,
+               model: int = 0) -> int:
+        """An action for ``percept`` under model ``model``: sampled with ``rng``, else the
+        most probable (ties to the lowest code). Call ``update`` with it afterwards."""
+        p = self.predict_proba(percept)[model]
+        if rng is None:
+            return int(np.argmax(p))
+        return int(rng.choice(self.n_actions, p=p / p.sum()))
+
+    @property
+    def risk(self) -> np.ndarray:
+        """R over the whole run so far, one value per model (inf before the first step)."""
+        if self.steps == 0:
+            return np.full(len(self.labels), np.inf)
+        return -self._total / self.steps
+
+    @property
+    def window_risk(self) -> np.ndarray:
+        """R over the last ``window`` observations, one value per model."""
+        if self.steps == 0:
+            return np.full(len(self.labels), np.inf)
+        return -self._window_sum / min(self.steps, self.window)
+
+    def recognized(self, windowed: bool = False) -> str:
+        """Label of the model with the smallest risk."""
+        risk = self.window_risk if windowed else self.risk
+        return self.labels[int(np.argmin(risk))]
+
+
+class ContextStream(RunningRisk):
     """Running risk of one observation stream under several context models (like RiskStream).
 
     ``update(x, y)`` costs O(levels × models): per level one dictionary look-up of the context
@@ -1069,16 +1131,10 @@ class ContextStream:
 
     def reset(self) -> None:
         """Forget the stream (and its adaptive counts): the next observation starts a trace."""
-        k = len(self.labels)
         self.history.reset()
-        self.steps = 0
-        self._total = np.zeros(k)
-        self._terms = np.zeros((self.window, k))
-        self._window_sum = np.zeros(k)
+        self._reset_risks()
         # per level: context -> [test-stream counts per action, their sum, bit set of actions]
         self._test: list[dict[int, list]] = [{} for _ in self.divisors]
-        self.last_log_proba = np.zeros(k)
-        self.last_fixed_log_proba = np.zeros(k)
 
     def _prior_proba(self, key: int) -> list:
         """The population chain's P_k(· | c_k) of a finest context: [level][model][action]
@@ -1144,15 +1200,6 @@ class ContextStream:
         return np.array([self._action_proba(key, a)[0]
                          for a in range(self.n_actions)]).T
 
-    def choose(self, percept: int, rng: np.random.Generator | None = None,
-               model: int = 0) -> int:
-        """An action for ``percept`` under model ``model``: sampled with ``rng``, else the
-        most probable (ties to the lowest code). Call :meth:`update` with it afterwards."""
-        p = self.predict_proba(percept)[model]
-        if rng is None:
-            return int(np.argmax(p))
-        return int(rng.choice(self.n_actions, p=p / p.sum()))
-
     def update(self, percept: int, action: int) -> None:
         """Add one observation (x_t, y_t)."""
         key = self.history.key(percept)
@@ -1167,32 +1214,8 @@ class ContextStream:
             test[1] += 1
             test[2] |= bit
         self.history.push(percept, action)
-        slot = self.steps % self.window
-        self._window_sum += log_p - self._terms[slot]
-        self._terms[slot] = log_p
-        self._total += log_p
-        self.steps += 1
-        self.last_log_proba = log_p
+        self._record(log_p)
         fixed = self._fixed.get((key, action))
         if fixed is None:       # depends on (c_K, a) only: memoised
             fixed = self._fixed[key, action] = np.log(self._action_proba(key, action, False)[0])
         self.last_fixed_log_proba = fixed
-
-    @property
-    def risk(self) -> np.ndarray:
-        """R over the whole run so far, one value per model (inf before the first step)."""
-        if self.steps == 0:
-            return np.full(len(self.labels), np.inf)
-        return -self._total / self.steps
-
-    @property
-    def window_risk(self) -> np.ndarray:
-        """R over the last ``window`` observations, one value per model."""
-        if self.steps == 0:
-            return np.full(len(self.labels), np.inf)
-        return -self._window_sum / min(self.steps, self.window)
-
-    def recognized(self, windowed: bool = False) -> str:
-        """Label of the model with the smallest risk."""
-        risk = self.window_risk if windowed else self.risk
-        return self.labels[int(np.argmin(risk))]

@@ -49,8 +49,10 @@ from lfo_recognizer.context import (
     ContextError,
     ContextHistory,
     ContextModel,
+    RunningRisk,
     _rows,
     parse_contexts,
+    stream_rows,
     sum_counts,
     union_tables,
 )
@@ -178,16 +180,7 @@ class ChainMixture:
         """P(· | h_t) before each step of each trace: arrays (m, |Y|) (the rows a cloning
         policy samples), the posterior-weighted average of the components' rows."""
         self._check_fitted()
-        out = []
-        stream = MixtureStream([self])
-        for trace in as_traces(traces):
-            stream.reset()
-            rows = []
-            for x, a in zip(trace.percepts.tolist(), trace.actions.tolist()):
-                rows.append(stream.predict_proba(x)[0])
-                stream.update(x, a)
-            out.append(np.array(rows).reshape(-1, self.n_actions_))
-        return out
+        return stream_rows(MixtureStream([self]), traces)
 
     # -------------------------------------------------------------- model files
     def to_dict(self) -> dict:
@@ -320,7 +313,7 @@ class _Node:
     test: dict = field(default_factory=dict)      # context -> [counts per action, sum, bits]
 
 
-class MixtureStream:
+class MixtureStream(RunningRisk):
     """:class:`~lfo_recognizer.context.ContextStream` for chain mixtures (the same API, the
     same risks as the batch :func:`mixture_log_proba`).
 
@@ -376,17 +369,11 @@ class MixtureStream:
 
     def reset(self) -> None:
         """Forget the stream: the next observation starts a trace."""
-        k = len(self.labels)
         self.history.reset()
         for node in self.nodes:
             node.test = {}
-        self.steps = 0
-        self._chains = np.zeros((len(self.leaves), k))   # Σ_t log P_{j,c}: (C, M)
-        self._total = np.zeros(k)
-        self._terms = np.zeros((self.window, k))
-        self._window_sum = np.zeros(k)
-        self.last_log_proba = np.zeros(k)
-        self.last_fixed_log_proba = np.zeros(k)
+        self._chains = np.zeros((len(self.leaves), len(self.labels)))   # Σ_t log P_{j,c}
+        self._reset_risks()
 
     # ------------------------------------------------------------------ one step
     def _keys(self, percept: int) -> list[int]:
@@ -461,14 +448,6 @@ class MixtureStream:
         weights /= weights.sum(axis=0)                                      # C, M
         return np.einsum("cm,acm->ma", weights, rows)
 
-    def choose(self, percept: int, rng: np.random.Generator | None = None,
-               model: int = 0) -> int:
-        """An action for ``percept`` under model ``model`` (as ContextStream.choose)."""
-        p = self.predict_proba(percept)[model]
-        if rng is None:
-            return int(np.argmax(p))
-        return int(rng.choice(self.n_actions, p=p / p.sum()))
-
     def update(self, percept: int, action: int) -> None:
         """Add one observation (x_t, y_t)."""
         keys = self._keys(percept)
@@ -491,32 +470,7 @@ class MixtureStream:
                 np.log([fixed_levels[leaf] for leaf in self.leaves]))
         self.last_fixed_log_proba = fixed
         total = _log_mean_exp(self._chains)
-        log_p = total - self._total
-        slot = self.steps % self.window
-        self._window_sum += log_p - self._terms[slot]
-        self._terms[slot] = log_p
-        self._total = total
-        self.steps += 1
-        self.last_log_proba = log_p
-
-    @property
-    def risk(self) -> np.ndarray:
-        """R over the whole run so far, one value per model (inf before the first step)."""
-        if self.steps == 0:
-            return np.full(len(self.labels), np.inf)
-        return -self._total / self.steps
-
-    @property
-    def window_risk(self) -> np.ndarray:
-        """R over the last ``window`` observations, one value per model."""
-        if self.steps == 0:
-            return np.full(len(self.labels), np.inf)
-        return -self._window_sum / min(self.steps, self.window)
-
-    def recognized(self, windowed: bool = False) -> str:
-        """Label of the model with the smallest risk."""
-        risk = self.window_risk if windowed else self.risk
-        return self.labels[int(np.argmin(risk))]
+        self._record(total - self._total, total)
 
 
 __all__ = ["DEFAULT_CHAINS", "MIXTURE_FILE", "ChainMixture", "MixtureStream", "check_mixtures",
