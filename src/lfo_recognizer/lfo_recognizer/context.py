@@ -381,32 +381,19 @@ def trace_counts(trace, contexts: Sequence[str] = DEFAULT_CONTEXTS, n_percepts: 
     ``cache=False`` keeps the trace's features out of the feature cache: training over many
     bags sees each trace once, and the cache would hold up to 8192 of them.
     """
-    return chains_trace_counts(trace, [contexts], n_percepts, n_actions, run_cap, cache)[0]
-
-
-def chains_trace_counts(trace, chains: Sequence[Sequence[str]], n_percepts: int | None = None,
-                        n_actions: int | None = None, run_cap: int = DEFAULT_RUN_CAP,
-                        cache: bool = True) -> list[ContextCounts]:
-    """:func:`trace_counts` under each of several chains (the features computed once)."""
     trace = as_traces(trace)[0]
     n_percepts = n_percepts or getattr(trace, "n_percepts", 16)
     n_actions = n_actions or getattr(trace, "n_actions", 4)
-    feats = None
-    out = []
-    for contexts in chains:
-        contexts = tuple(contexts)
-        counts = ContextCounts(contexts, n_percepts, n_actions, run_cap, {}, 1)
-        out.append(counts)
-        if len(trace) == 0:
-            continue
-        if feats is None:
-            feats = (cached_features(trace, n_percepts, n_actions, run_cap) if cache else
-                     {k: v[0] for k, v in trace_features(trace.percepts, trace.actions,
-                                                         n_percepts, n_actions,
-                                                         run_cap).items()})
-        _count_keys(counts, context_keys(feats, contexts, feature_sizes(
-            contexts, n_percepts, n_actions, run_cap)), trace.actions)
-    return out
+    contexts = tuple(contexts)
+    counts = ContextCounts(contexts, n_percepts, n_actions, run_cap, {}, 1)
+    if len(trace) == 0:
+        return counts
+    feats = (cached_features(trace, n_percepts, n_actions, run_cap) if cache else
+             {k: v[0] for k, v in trace_features(trace.percepts, trace.actions, n_percepts,
+                                                 n_actions, run_cap).items()})
+    _count_keys(counts, context_keys(feats, contexts, feature_sizes(
+        contexts, n_percepts, n_actions, run_cap)), trace.actions)
+    return counts
 
 
 def _count_keys(counts: ContextCounts, keys: np.ndarray, actions: np.ndarray) -> None:

@@ -228,13 +228,6 @@ def _is_counts_list(background) -> bool:
             and isinstance(background[0], ContextCounts))
 
 
-def is_mixture(models) -> bool:
-    """True if ``models`` (a model or a sequence of them) are chain mixtures."""
-    if isinstance(models, ChainMixture):
-        return True
-    return bool(models) and isinstance(list(models)[0], ChainMixture)
-
-
 def check_mixtures(models: Sequence[ChainMixture]) -> None:
     """Mixtures scored together must share their chains (in order) and alphabet."""
     first = models[0]
@@ -474,5 +467,5 @@ class MixtureStream(RunningRisk):
 
 
 __all__ = ["DEFAULT_CHAINS", "MIXTURE_FILE", "ChainMixture", "MixtureStream", "check_mixtures",
-           "components_of", "is_mixture", "mixture_log_proba", "parse_chains",
+           "components_of", "mixture_log_proba", "parse_chains",
            "rebuild_populations"]
