@@ -207,3 +207,31 @@ def test_counts_pickle_compactly_and_add_in_place(train):
     back = pickle.loads(pickle.dumps(total))
     assert back.spec == total.spec and back.n_traces == total.n_traces
     assert all(np.array_equal(back.table[k], total.table[k]) for k in total.table)
+
+
+def test_switch_detection_with_mixtures_live_equals_batch(mixtures):
+    """A synthetic switch (strategy 0's run, then strategy 4's) under chain mixtures: the
+    node's path (MixtureStream's fixed evidence, StreamNamer over mixtures) gives the batch
+    detector's switches (context_log_proba(..., adaptive=False), TraceNamer)."""
+    from lfo_recognizer.switching import StreamNamer, SwitchDetector, TraceNamer
+    result = recognition.test_traces(recognition.test_maps(n_maps=1), steps=300)
+    x = np.concatenate([result.percepts[0], result.percepts[4]])
+    y = np.concatenate([result.actions[0], result.actions[4]])
+    trace = Trace(x, y)
+    labels = [m.label for m in mixtures]
+    fixed = context_log_proba(mixtures, [trace], adaptive=False)[0]
+    batch = SwitchDetector(labels, 5.0, namer=TraceNamer(mixtures, trace), settle=200)
+    expected = [s for s in (batch.update(fixed[:, t]) for t in range(len(trace))) if s]
+    # the change is found after it happens, as a zigzag (these small models, fitted on
+    # 400-step traces, need not tell the twins apart in 300 steps)
+    assert expected and expected[0].step > 300
+    assert expected[-1].current in (labels[4], labels[5])
+    stream = open_stream(mixtures)
+    live = SwitchDetector(labels, 5.0, namer=StreamNamer(mixtures, shared=stream), settle=200)
+    got = []
+    for xt, yt in zip(x.tolist(), y.tolist()):
+        stream.update(xt, yt)
+        switch = live.update(stream.last_fixed_log_proba, xt, yt)
+        if switch:
+            got.append(switch)
+    assert got == expected
