@@ -115,6 +115,8 @@ CONTEXT_VERSION = 1
 CONTEXT_FILE = FileKind(CONTEXT_FORMAT, CONTEXT_VERSION, "model file", ModelFileError,
                         "train one with 'ros2 run lfo_recognizer train'", "retrain",
                         "lfo_recognizer")
+#: version 3: a chain mixture (:mod:`lfo_recognizer.mixture`, ``components``)
+MIXTURE_VERSION = 3
 #: version 2: a model with ``discount`` > 0 (the field ``discount``); others stay version 1
 CONTEXT_FILE_V2 = FileKind(CONTEXT_FORMAT, 2, "model file", ModelFileError,
                            "train one with 'ros2 run lfo_recognizer train'", "retrain",
@@ -670,7 +672,7 @@ def load_context_model(path: str | Path):
     :class:`lfo_recognizer.mixture.ChainMixture` (version 3)."""
     data = CONTEXT_FILE.read(path)
     if isinstance(data, dict) and data.get("format") == CONTEXT_FORMAT \
-            and data.get("version") == 3:
+            and data.get("version") == MIXTURE_VERSION:
         from lfo_recognizer.mixture import ChainMixture
         return ChainMixture.from_dict(data, source=f"model file {str(path)!r}")
     return ContextModel.from_dict(data, source=f"model file {str(path)!r}")
@@ -952,12 +954,14 @@ class ContextHistory:
     or :class:`ContextStream` read it).
     """
 
-    def __init__(self, model: ContextModel):
+    def __init__(self, model: ContextModel, features: Sequence[str] | None = None):
+        """``features``: the features :meth:`key` encodes (default: the model's contexts)."""
         model._check_fitted()
-        self.contexts = model.contexts
-        self.sizes = model.sizes_
         self.n_percepts, self.n_actions, self.run_cap = (model.n_percepts_, model.n_actions_,
                                                          model.run_cap)
+        self.contexts = model.contexts if features is None else tuple(features)
+        self.sizes = (model.sizes_ if features is None else
+                      feature_sizes(self.contexts, self.n_percepts, self.n_actions, self.run_cap))
         self.reset()
 
     def reset(self) -> None:

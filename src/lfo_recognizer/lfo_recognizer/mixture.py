@@ -45,6 +45,7 @@ from lfo_recognizer.context import (
     DEFAULT_POPULATION,
     DEFAULT_RUN_CAP,
     DEFAULT_STRENGTH,
+    MIXTURE_VERSION,
     ContextCounts,
     ContextError,
     ContextHistory,
@@ -60,7 +61,6 @@ from lfo_recognizer.model_files import FileKind, write_json
 from lfo_recognizer.pfa import ModelFileError, NotFittedError
 from lfo_recognizer.traces import Trace, as_traces
 
-MIXTURE_VERSION = 3
 MIXTURE_FILE = FileKind(CONTEXT_FORMAT, MIXTURE_VERSION, "model file", ModelFileError,
                         "train one with 'ros2 run lfo_recognizer train'", "retrain",
                         "lfo_recognizer")
@@ -326,8 +326,7 @@ class MixtureStream(RunningRisk):
         self.n_actions = first.n_actions_
         self.n_models = len(models)
         part = first.components_[0]
-        self.history = ContextHistory(part)
-        self.history.contexts = tuple(sorted({f for c in first.chains for f in c}))
+        self.history = ContextHistory(part, sorted({f for c in first.chains for f in c}))
         self._strength = [float(m.strength) for m in models]
         self._adapt = [float(m.adapt) for m in models]
         self._mix = [float(m.population) for m in models]

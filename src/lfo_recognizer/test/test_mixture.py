@@ -7,6 +7,7 @@ import math
 
 import numpy as np
 import pytest
+from test_switching import live_switches  # the node's feeding loop, shared
 
 from lfo_recognizer import recognition
 from lfo_recognizer.context import (
@@ -228,10 +229,4 @@ def test_switch_detection_with_mixtures_live_equals_batch(mixtures):
     assert expected[-1].current in (labels[4], labels[5])
     stream = open_stream(mixtures)
     live = SwitchDetector(labels, 5.0, namer=StreamNamer(mixtures, shared=stream), settle=200)
-    got = []
-    for xt, yt in zip(x.tolist(), y.tolist()):
-        stream.update(xt, yt)
-        switch = live.update(stream.last_fixed_log_proba, xt, yt)
-        if switch:
-            got.append(switch)
-    assert got == expected
+    assert live_switches(stream, live, x, y) == expected
