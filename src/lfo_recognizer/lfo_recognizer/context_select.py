@@ -81,13 +81,7 @@ def fit_models(train: dict[str, list[Trace]], contexts: Sequence[str],
                strengths: dict[str, float] | None = None, **params) -> list[ContextModel]:
     """One context model per behaviour, all backing off to the pooled population counts;
     ``strengths``: per-behaviour strengths replacing ``params["strength"]``."""
-    pooled = [t for traces in train.values() for t in traces]
-    first = ContextModel(contexts, **params)
-    population = first.counts_of(pooled)
-    strengths = strengths or {}
-    return [ContextModel(contexts, label=name, **{**params, **(
-        {"strength": strengths[name]} if name in strengths else {})}).fit(
-            traces, background=population) for name, traces in train.items()]
+    return _fit_each(lambda **kw: ContextModel(contexts, **kw), train, strengths, params)
 
 
 def fit_mixtures(train: dict[str, list[Trace]], chains: Sequence[Sequence[str]] | None = None,
@@ -98,10 +92,17 @@ def fit_mixtures(train: dict[str, list[Trace]], chains: Sequence[Sequence[str]] 
     from lfo_recognizer.mixture import DEFAULT_CHAINS, ChainMixture
 
     chains = DEFAULT_CHAINS if chains is None else chains
+    return _fit_each(lambda **kw: ChainMixture(chains, **kw), train, strengths, params)
+
+
+def _fit_each(make, train: dict[str, list[Trace]], strengths: dict[str, float] | None,
+              params: dict) -> list:
+    """``make(label=.., **params).fit(traces, background=population)`` per behaviour, the
+    population counted once over every behaviour's traces."""
     pooled = [t for traces in train.values() for t in traces]
-    population = ChainMixture(chains, **params).counts_of(pooled)
+    population = make(**params).counts_of(pooled)
     strengths = strengths or {}
-    return [ChainMixture(chains, label=name, **{**params, **(
+    return [make(label=name, **{**params, **(
         {"strength": strengths[name]} if name in strengths else {})}).fit(
             traces, background=population) for name, traces in train.items()]
 
