@@ -84,6 +84,37 @@ def test_grid_preset_is_todays_discretiser_and_velocity_rule():
     assert (GRID.n_percepts, GRID.n_actions) == (16, 4)
 
 
+def test_the_4_beam_fast_path_takes_the_float32_increment_a_laserscan_carries():
+    # LaserScan.angle_increment is a float32: after DDS or a bag the sim's pi/2 arrives as
+    # float32(pi/2), and the fast path (checked against the general code, which it skips)
+    # must still be taken and give the general code's bits
+    from roomba_sim.sensors import SIM_ANGLE_INCREMENT_F32
+
+    increment = SIM_ANGLE_INCREMENT_F32
+    assert increment != math.pi / 2 and float(np.float32(increment)) == increment
+    rng = np.random.default_rng(5)
+    values = [0.0, 0.5, 0.999, 1.0, 1.0000001, 2.0, 99.0, 150.0, math.inf, -math.inf, math.nan]
+    for _ in range(3000):
+        ranges = [float(rng.choice(values)) for _ in range(4)]
+        range_min = float(rng.choice([0.0, 0.12, -1.0, math.nan]))
+        range_max = float(rng.choice([math.inf, 100.0, 2.0, math.nan]))
+        # angle_min 2 pi: the same beam angles, but not the fast path's layout
+        general = outcome(discretize_ranges, ranges, 2 * math.pi, increment, range_min,
+                          range_max)
+        assert outcome(discretize_ranges, ranges, 0.0, increment, range_min,
+                       range_max) == general
+    calls = []
+    import roomba_sim.sensors as sensors
+
+    original = sensors._simple_bits
+    try:
+        sensors._simple_bits = lambda *a: calls.append(a) or original(*a)
+        discretize_ranges([1.0, 5.0, 5.0, 5.0], 0.0, increment, 0.0, 100.0)
+    finally:
+        sensors._simple_bits = original
+    assert len(calls) == 1
+
+
 def test_generic_sector_code_agrees_with_the_grid_discretiser():
     # the sector functions every non-grid alphabet uses give the grid's bits on its layout
     rng = np.random.default_rng(11)

@@ -34,6 +34,9 @@ SECTOR_CENTRES = np.array([math.pi / 2, 3 * math.pi / 2, math.pi, 0.0])
 BEAM_ACTIONS = (RIGHT, UP, LEFT, DOWN)
 SIM_ANGLE_MIN = 0.0
 SIM_ANGLE_INCREMENT = math.pi / 2
+#: The same increment as a LaserScan carries it (a float32 field): what a scan that went
+#: through DDS or a bag holds, so the 4-beam fast path must accept it too.
+SIM_ANGLE_INCREMENT_F32 = float(np.float32(SIM_ANGLE_INCREMENT))
 SIM_RANGE_MIN = 0.0
 SIM_RANGE_MAX = 100.0
 
@@ -75,7 +78,8 @@ def discretize_ranges(ranges: Sequence[float] | np.ndarray, angle_min: float,
         raise ObservationError("scan angles are not finite; check angle_min/angle_increment")
     lo = range_min if math.isfinite(range_min) and range_min >= 0 else 0.0
     hi = range_max if not math.isnan(range_max) else math.inf
-    if len(ranges) == 4 and angle_min == 0.0 and angle_increment == SIM_ANGLE_INCREMENT:
+    if len(ranges) == 4 and angle_min == 0.0 and angle_increment in (
+            SIM_ANGLE_INCREMENT, SIM_ANGLE_INCREMENT_F32):
         return _simple_bits(ranges, lo, hi, obstacle_range)   # NaN compares False: ignored
     r = np.asarray(ranges, dtype=np.float64).reshape(-1)
     if r.size == 0:
