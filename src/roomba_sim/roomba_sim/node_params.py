@@ -153,7 +153,8 @@ def spin(node, future=None, stop: StopRequest | None = None) -> None:
     context shuts down (SIGTERM), or ``future`` completes, if given.
 
     (rclpy's experimental EventsExecutor was tried: in these wheels it busy-loops with a
-    timer and ignores SIGTERM, so it is not used.)
+    timer, ignores SIGTERM and refuses guard conditions, which the SIGINT wake-up uses, so it
+    is not used; docs/diff_drive.md, Bench.)
     """
     import rclpy
     from rclpy.executors import ExternalShutdownException
