@@ -107,7 +107,7 @@ import numpy as np
 from lfo_recognizer.alphabets import stored_alphabet
 from lfo_recognizer.model_files import FileKind, write_json
 from lfo_recognizer.pfa import ModelFileError, NotFittedError
-from lfo_recognizer.traces import Trace, as_traces
+from lfo_recognizer.traces import Trace, as_traces, is_single_trace
 from roomba_sim.errors import LfoError
 
 CONTEXT_FORMAT = "lfo-context"
@@ -555,10 +555,8 @@ class ContextModel:
     def risk(self, traces, log_base: float = math.e) -> np.ndarray | float:
         """R(T) = −(1/m) Σ log P(y_t | h_t) of one trace, or an array for many."""
         self._check_fitted()
-        single = isinstance(traces, Trace) or (isinstance(traces, tuple) and len(traces) == 2
-                                               and np.ndim(traces[0]) == 1)
         risks = context_risks([self], traces, log_base)[0]
-        return float(risks[0]) if single else risks
+        return float(risks[0]) if is_single_trace(traces) else risks
 
     def score(self, traces, y=None) -> float:
         """Mean negative risk (higher is better), scikit-learn's convention."""

@@ -59,7 +59,7 @@ from lfo_recognizer.context import (
 )
 from lfo_recognizer.model_files import FileKind, write_json
 from lfo_recognizer.pfa import ModelFileError, NotFittedError
-from lfo_recognizer.traces import Trace, as_traces
+from lfo_recognizer.traces import as_traces, is_single_trace
 
 MIXTURE_FILE = FileKind(CONTEXT_FORMAT, MIXTURE_VERSION, "model file", ModelFileError,
                         "train one with 'ros2 run lfo_recognizer train'", "retrain",
@@ -169,12 +169,12 @@ class ChainMixture:
         items = as_traces(traces)
         values = np.array([-r.sum() / max(r.size, 1) for r in self.log_proba(items)])
         values /= math.log(log_base)
-        return float(values[0]) if isinstance(traces, Trace) else values
+        return float(values[0]) if is_single_trace(traces) else values
 
     def score(self, traces, y=None) -> float:
-        """Mean log-likelihood per step (higher is better, scikit-learn convention)."""
-        rows = self.log_proba(traces)
-        return float(np.concatenate(rows).mean()) if rows else 0.0
+        """Mean negative risk (higher is better), scikit-learn's convention; as
+        :meth:`ContextModel.score`."""
+        return -float(np.mean(self.risk(as_traces(traces))))
 
     def predict_proba(self, traces) -> list[np.ndarray]:
         """P(· | h_t) before each step of each trace: arrays (m, |Y|) (the rows a cloning

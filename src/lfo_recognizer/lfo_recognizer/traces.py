@@ -66,11 +66,17 @@ class Trace:
         return int(self.percepts.size)
 
 
+def is_single_trace(data) -> bool:
+    """True for one trace (a Trace or an (x, y) pair), as :func:`as_traces` reads it."""
+    return isinstance(data, Trace) or (isinstance(data, tuple) and len(data) == 2
+                                       and np.ndim(data[0]) == 1)
+
+
 def as_traces(data) -> list[Trace]:
     """Accept a Trace, an (x, y) pair or an iterable of either."""
     if isinstance(data, Trace):
         return [data]
-    if isinstance(data, tuple) and len(data) == 2 and np.ndim(data[0]) == 1:
+    if is_single_trace(data):
         return [Trace(*data)]
     if isinstance(data, Iterable):
         return [t if isinstance(t, Trace) else Trace(*t) for t in data]

@@ -56,6 +56,13 @@ def test_bayesian_average_by_hand():
     w_x = by_x[0] / (by_x[0] + by_y[0])
     assert rows[1] == pytest.approx(math.log(w_x * by_x[1] + (1 - w_x) * by_y[1]), rel=1e-12)
     assert mixture.risk(test) == pytest.approx(-total / 3, rel=1e-12)
+    # one trace as an (x, y) pair is a float too, and score is minus the mean risk, as for
+    # ContextModel and the PFA
+    pair_risk = mixture.risk((test.percepts, test.actions))
+    assert isinstance(pair_risk, float) and pair_risk == pytest.approx(-total / 3, rel=1e-12)
+    longer = Trace(np.concatenate([test.percepts] * 2), np.concatenate([test.actions] * 2))
+    assert mixture.score([test, longer]) == pytest.approx(
+        -float(np.mean(mixture.risk([test, longer]))), rel=1e-12)
 
 
 def test_one_chain_is_the_context_model():
