@@ -7,7 +7,7 @@ import math
 
 import numpy as np
 import pytest
-from test_switching import live_switches  # the node's feeding loop, shared
+from test_switching import live_switches, synthetic_switch  # shared with the node's tests
 
 from lfo_recognizer import recognition
 from lfo_recognizer.context import (
@@ -222,10 +222,8 @@ def test_switch_detection_with_mixtures_live_equals_batch(mixtures):
     node's path (MixtureStream's fixed evidence, StreamNamer over mixtures) gives the batch
     detector's switches (context_log_proba(..., adaptive=False), TraceNamer)."""
     from lfo_recognizer.switching import StreamNamer, SwitchDetector, TraceNamer
-    result = recognition.test_traces(recognition.test_maps(n_maps=1), steps=300)
-    x = np.concatenate([result.percepts[0], result.percepts[4]])
-    y = np.concatenate([result.actions[0], result.actions[4]])
-    trace = Trace(x, y)
+    trace = synthetic_switch()
+    x, y = trace.percepts, trace.actions
     labels = [m.label for m in mixtures]
     fixed = context_log_proba(mixtures, [trace], adaptive=False)[0]
     batch = SwitchDetector(labels, 5.0, namer=TraceNamer(mixtures, trace), settle=200)

@@ -212,13 +212,18 @@ def live_switches(stream, live, x, y, check=None) -> list:
     return got
 
 
+def synthetic_switch(steps: int = 300) -> Trace:
+    """A synthetic switch: strategy 0's run on one test map, then strategy 4's, ``steps``
+    each (the context features run on across the join)."""
+    result = recognition.test_traces(recognition.test_maps(n_maps=1), steps=steps)
+    return Trace(np.concatenate([result.percepts[0], result.percepts[4]]),
+                 np.concatenate([result.actions[0], result.actions[4]]))
+
+
 @pytest.mark.parametrize("name_first", [False, True])
 def test_stream_namer_equals_trace_namer(models, name_first):
-    result = recognition.test_traces(recognition.test_maps(n_maps=1), steps=300)
-    # a synthetic switch: strategy 0's run, then strategy 4's (the features run on across)
-    x = np.concatenate([result.percepts[0], result.percepts[4]])
-    y = np.concatenate([result.actions[0], result.actions[4]])
-    trace = Trace(x, y)
+    trace = synthetic_switch()
+    x, y = trace.percepts, trace.actions
     labels = [m.label for m in models]
     fixed = context_log_proba(models, [trace], adaptive=False)[0]
     batch = SwitchDetector(labels, 5.0, namer=TraceNamer(models, trace), name_first=name_first)
