@@ -13,6 +13,9 @@ pair of seed streams (world/robot), checked disjoint from the training worlds an
     # the rule (context_select.select, DIFF_DRIVE_GRID, optionally with discounts) on them:
     ... tools/diff_drive_validation_check.py --streams 23/24 --worlds 96 --select \\
         --discounts 0,0.25,0.5
+    # another alphabet (a spec file; training and validation runs are simulated with it):
+    ... tools/diff_drive_validation_check.py --alphabet tools/diff_drive_front_055.yaml \\
+        --score "y1,d3,long_prev2_run,x1:strength=8,adapt=0.3,population=0.3"
 """
 
 from __future__ import annotations
@@ -73,8 +76,10 @@ def main() -> int:
     parser.add_argument("--select", action="store_true",
                         help="run the selection rule on these worlds")
     parser.add_argument("--discounts", default="", help="discounts added to the grid")
+    parser.add_argument("--alphabet", default="diff_drive",
+                        help="preset name or YAML/JSON spec file (default diff_drive)")
     args = parser.parse_args()
-    alphabet = load_alphabet("diff_drive")
+    alphabet = load_alphabet(args.alphabet)
     world_stream, agent_stream = (int(s) for s in args.streams.split("/"))
     train = dd.traces_by_strategy(dd.training_runs(dd.DEFAULT_STEPS, DEFAULT_SEED, alphabet),
                                   alphabet)
