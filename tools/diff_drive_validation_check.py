@@ -26,7 +26,7 @@ import json
 import numpy as np
 
 from lfo_recognizer import diff_drive as dd
-from lfo_recognizer.alphabets import load_alphabet
+from lfo_recognizer.alphabets import AlphabetError, load_alphabet
 from lfo_recognizer.context import (
     DIFF_DRIVE_FEATURES,
     context_risks,
@@ -79,7 +79,10 @@ def main() -> int:
     parser.add_argument("--alphabet", default="diff_drive",
                         help="preset name or YAML/JSON spec file (default diff_drive)")
     args = parser.parse_args()
-    alphabet = load_alphabet(args.alphabet)
+    try:
+        alphabet = load_alphabet(args.alphabet)
+    except AlphabetError as exc:
+        parser.error(str(exc))
     world_stream, agent_stream = (int(s) for s in args.streams.split("/"))
     train = dd.traces_by_strategy(dd.training_runs(dd.DEFAULT_STEPS, DEFAULT_SEED, alphabet),
                                   alphabet)

@@ -59,10 +59,11 @@ def main() -> int:
 
     dist.dask_client, dist._map_on_cluster = dask_client, map_on_cluster
     import lfo_recognizer.train as train
+    from lfo_recognizer.cli import run_tool
 
     atexit.register(log, "exit")
     try:
-        return train.main(sys.argv[1:])
+        return run_tool(train.main, sys.argv[1:])     # bad input: train's one line, exit 2
     finally:
         log("train.main returned")
 
