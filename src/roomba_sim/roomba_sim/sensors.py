@@ -67,6 +67,19 @@ def _simple_bits(r: Sequence[float], lo: float, hi: float, obstacle_range: float
     return bits
 
 
+def beam_angles(n_beams: int, angle_min: float, angle_increment: float) -> np.ndarray:
+    """The angle of every beam in [0, 2π); ObservationError for angles that are not finite
+    (NaN, infinite, or a finite increment so large that the last beam's angle overflows) and
+    for several beams at one angle."""
+    last = angle_min + angle_increment * max(n_beams - 1, 0)
+    if not (math.isfinite(angle_min) and math.isfinite(angle_increment) and math.isfinite(last)):
+        raise ObservationError("scan angles are not finite; check angle_min/angle_increment")
+    if n_beams > 1 and angle_increment == 0.0:
+        raise ObservationError(f"scan has {n_beams} beams but angle_increment 0; set the "
+                               f"angle between beams")
+    return np.mod(angle_min + angle_increment * np.arange(n_beams), 2 * math.pi)
+
+
 def discretize_ranges(ranges: Sequence[float] | np.ndarray, angle_min: float,
                       angle_increment: float, range_min: float = 0.0,
                       range_max: float = math.inf,
@@ -84,10 +97,7 @@ def discretize_ranges(ranges: Sequence[float] | np.ndarray, angle_min: float,
     r = np.asarray(ranges, dtype=np.float64).reshape(-1)
     if r.size == 0:
         raise ObservationError("scan has no ranges; publish at least one beam per sector")
-    if r.size > 1 and angle_increment == 0.0:
-        raise ObservationError(f"scan has {r.size} beams but angle_increment 0; set the "
-                               f"angle between beams")
-    angles = np.mod(angle_min + angle_increment * np.arange(r.size), 2 * math.pi)
+    angles = beam_angles(r.size, angle_min, angle_increment)
     too_close = np.isneginf(r)                                  # REP 117: obstacle nearer than min
     valid = np.isfinite(r) & (r >= lo) & (r <= hi)
     hit = too_close | (valid & (r <= obstacle_range))
@@ -114,12 +124,7 @@ def sector_membership(n_beams: int, angle_min: float, angle_increment: float,
     half width + ``tolerance`` (1e-9 rad, as :func:`discretize_ranges`), so a beam on a shared
     edge is in both.
     """
-    if not (math.isfinite(angle_min) and math.isfinite(angle_increment)):
-        raise ObservationError("scan angles are not finite; check angle_min/angle_increment")
-    if n_beams > 1 and angle_increment == 0.0:
-        raise ObservationError(f"scan has {n_beams} beams but angle_increment 0; set the "
-                               f"angle between beams")
-    angles = np.mod(angle_min + angle_increment * np.arange(n_beams), 2 * math.pi)
+    angles = beam_angles(n_beams, angle_min, angle_increment)
     offset = np.abs(np.mod(angles[:, None] - np.asarray(centres)[None, :] + math.pi,
                            2 * math.pi) - math.pi)
     return offset < np.asarray(half_widths)[None, :] + tolerance
