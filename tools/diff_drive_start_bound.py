@@ -1,0 +1,124 @@
+#!/usr/bin/env python3
+"""The steps-to-decision bound on the diff-drive worlds: the fixed start against random ones.
+
+``identifiable_steps`` (lfo_recognizer.diff_drive) is, per trace, the first step at which a
+strategy's symbols differ from every other strategy's run in the same world: no recogniser
+can decide for the right reason before it. Every world starts the robot at (1, 19) facing
+east, along the room's long side, so the lane-driving strategies drive the same straight
+line until the first obstacle, and the bound's median over the test worlds is 429 steps
+against issue 9's target of 300. This tool measures the bound for a changed protocol, on
+validation worlds (streams 23/24, disjoint from the test worlds):
+each world gets a random start pose (seeded; at least ``--clearance`` m from every wall and
+obstacle; a uniform heading), and all six strategies start there. Nothing else changes, and
+nothing here is used by ``experiment``.
+
+    PYTHONPATH=src/roomba_sim:src/lfo_recognizer .venv/bin/python \\
+        tools/diff_drive_start_bound.py --worlds 48 --recognise
+
+``--recognise`` also runs the committed context model (its contexts and hyper-parameters)
+on both sets, trained on the usual fixed-start training runs (so the random starts are new
+to it as well), or with ``--train-random`` on the training worlds with random starts.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import math
+
+import numpy as np
+
+from lfo_recognizer import diff_drive as dd
+from lfo_recognizer.alphabets import load_alphabet
+from lfo_recognizer.recognition import DEFAULT_SEED, derive_seeds
+from roomba_sim import diff_strategies as ds
+from roomba_sim.diff_drive import ROOM_HEIGHT, ROOM_WIDTH, random_world, rect_distance
+
+#: the randomness stream of the start poses (the experiment's use 20-26)
+START_STREAM = 29
+
+
+def random_start(world, rng: np.random.Generator, clearance: float) -> tuple[float, float, float]:
+    """A pose at least ``clearance`` m from every rectangle of ``world``, uniform heading."""
+    for _ in range(10_000):
+        x = float(rng.uniform(clearance, ROOM_WIDTH - clearance))
+        y = float(rng.uniform(clearance, ROOM_HEIGHT - clearance))
+        if rect_distance(world.rects, x, y).min() > clearance:
+            return x, y, float(rng.uniform(-math.pi, math.pi))
+    raise SystemExit(f"{world.name}: no free pose {clearance} m from every obstacle")
+
+
+def runs_in(worlds, steps: int):
+    """Every strategy in every world (strategy-major, the validation robots' seeds)."""
+    names = [s for s in ds.STRATEGY_NAMES for _ in worlds]
+    seeds = derive_seeds(DEFAULT_SEED, len(names), dd.VALIDATION_AGENT_STREAM)
+    return dd._runs([w for _ in ds.STRATEGY_NAMES for w in worlds], names, steps, seeds,
+                    load_alphabet("diff_drive"))
+
+
+def recognition(train, runs, n_worlds: int) -> str:
+    """The committed context model (trained on the fixed-start training runs) on ``runs``."""
+    result = dd.evaluate_context(train, runs, n_worlds, load_alphabet("diff_drive"),
+                                 contexts=dd.DIFF_DRIVE_CONTEXTS,
+                                 params=dd.DIFF_DRIVE_CONTEXT_PARAMS)
+    rates = ", ".join(f"{s} {r:.2f}" for s, r in zip(ds.STRATEGY_NAMES,
+                                                     np.diag(result.confusion)))
+    per = ", ".join(f"{s} {np.median(b):g}" for s, b in zip(ds.STRATEGY_NAMES,
+                                                            result.decision_steps))
+    return (f"context model: {rates}; steps to decision median "
+            f"{np.median(result.decision_steps):g} ({per})")
+
+
+def summary(bound: np.ndarray, steps: int) -> str:
+    per = ", ".join(f"{s} {np.median(b):g}" for s, b in zip(ds.STRATEGY_NAMES, bound))
+    return (f"median {np.median(bound):g} steps, {np.mean(bound <= 300):.0%} of the traces "
+            f"identifiable by step 300, {np.mean(bound > steps):.0%} never; per strategy: {per}")
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0],
+                                     epilog="example: tools/diff_drive_start_bound.py "
+                                            "--worlds 48")
+    parser.add_argument("--worlds", type=int, default=48, help="validation worlds (23/24)")
+    parser.add_argument("--steps", type=int, default=dd.DEFAULT_STEPS)
+    parser.add_argument("--clearance", type=float, default=1.0,
+                        help="least distance of a random start from any rectangle, m")
+    parser.add_argument("--recognise", action="store_true",
+                        help="also run the committed context model (trained on the fixed-"
+                             "start training runs) on both sets")
+    parser.add_argument("--train-random", action="store_true",
+                        help="with --recognise: train on the six training worlds with "
+                             "random starts too (one per world and strategy)")
+    args = parser.parse_args()
+    if args.worlds < 1 or args.steps < 1 or not args.clearance > 0:
+        parser.error("--worlds and --steps must be at least 1, --clearance positive")
+    seeds = dd.validation_world_seeds(DEFAULT_SEED, args.worlds)
+    fixed = [random_world(s) for s in seeds]
+    rng = np.random.default_rng(derive_seeds(DEFAULT_SEED, 1, START_STREAM)[0])
+    moved = [dataclasses.replace(w, start=random_start(w, rng, args.clearance)) for w in fixed]
+    alphabet = load_alphabet("diff_drive")
+    train = None
+    if args.recognise:
+        training = dd.training_runs(dd.DEFAULT_STEPS, DEFAULT_SEED, alphabet)
+        if args.train_random:
+            rng_train = np.random.default_rng(derive_seeds(DEFAULT_SEED, 2, START_STREAM)[1])
+            worlds = [random_world(w) for _ in ds.STRATEGY_NAMES for w in dd.TRAINING_SEEDS]
+            worlds = [dataclasses.replace(w, start=random_start(w, rng_train, args.clearance))
+                      for w in worlds]
+            names = [s for s in ds.STRATEGY_NAMES for _ in dd.TRAINING_SEEDS]
+            training = dd._runs(worlds, names, dd.DEFAULT_STEPS,
+                                dd.diff_drive_training_seeds(DEFAULT_SEED), alphabet)
+        train = dd.traces_by_strategy(training, alphabet)
+    for label, worlds in (("fixed start (1, 19, east)", fixed),
+                          (f"random starts ({args.clearance:g} m clear)", moved)):
+        runs = runs_in(worlds, args.steps)
+        bound = dd.identifiable_steps(runs.percepts, runs.actions, len(ds.STRATEGY_NAMES))
+        print(f"{label}, {args.worlds} validation worlds, {args.steps} steps: bound "
+              + summary(bound, args.steps), flush=True)
+        if train is not None:
+            print(f"  {recognition(train, runs, args.worlds)}", flush=True)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
