@@ -17,7 +17,8 @@ nothing here is used by ``experiment``.
 
 ``--recognise`` also runs the committed context model (its contexts and hyper-parameters)
 on both sets, trained on the usual fixed-start training runs (so the random starts are new
-to it as well), or with ``--train-random`` on the training worlds with random starts.
+to it as well), or with ``--train-random`` on the training worlds with random starts;
+``--select`` then re-runs the selection rule on the random-start worlds.
 """
 
 from __future__ import annotations
@@ -56,11 +57,11 @@ def runs_in(worlds, steps: int):
                     load_alphabet("diff_drive"))
 
 
-def recognition(train, runs, n_worlds: int) -> str:
-    """The committed context model (trained on the fixed-start training runs) on ``runs``."""
+def recognition(train, runs, n_worlds: int, contexts=dd.DIFF_DRIVE_CONTEXTS,
+                params=dd.DIFF_DRIVE_CONTEXT_PARAMS) -> str:
+    """A context model (by default the committed one) trained on ``train``, on ``runs``."""
     result = dd.evaluate_context(train, runs, n_worlds, load_alphabet("diff_drive"),
-                                 contexts=dd.DIFF_DRIVE_CONTEXTS,
-                                 params=dd.DIFF_DRIVE_CONTEXT_PARAMS)
+                                 contexts=tuple(contexts), params=dict(params))
     rates = ", ".join(f"{s} {r:.2f}" for s, r in zip(ds.STRATEGY_NAMES,
                                                      np.diag(result.confusion)))
     per = ", ".join(f"{s} {np.median(b):g}" for s, b in zip(ds.STRATEGY_NAMES,
@@ -89,6 +90,10 @@ def main() -> int:
     parser.add_argument("--train-random", action="store_true",
                         help="with --recognise: train on the six training worlds with "
                              "random starts too (one per world and strategy)")
+    parser.add_argument("--select", action="store_true",
+                        help="with --recognise: also re-run the selection rule on the "
+                             "random-start worlds and score its choice on them (optimistic: "
+                             "the worlds it chose on)")
     args = parser.parse_args()
     if args.worlds < 1 or args.steps < 1 or not args.clearance > 0:
         parser.error("--worlds and --steps must be at least 1, --clearance positive")
@@ -117,6 +122,17 @@ def main() -> int:
               + summary(bound, args.steps), flush=True)
         if train is not None:
             print(f"  {recognition(train, runs, args.worlds)}", flush=True)
+        if train is not None and args.select and worlds is moved:
+            from lfo_recognizer.context import DIFF_DRIVE_FEATURES
+            from lfo_recognizer.context_select import select
+
+            chosen = select(train, dd.traces_by_strategy(runs, alphabet),
+                            candidates=DIFF_DRIVE_FEATURES, grid=dd.DIFF_DRIVE_GRID)
+            print(f"  selection re-run on these worlds: contexts {', '.join(chosen.contexts)}, "
+                  f"{chosen.params}, log-loss {chosen.log_loss:.4f}, {chosen.errors} of "
+                  f"{6 * args.worlds} wrong", flush=True)
+            print(f"  {recognition(train, runs, args.worlds, chosen.contexts, chosen.params)}",
+                  flush=True)
     return 0
 
 
