@@ -35,8 +35,9 @@ from lfo_recognizer.recognition import DEFAULT_SEED, derive_seeds
 from roomba_sim import diff_strategies as ds
 from roomba_sim.diff_drive import ROOM_HEIGHT, ROOM_WIDTH, random_world, rect_distance
 
-#: the randomness stream of the start poses (the experiment's use 20-26)
-START_STREAM = 29
+#: the randomness streams of the start poses and of the extra training robots (the
+#: experiment's use 20-26)
+START_STREAM, TRAINING_ROBOT_STREAM = 29, 30
 
 
 def random_start(world, rng: np.random.Generator, clearance: float) -> tuple[float, float, float]:
@@ -90,13 +91,17 @@ def main() -> int:
     parser.add_argument("--train-random", action="store_true",
                         help="with --recognise: train on the six training worlds with "
                              "random starts too (one per world and strategy)")
+    parser.add_argument("--train-starts", type=int, default=1, metavar="K",
+                        help="with --train-random: K random starts per training world and "
+                             "strategy (K x 6 training runs a strategy; default 1)")
     parser.add_argument("--select", action="store_true",
                         help="with --recognise: also re-run the selection rule on the "
                              "random-start worlds and score its choice on them (optimistic: "
                              "the worlds it chose on)")
     args = parser.parse_args()
-    if args.worlds < 1 or args.steps < 1 or not args.clearance > 0:
-        parser.error("--worlds and --steps must be at least 1, --clearance positive")
+    if args.worlds < 1 or args.steps < 1 or args.train_starts < 1 or not args.clearance > 0:
+        parser.error("--worlds, --steps and --train-starts must be at least 1, --clearance "
+                     "positive")
     seeds = dd.validation_world_seeds(DEFAULT_SEED, args.worlds)
     fixed = [random_world(s) for s in seeds]
     rng = np.random.default_rng(derive_seeds(DEFAULT_SEED, 1, START_STREAM)[0])
@@ -107,12 +112,15 @@ def main() -> int:
         training = dd.training_runs(dd.DEFAULT_STEPS, DEFAULT_SEED, alphabet)
         if args.train_random:
             rng_train = np.random.default_rng(derive_seeds(DEFAULT_SEED, 2, START_STREAM)[1])
-            worlds = [random_world(w) for _ in ds.STRATEGY_NAMES for w in dd.TRAINING_SEEDS]
+            k = args.train_starts
+            worlds = [random_world(w) for _ in ds.STRATEGY_NAMES for w in dd.TRAINING_SEEDS
+                      for _ in range(k)]
             worlds = [dataclasses.replace(w, start=random_start(w, rng_train, args.clearance))
                       for w in worlds]
-            names = [s for s in ds.STRATEGY_NAMES for _ in dd.TRAINING_SEEDS]
-            training = dd._runs(worlds, names, dd.DEFAULT_STEPS,
-                                dd.diff_drive_training_seeds(DEFAULT_SEED), alphabet)
+            names = [s for s in ds.STRATEGY_NAMES for _ in range(len(dd.TRAINING_SEEDS) * k)]
+            robots = (dd.diff_drive_training_seeds(DEFAULT_SEED) if k == 1 else
+                      derive_seeds(DEFAULT_SEED, len(names), TRAINING_ROBOT_STREAM))
+            training = dd._runs(worlds, names, dd.DEFAULT_STEPS, robots, alphabet)
         train = dd.traces_by_strategy(training, alphabet)
     for label, worlds in (("fixed start (1, 19, east)", fixed),
                           (f"random starts ({args.clearance:g} m clear)", moved)):
