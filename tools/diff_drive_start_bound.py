@@ -50,19 +50,22 @@ def random_start(world, rng: np.random.Generator, clearance: float) -> tuple[flo
     raise SystemExit(f"{world.name}: no free pose {clearance} m from every obstacle")
 
 
+ALPHABET = load_alphabet("diff_drive")
+
+
 def runs_in(worlds, steps: int):
     """Every strategy in every world (strategy-major, the validation robots' seeds)."""
     names = [s for s in ds.STRATEGY_NAMES for _ in worlds]
     seeds = derive_seeds(DEFAULT_SEED, len(names), dd.VALIDATION_AGENT_STREAM)
     return dd._runs([w for _ in ds.STRATEGY_NAMES for w in worlds], names, steps, seeds,
-                    load_alphabet("diff_drive"))
+                    ALPHABET)
 
 
 def recognition(train, runs, n_worlds: int, contexts=dd.DIFF_DRIVE_CONTEXTS,
                 params=dd.DIFF_DRIVE_CONTEXT_PARAMS) -> str:
     """A context model (by default the committed one) trained on ``train``, on ``runs``."""
-    result = dd.evaluate_context(train, runs, n_worlds, load_alphabet("diff_drive"),
-                                 contexts=tuple(contexts), params=dict(params))
+    result = dd.evaluate_context(train, runs, n_worlds, ALPHABET, contexts=tuple(contexts),
+                                 params=dict(params))
     rates = ", ".join(f"{s} {r:.2f}" for s, r in zip(ds.STRATEGY_NAMES,
                                                      np.diag(result.confusion)))
     per = ", ".join(f"{s} {np.median(b):g}" for s, b in zip(ds.STRATEGY_NAMES,
@@ -102,15 +105,19 @@ def main() -> int:
     if args.worlds < 1 or args.steps < 1 or args.train_starts < 1 or not args.clearance > 0:
         parser.error("--worlds, --steps and --train-starts must be at least 1, --clearance "
                      "positive")
+    if (args.train_random or args.select) and not args.recognise:
+        parser.error("--train-random and --select need --recognise")
+    if args.train_starts != 1 and not args.train_random:
+        parser.error("--train-starts needs --train-random")
     seeds = dd.validation_world_seeds(DEFAULT_SEED, args.worlds)
     fixed = [random_world(s) for s in seeds]
     rng = np.random.default_rng(derive_seeds(DEFAULT_SEED, 1, START_STREAM)[0])
     moved = [dataclasses.replace(w, start=random_start(w, rng, args.clearance)) for w in fixed]
-    alphabet = load_alphabet("diff_drive")
     train = None
     if args.recognise:
-        training = dd.training_runs(dd.DEFAULT_STEPS, DEFAULT_SEED, alphabet)
-        if args.train_random:
+        if not args.train_random:
+            training = dd.training_runs(dd.DEFAULT_STEPS, DEFAULT_SEED, ALPHABET)
+        else:
             rng_train = np.random.default_rng(derive_seeds(DEFAULT_SEED, 2, START_STREAM)[1])
             k = args.train_starts
             worlds = [random_world(w) for _ in ds.STRATEGY_NAMES for w in dd.TRAINING_SEEDS
@@ -120,8 +127,8 @@ def main() -> int:
             names = [s for s in ds.STRATEGY_NAMES for _ in range(len(dd.TRAINING_SEEDS) * k)]
             robots = (dd.diff_drive_training_seeds(DEFAULT_SEED) if k == 1 else
                       derive_seeds(DEFAULT_SEED, len(names), TRAINING_ROBOT_STREAM))
-            training = dd._runs(worlds, names, dd.DEFAULT_STEPS, robots, alphabet)
-        train = dd.traces_by_strategy(training, alphabet)
+            training = dd._runs(worlds, names, dd.DEFAULT_STEPS, robots, ALPHABET)
+        train = dd.traces_by_strategy(training, ALPHABET)
     for label, worlds in (("fixed start (1, 19, east)", fixed),
                           (f"random starts ({args.clearance:g} m clear)", moved)):
         runs = runs_in(worlds, args.steps)
@@ -134,7 +141,7 @@ def main() -> int:
             from lfo_recognizer.context import DIFF_DRIVE_FEATURES
             from lfo_recognizer.context_select import select
 
-            chosen = select(train, dd.traces_by_strategy(runs, alphabet),
+            chosen = select(train, dd.traces_by_strategy(runs, ALPHABET),
                             candidates=DIFF_DRIVE_FEATURES, grid=dd.DIFF_DRIVE_GRID)
             print(f"  selection re-run on these worlds: contexts {', '.join(chosen.contexts)}, "
                   f"{chosen.params}, log-loss {chosen.log_loss:.4f}, {chosen.errors} of "

@@ -115,7 +115,6 @@ def test_the_4_beam_fast_path_takes_the_float32_increment_a_laserscan_carries():
     assert len(calls) == 1
 
 
-
 @pytest.mark.parametrize("angle_min,increment", [(0.0, 1e308), (0.0, -1e308), (1e308, 1e308)])
 def test_an_increment_whose_beam_angles_overflow_is_one_clear_error(angle_min, increment):
     # finite numbers whose last beam angle is not: one ObservationError, no numpy warning
@@ -129,6 +128,7 @@ def test_an_increment_whose_beam_angles_overflow_is_one_clear_error(angle_min, i
         with pytest.raises(ObservationError, match="not finite"):
             sector_membership(5, angle_min, increment, np.array([0.0]), np.array([0.5]))
         assert discretize_ranges([0.5], angle_min if angle_min == 0.0 else 0.0, increment) == 8
+
 
 def test_generic_sector_code_agrees_with_the_grid_discretiser():
     # the sector functions every non-grid alphabet uses give the grid's bits on its layout
