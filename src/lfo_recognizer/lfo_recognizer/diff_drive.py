@@ -9,6 +9,14 @@ vectorised engine (:class:`roomba_sim.diff_drive.BatchEngine`, checked against I
 (:mod:`lfo_recognizer.alphabets`, the ``diff_drive`` preset by default: 24 percepts, 7
 actions) as it is simulated, so no scan is kept.
 
+Start poses (``starts``): ``"fixed"`` (the default, as the bags: every run starts at (1, 19)
+facing east) or ``"random"``: every validation and test world gets a seeded random pose
+(:func:`roomba_sim.diff_drive.random_start`: at least 1 m from every rectangle, a uniform
+heading) that all six strategies share, and the training set is ``train_starts`` runs per
+training world and strategy, each from its own random pose. Those training runs are
+simulated, not read from ``bags/diff_drive/``: 16 a world would be 576 bags (docs/diff_drive.md,
+"Start poses").
+
 Steps to decision: for a test trace, the first step after which the label of the smallest
 running risk R(x_1..t) never changes again (a trace whose final label is wrong has no
 decision; its steps count as the whole trace in the median).
@@ -34,6 +42,7 @@ from roomba_sim.diff_drive import (
     RANGE_MAX,
     TRAINING_SEEDS,
     random_world,
+    with_random_starts,
 )
 from roomba_sim.diff_strategies import SENSE_RANGE, STRATEGY_NAMES
 from roomba_sim.errors import LfoError
@@ -56,6 +65,14 @@ DIFF_DRIVE_GRID = {"strength": (0.5, 2.0, 8.0), "adapt": (0.3, 1.0, 3.0),
 #: diff-drive validation worlds (docs/results/diff_drive_recognition.json, "context_selection";
 #: seeds disjoint from the test worlds; a test checks they agree): the demo's act 3 and the
 #: cloning experiment's CTX clone use them.
+#: start poses (module doc); the streams of the random poses of the validation and training
+#: worlds (the first and second seed of one stream), of the test worlds, and of the robots of
+#: the training runs when a training world has more than one start
+STARTS = ("fixed", "random")
+START_STREAM, TRAINING_ROBOT_STREAM, TEST_START_STREAM = 29, 30, 31
+#: training runs per training world and strategy with random starts (64 gave no more than 16
+#: on validation: docs/diff_drive.md, "Start poses")
+DEFAULT_TRAIN_STARTS = 16
 DIFF_DRIVE_CONTEXTS = ("y1", "d3", "long_prev2_run", "x1")
 DIFF_DRIVE_CONTEXT_PARAMS = {"strength": 8.0, "adapt": 0.3, "population": 0.3}
 
@@ -134,21 +151,45 @@ def _runs(worlds, strategies, steps, seeds, alphabet) -> ContinuousResult:
     return simulate_continuous(worlds, strategies, steps, seeds, observer, sense_range=sense)
 
 
+def check_starts(starts: str, train_starts: int = 1) -> None:
+    """One clear error for an unknown start protocol or a training-start count it cannot use."""
+    if starts not in STARTS:
+        raise LfoError(f"starts={starts!r} is not one of {', '.join(STARTS)}")
+    if train_starts < 1 or (starts == "fixed" and train_starts != 1):
+        raise LfoError(f"train_starts={train_starts}: the fixed start has one training run per "
+                       f"world and strategy; random starts need at least 1")
+
+
 def training_runs(steps: int = DEFAULT_STEPS, seed: int = DEFAULT_SEED,
-                  alphabet: Alphabet | str = "diff_drive") -> ContinuousResult:
-    """The 36 training runs (strategy-major, as ``bags/diff_drive/``)."""
+                  alphabet: Alphabet | str = "diff_drive", starts: str = "fixed",
+                  train_starts: int = 1) -> ContinuousResult:
+    """The training runs, strategy-major: with the fixed start the 36 of ``bags/diff_drive/``;
+    with random starts ``train_starts`` per training world and strategy (world-major within a
+    strategy), each from its own random pose."""
+    check_starts(starts, train_starts)
     alphabet = load_alphabet(alphabet)
-    worlds = [random_world(w) for _ in STRATEGY_NAMES for w in TRAINING_SEEDS]
-    names = [s for s in STRATEGY_NAMES for _ in TRAINING_SEEDS]
-    return _runs(worlds, names, steps, diff_drive_training_seeds(seed), alphabet)
+    worlds = [random_world(w) for _ in STRATEGY_NAMES for w in TRAINING_SEEDS
+              for _ in range(train_starts)]
+    names = [s for s in STRATEGY_NAMES for _ in range(len(TRAINING_SEEDS) * train_starts)]
+    robots = diff_drive_training_seeds(seed)
+    if starts == "random":
+        worlds = with_random_starts(worlds, derive_seeds(seed, 2, START_STREAM)[1])
+        if train_starts > 1:
+            robots = derive_seeds(seed, len(names), TRAINING_ROBOT_STREAM)
+    return _runs(worlds, names, steps, robots, alphabet)
 
 
 def test_runs(n_worlds: int = DEFAULT_TEST_WORLDS, steps: int = DEFAULT_STEPS,
               seed: int = DEFAULT_SEED, obstacles: int = DEFAULT_OBSTACLES,
-              alphabet: Alphabet | str = "diff_drive") -> ContinuousResult:
-    """Every strategy on every test world; robot ``s * n_worlds + i`` is strategy s on world i."""
+              alphabet: Alphabet | str = "diff_drive", starts: str = "fixed"
+              ) -> ContinuousResult:
+    """Every strategy on every test world; robot ``s * n_worlds + i`` is strategy s on world i
+    (with random starts all six from world i's one random pose)."""
+    check_starts(starts)
     alphabet = load_alphabet(alphabet)
     worlds = [random_world(w, obstacles) for w in test_world_seeds(seed, n_worlds)]
+    if starts == "random":
+        worlds = with_random_starts(worlds, derive_seeds(seed, 1, TEST_START_STREAM)[0])
     all_worlds = [w for _ in STRATEGY_NAMES for w in worlds]
     names = [s for s in STRATEGY_NAMES for _ in worlds]
     seeds = derive_seeds(seed, len(all_worlds), TEST_STREAM)
@@ -169,17 +210,22 @@ def validation_world_seeds(seed: int = DEFAULT_SEED,
 
 def validation_runs(n_worlds: int = DEFAULT_VALIDATION_WORLDS,
                     steps: int = DEFAULT_VALIDATION_STEPS, seed: int = DEFAULT_SEED,
-                    alphabet: Alphabet | str = "diff_drive") -> tuple[ContinuousResult, dict]:
+                    alphabet: Alphabet | str = "diff_drive", starts: str = "fixed"
+                    ) -> tuple[ContinuousResult, dict]:
     """Every strategy on the validation worlds (default obstacles), and their record."""
+    check_starts(starts)
     alphabet = load_alphabet(alphabet)
     world_seeds = validation_world_seeds(seed, n_worlds)
     worlds = [random_world(w) for w in world_seeds]
+    if starts == "random":
+        worlds = with_random_starts(worlds, derive_seeds(seed, 1, START_STREAM)[0])
     all_worlds = [w for _ in STRATEGY_NAMES for w in worlds]
     names = [s for s in STRATEGY_NAMES for _ in worlds]
     robot_seeds = derive_seeds(seed, len(all_worlds), VALIDATION_AGENT_STREAM)
     record = {"seed": seed, "world_stream": VALIDATION_WORLD_STREAM,
               "agent_stream": VALIDATION_AGENT_STREAM, "worlds": n_worlds, "steps": steps,
-              "obstacles": DEFAULT_OBSTACLES, "world_seeds": [int(w) for w in world_seeds],
+              "obstacles": DEFAULT_OBSTACLES, "starts": starts,
+              "world_seeds": [int(w) for w in world_seeds],
               "disjoint_from_test_and_training_worlds": True}
     return _runs(all_worlds, names, steps, robot_seeds, alphabet), record
 
@@ -318,7 +364,7 @@ def evaluate_context(train: dict[str, list[Trace]], test: ContinuousResult, n_wo
 
 def select_context(train: dict[str, list[Trace]], seed: int, alphabet: Alphabet,
                    n_worlds: int = DEFAULT_VALIDATION_WORLDS,
-                   steps: int = DEFAULT_VALIDATION_STEPS):
+                   steps: int = DEFAULT_VALIDATION_STEPS, starts: str = "fixed"):
     """The grid's rule (:func:`lfo_recognizer.context_select.select`: greedy forward
     selection, then the hyper-parameter grid, on the recogniser's validation log-loss) on
     diff-drive validation worlds, over :data:`~lfo_recognizer.context.DIFF_DRIVE_FEATURES`,
@@ -327,7 +373,7 @@ def select_context(train: dict[str, list[Trace]], seed: int, alphabet: Alphabet,
     from lfo_recognizer.context import DIFF_DRIVE_FEATURES
     from lfo_recognizer.context_select import select
 
-    runs, record = validation_runs(n_worlds, steps, seed, alphabet)
+    runs, record = validation_runs(n_worlds, steps, seed, alphabet, starts)
     validation = traces_by_strategy(runs, alphabet)
     record["grid"] = {k: list(v) for k, v in DIFF_DRIVE_GRID.items()}
     return select(train, validation, candidates=DIFF_DRIVE_FEATURES,
@@ -339,19 +385,23 @@ def run_recognition(models: Sequence[int] = (1, 2, 3), seed: int = DEFAULT_SEED,
                     obstacles: int = DEFAULT_OBSTACLES,
                     alphabet: Alphabet | str = "diff_drive",
                     context: bool = False,
-                    validation_worlds: int = DEFAULT_VALIDATION_WORLDS
+                    validation_worlds: int = DEFAULT_VALIDATION_WORLDS,
+                    starts: str = "fixed", train_starts: int = 1
                     ) -> tuple[list[MethodResult], dict]:
     """Train on the six training worlds, test on ``n_worlds`` held-out ones; with ``context``,
     the context model twice: with the grid-selected defaults, and selected on
     ``validation_worlds`` diff-drive validation worlds (of at most
-    :data:`DEFAULT_VALIDATION_STEPS` steps, and never longer than the test traces)."""
+    :data:`DEFAULT_VALIDATION_STEPS` steps, and never longer than the test traces);
+    ``starts`` and ``train_starts`` as the module doc."""
     import time
 
+    check_starts(starts, train_starts)
     alphabet = load_alphabet(alphabet)
     started = time.perf_counter()
-    train = traces_by_strategy(training_runs(steps, seed, alphabet), alphabet)
+    train = traces_by_strategy(training_runs(steps, seed, alphabet, starts, train_starts),
+                               alphabet)
     t_train = time.perf_counter()
-    test = test_runs(n_worlds, steps, seed, obstacles, alphabet)
+    test = test_runs(n_worlds, steps, seed, obstacles, alphabet, starts)
     t_test = time.perf_counter()
     methods, info = [], {}
     for model in models:
@@ -366,7 +416,7 @@ def run_recognition(models: Sequence[int] = (1, 2, 3), seed: int = DEFAULT_SEED,
                                         "context model, grid-selected defaults"))
         t_select = time.perf_counter()
         selection, record = select_context(train, seed, alphabet, validation_worlds,
-                                           min(steps, DEFAULT_VALIDATION_STEPS))
+                                           min(steps, DEFAULT_VALIDATION_STEPS), starts)
         info["select_s"] = round(time.perf_counter() - t_select, 2)
         methods.append(evaluate_context(train, test, n_worlds, alphabet,
                                         "context model, selected on diff-drive validation",
@@ -397,7 +447,8 @@ def format_results(methods: Sequence[MethodResult], config: dict) -> str:
     names = list(STRATEGY_NAMES)
     out = [f"# Behaviour recognition on the diff-drive world: seed {config['seed']}, "
            f"{config['worlds']} held-out worlds, {config['steps']} steps, alphabet "
-           f"{config['alphabet']}\n"]
+           f"{config['alphabet']}"
+           + (", random start poses" if config.get("starts") == "random" else "") + "\n"]
     rows = [[m.name] + [f"{v:.2f}" for v in np.diag(m.confusion)]
             + [f"{np.diag(m.confusion).mean():.3f}", f"{np.median(m.decision_steps):.0f}"]
             for m in methods]
@@ -490,12 +541,25 @@ def main(args) -> int:
     obstacles = DEFAULT_OBSTACLES if args.obstacles is None else args.obstacles
     alphabet = load_alphabet(args.alphabet or "diff_drive")
     validation = getattr(args, "validation_maps", None) or DEFAULT_VALIDATION_WORLDS
+    starts = getattr(args, "starts", None) or "fixed"
+    if starts == "fixed" and getattr(args, "train_starts", None) is not None:
+        raise LfoError("--train-starts needs --starts random (the fixed start has one training "
+                       "run per world and strategy: the bags)")
+    train_starts = getattr(args, "train_starts", None) or (
+        DEFAULT_TRAIN_STARTS if starts == "random" else 1)
+    check_starts(starts, train_starts)
     methods, info = run_recognition(args.models, args.seed, args.maps, steps, obstacles,
                                     alphabet, context=getattr(args, "context", False),
-                                    validation_worlds=validation)
+                                    validation_worlds=validation, starts=starts,
+                                    train_starts=train_starts)
     config = {"seed": args.seed, "worlds": args.maps, "steps": steps, "obstacles": obstacles,
               "alphabet": alphabet.name,
               "training": "6 training worlds (seeds 101-106) x steps per strategy"}
+    if starts == "random":
+        # only here, so that the fixed start's output stays what is committed
+        config.update(starts="random", train_starts=train_starts,
+                      training=f"6 training worlds (seeds 101-106) x {train_starts} random "
+                               f"starts x steps per strategy (simulated, not the bags)")
     print(format_results(methods, {**config,
                                    "identifiable_steps": info["identifiable_steps"]}))
     if "context_selection" in info:

@@ -188,6 +188,12 @@ def build_parser() -> argparse.ArgumentParser:
                              "the grid's defaults and selected on diff-drive validation worlds")
     parser.add_argument("--alphabet", metavar="PRESET|FILE",
                         help="diff_drive: observation alphabet (default: the diff_drive preset)")
+    parser.add_argument("--starts", choices=["fixed", "random"], default="fixed",
+                        help="diff_drive: start poses: fixed (1, 19, east, as the bags) or "
+                             "random per world (training runs then simulated, not the bags)")
+    parser.add_argument("--train-starts", type=natural, metavar="K",
+                        help="diff_drive with --starts random: training runs per training "
+                             "world and strategy (default 16)")
     parser.add_argument("--maps", type=natural, default=DEFAULT_TEST_MAPS,
                         help="random test maps (worlds)")
     parser.add_argument("--steps", type=natural, help=f"steps per trace (default {DEFAULT_STEPS}; "
@@ -226,6 +232,13 @@ def main(argv: Sequence[str] | None = None) -> int:
     if args.world == "diff_drive":
         from lfo_recognizer import diff_drive
         return diff_drive.main(args)
+    for flag, given in (("--starts", args.starts != "fixed"),
+                        ("--train-starts", args.train_starts is not None),
+                        ("--alphabet", args.alphabet is not None),
+                        ("--context", args.context)):
+        if given:
+            raise LfoError(f"{flag} is for --world diff_drive; the grid world has one start, "
+                           f"one alphabet and always runs the context model")
     args.steps = DEFAULT_STEPS if args.steps is None else args.steps
     if args.validation_maps is None:
         args.validation_maps = DEFAULT_VALIDATION_MAPS

@@ -19,12 +19,14 @@ from lfo_recognizer.diff_drive import (
     training_runs,
     validation_world_seeds,
 )
+from lfo_recognizer.diff_drive import test_runs as held_out_test_runs
 from lfo_recognizer.diff_drive import test_world_seeds as held_out_world_seeds
 from lfo_recognizer.experiment import main as experiment_main
 from lfo_recognizer.pfa import PFA
 from roomba_sim import diff_drive as dd
 from roomba_sim.diff_batch import simulate_continuous
 from roomba_sim.diff_strategies import STRATEGY_NAMES
+from roomba_sim.errors import LfoError
 
 BAGS = Path(__file__).resolve().parents[3] / "bags" / "diff_drive"
 
@@ -114,6 +116,34 @@ def test_experiment_cli_writes_the_methods_json(tmp_path, capsys):
         assert np.allclose(np.array(m["confusion"]).sum(axis=0), 1.0)
     assert doc["strategies"] == list(STRATEGY_NAMES) and doc["config"]["worlds"] == 2
     assert "Recognition rate per true strategy" in capsys.readouterr().out
+
+
+def test_random_starts_move_every_run_and_keep_the_worlds(tmp_path):
+    alphabet = load_alphabet("diff_drive")
+    fixed = training_runs(steps=30, alphabet=alphabet)
+    moved = training_runs(steps=30, alphabet=alphabet, starts="random")
+    assert fixed.percepts.shape == moved.percepts.shape == (36, 30)
+    assert not np.array_equal(fixed.percepts, moved.percepts)
+    # K starts per world: K x 36 runs, the first K of a strategy on the first training world
+    more = training_runs(steps=30, alphabet=alphabet, starts="random", train_starts=3)
+    assert more.percepts.shape == (108, 30)
+    # test worlds: the six strategies share each world's start (their first percept)
+    test = held_out_test_runs(3, 5, alphabet=alphabet, starts="random")
+    assert (test.percepts[:, 0].reshape(6, 3) == test.percepts[0:3, 0]).all()
+    for bad in ({"starts": "corner"}, {"starts": "fixed", "train_starts": 2},
+                {"starts": "random", "train_starts": 0}):
+        with pytest.raises(LfoError):
+            training_runs(steps=5, alphabet=alphabet, **bad)
+    out = tmp_path / "r.json"
+    assert experiment_main(["--world", "diff_drive", "--maps", "2", "--steps", "40",
+                            "--models", "1", "--starts", "random", "--train-starts", "2",
+                            "--json", str(out)]) == 0
+    config = json.loads(out.read_text())["config"]
+    assert config["starts"] == "random" and config["train_starts"] == 2
+    with pytest.raises(LfoError, match="--train-starts"):
+        experiment_main(["--world", "diff_drive", "--maps", "1", "--train-starts", "2"])
+    with pytest.raises(LfoError, match="is for --world diff_drive"):
+        experiment_main(["--starts", "random"])
 
 
 @pytest.mark.skipif(not (BAGS / "CRASH_world101").is_dir(), reason="no diff-drive bags")

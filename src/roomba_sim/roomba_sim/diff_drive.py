@@ -28,7 +28,9 @@ also makes the recorded bags compress well.
 
 from __future__ import annotations
 
+import dataclasses
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -101,6 +103,30 @@ def random_world(seed: int, obstacles: int = DEFAULT_OBSTACLES) -> World:
 def training_worlds() -> list[World]:
     """The six seeded training worlds (``TRAINING_SEEDS``)."""
     return [random_world(s) for s in TRAINING_SEEDS]
+
+
+#: the least distance of a random start pose from every wall and obstacle (m)
+RANDOM_START_CLEARANCE = 1.0
+
+
+def random_start(world: World, rng: np.random.Generator,
+                 clearance: float = RANDOM_START_CLEARANCE) -> tuple[float, float, float]:
+    """A start pose in ``world`` at least ``clearance`` m from every rectangle (walls too),
+    drawn uniformly over the room by rejection, with a uniform heading in [-π, π)."""
+    for _ in range(10_000):
+        x = float(rng.uniform(clearance, ROOM_WIDTH - clearance))
+        y = float(rng.uniform(clearance, ROOM_HEIGHT - clearance))
+        if rect_distance(world.rects, x, y).min() > clearance:
+            return x, y, float(rng.uniform(-math.pi, math.pi))
+    raise MapError(f"{world.name}: no free start pose {clearance:g} m from every obstacle")
+
+
+def with_random_starts(worlds: Sequence[World], seed: int,
+                       clearance: float = RANDOM_START_CLEARANCE) -> list[World]:
+    """``worlds`` with seeded random start poses (:func:`random_start`, drawn in order from
+    one generator seeded by ``seed``)."""
+    rng = np.random.default_rng(seed)
+    return [dataclasses.replace(w, start=random_start(w, rng, clearance)) for w in worlds]
 
 
 def rect_distance(rects: np.ndarray, x, y) -> np.ndarray:

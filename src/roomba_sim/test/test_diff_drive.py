@@ -72,6 +72,24 @@ def test_room_walls_and_random_obstacles():
         dd.random_world(1, obstacles=-1)
 
 
+def test_random_starts_are_clear_seeded_and_shared_by_nothing_else():
+    worlds = [dd.random_world(s) for s in range(20)]
+    moved = dd.with_random_starts(worlds, 5)
+    assert [w.start for w in moved] == [w.start for w in dd.with_random_starts(worlds, 5)]
+    assert [w.start for w in moved] != [w.start for w in dd.with_random_starts(worlds, 6)]
+    for before, after in zip(worlds, moved):
+        x, y, theta = after.start
+        assert dd.rect_distance(after.rects, x, y).min() > dd.RANDOM_START_CLEARANCE
+        assert -math.pi <= theta < math.pi
+        assert np.array_equal(before.rects, after.rects) and before.start == dd.START
+    headings = np.array([w.start[2] for w in dd.with_random_starts(worlds * 10, 1)])
+    assert np.histogram(headings, bins=4, range=(-math.pi, math.pi))[0].min() > 25
+    # no free pose: one clear error, not an endless loop
+    full = dd.World(rects=np.concatenate([dd.wall_rects(), [[0.0, 0.0, 30.0, 20.0]]]))
+    with pytest.raises(MapError, match="no free start pose"):
+        dd.random_start(full, np.random.default_rng(0))
+
+
 def test_beam_angles_and_ranges_in_the_empty_room():
     assert dd.N_BEAMS == 360
     assert dd.BEAM_ANGLES[180] == 0.0 and math.isclose(dd.BEAM_ANGLES[1] - dd.BEAM_ANGLES[0],
