@@ -415,6 +415,13 @@ def run_recognition(models: Sequence[int] = (1, 2, 3), seed: int = DEFAULT_SEED,
         methods.append(evaluate_context(train, test, n_worlds, alphabet,
                                         "context model, grid-selected defaults"))
         t_select = time.perf_counter()
+        if starts == "random":
+            # the contexts and hyper-parameters committed from the fixed start's validation:
+            # chosen before any random-start run, so a transfer test of that choice
+            methods.append(evaluate_context(
+                train, test, n_worlds, alphabet,
+                "context model, the committed selection (fixed-start validation)",
+                DIFF_DRIVE_CONTEXTS, DIFF_DRIVE_CONTEXT_PARAMS))
         selection, record = select_context(train, seed, alphabet, validation_worlds,
                                            min(steps, DEFAULT_VALIDATION_STEPS), starts)
         info["select_s"] = round(time.perf_counter() - t_select, 2)
@@ -499,8 +506,9 @@ def format_selection(selection: dict) -> str:
             f"--context-params {params}`\n")
 
 
-def plot_confusions(methods: Sequence[MethodResult], directory) -> list:
-    """One PNG of every method's confusion matrix."""
+def plot_confusions(methods: Sequence[MethodResult], directory,
+                    name: str = "diff_drive_confusion.png") -> list:
+    """One PNG (``name`` in ``directory``) of every method's confusion matrix."""
     from pathlib import Path
 
     import matplotlib
@@ -525,7 +533,7 @@ def plot_confusions(methods: Sequence[MethodResult], directory) -> list:
                     color="white" if value < 0.5 else "black", fontsize=8)
     for ax in axes.ravel()[len(methods):]:
         ax.axis("off")
-    path = directory / "diff_drive_confusion.png"
+    path = directory / name
     fig.savefig(path, dpi=90)
     plt.close(fig)
     return [path]
@@ -569,6 +577,8 @@ def main(args) -> int:
     if args.json:
         write_json(args.json, results_to_json(methods, config, info))
     if args.plots:
-        for path in plot_confusions(methods, args.plots):
+        name = ("diff_drive_confusion_random_starts.png" if starts == "random"
+                else "diff_drive_confusion.png")
+        for path in plot_confusions(methods, args.plots, name):
             print(f"wrote {path}", file=sys.stderr)
     return 0

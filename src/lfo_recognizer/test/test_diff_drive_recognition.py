@@ -137,9 +137,13 @@ def test_random_starts_move_every_run_and_keep_the_worlds(tmp_path):
     out = tmp_path / "r.json"
     assert experiment_main(["--world", "diff_drive", "--maps", "2", "--steps", "40",
                             "--models", "1", "--starts", "random", "--train-starts", "2",
-                            "--json", str(out)]) == 0
-    config = json.loads(out.read_text())["config"]
-    assert config["starts"] == "random" and config["train_starts"] == 2
+                            "--context", "--validation-maps", "1", "--json", str(out)]) == 0
+    doc = json.loads(out.read_text())
+    assert doc["config"]["starts"] == "random" and doc["config"]["train_starts"] == 2
+    assert doc["context_selection"]["validation"]["starts"] == "random"
+    assert [m["name"] for m in doc["methods"]][-2:] == [
+        "context model, the committed selection (fixed-start validation)",
+        "context model, selected on diff-drive validation"]
     with pytest.raises(LfoError, match="--train-starts"):
         experiment_main(["--world", "diff_drive", "--maps", "1", "--train-starts", "2"])
     with pytest.raises(LfoError, match="is for --world diff_drive"):
