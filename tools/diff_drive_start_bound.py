@@ -19,7 +19,8 @@ training runs are ``experiment --world diff_drive --starts random``'s
 ``--recognise`` also runs the committed context model (its contexts and hyper-parameters)
 on both sets, trained on the usual fixed-start training runs (so the random starts are new
 to it as well), or with ``--train-random`` on the training worlds with random starts;
-``--select`` then re-runs the selection rule on the random-start worlds.
+``--select`` then re-runs the selection rule on the random-start worlds, and ``--misses``
+lists the committed model's misses there.
 """
 
 from __future__ import annotations
@@ -49,6 +50,36 @@ def recognition(train, runs, n_worlds: int, contexts=dd.DIFF_DRIVE_CONTEXTS,
             f"{np.median(result.decision_steps):g} ({per})")
 
 
+def misses(train, runs, n_worlds: int) -> list[str]:
+    """The committed context model's misrecognised traces: the name it gave, its margin over
+    the true model (nats over the whole trace), and how confined the run was (distinct 1 m
+    cells the robot visited in steps 1000 on, and its collisions)."""
+    from lfo_recognizer.context import ContextModel, context_log_proba
+    from lfo_recognizer.traces import Trace
+
+    names = ds.STRATEGY_NAMES
+    params = dict(dd.DIFF_DRIVE_CONTEXT_PARAMS)
+    population = ContextModel(dd.DIFF_DRIVE_CONTEXTS, **params).counts_of(
+        [t for s in names for t in train[s]])
+    models = [ContextModel(dd.DIFF_DRIVE_CONTEXTS, label=s, alphabet=ALPHABET, **params).fit(
+        train[s], background=population) for s in names]
+    traces = [Trace(x, y, ALPHABET.n_percepts, ALPHABET.n_actions)
+              for x, y in zip(runs.percepts, runs.actions)]
+    log_lik = np.array([rows.sum(axis=1) for rows in context_log_proba(models, traces)])
+    truth = np.repeat(np.arange(len(names)), n_worlds)
+    named = log_lik.argmax(axis=1)
+    cells = np.array([len({(int(x), int(y)) for x, y in pose[1000:, :2]})
+                      for pose in runs.poses])
+    wrong = np.flatnonzero(named != truth)
+    confined = int((cells[wrong] < 10).sum())
+    out = [f"{len(wrong)} misses, {confined} of them in runs confined to < 10 cells "
+           f"({int((cells < 10).sum())} such runs of {len(cells)})"]
+    out += [f"{names[truth[j]]} in world {j % n_worlds} named {names[named[j]]}: margin "
+            f"{log_lik[j, named[j]] - log_lik[j, truth[j]]:.1f} nats, {cells[j]} cells, "
+            f"{runs.collisions[j]} collisions" for j in wrong]
+    return out
+
+
 def summary(bound: np.ndarray, steps: int) -> str:
     per = ", ".join(f"{s} {np.median(b):g}" for s, b in zip(ds.STRATEGY_NAMES, bound))
     return (f"median {np.median(bound):g} steps, {np.mean(bound <= 300):.0%} of the traces "
@@ -70,6 +101,9 @@ def main() -> int:
     parser.add_argument("--train-starts", type=int, default=1, metavar="K",
                         help="with --train-random: K random starts per training world and "
                              "strategy (K x 6 training runs a strategy; default 1)")
+    parser.add_argument("--misses", action="store_true",
+                        help="with --recognise: list the committed model's misrecognised "
+                             "random-start traces, with how confined each run was")
     parser.add_argument("--select", action="store_true",
                         help="with --recognise: also re-run the selection rule on the "
                              "random-start worlds and score its choice on them (optimistic: "
@@ -77,8 +111,8 @@ def main() -> int:
     args = parser.parse_args()
     if args.worlds < 1 or args.steps < 1 or args.train_starts < 1:
         parser.error("--worlds, --steps and --train-starts must be at least 1")
-    if (args.train_random or args.select) and not args.recognise:
-        parser.error("--train-random and --select need --recognise")
+    if (args.train_random or args.select or args.misses) and not args.recognise:
+        parser.error("--train-random, --misses and --select need --recognise")
     if args.train_starts != 1 and not args.train_random:
         parser.error("--train-starts needs --train-random")
     train = None
@@ -94,6 +128,9 @@ def main() -> int:
               + summary(bound, args.steps), flush=True)
         if train is not None:
             print(f"  {recognition(train, runs, args.worlds)}", flush=True)
+        if train is not None and args.misses and starts == "random":
+            for line in misses(train, runs, args.worlds):
+                print(f"  {line}", flush=True)
         if train is not None and args.select and starts == "random":
             from lfo_recognizer.context import DIFF_DRIVE_FEATURES
             from lfo_recognizer.context_select import select
