@@ -6,6 +6,7 @@ run equals the batch engine's run of the same world, strategy and seed.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -23,7 +24,8 @@ pytest.importorskip("irsim")
 STEPS = 200
 
 
-def test_diff_drive_sim_topics_and_run(processes, rclpy_node):  # noqa: F811
+@pytest.mark.parametrize("start", ["", "random"])
+def test_diff_drive_sim_topics_and_run(processes, rclpy_node, start):  # noqa: F811
     scans, odoms, maps = [], [], []
     deep = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
     latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
@@ -36,7 +38,7 @@ def test_diff_drive_sim_topics_and_run(processes, rclpy_node):  # noqa: F811
             "-p", "world:=diff_drive", "-p", "strategy:=CRASH", "-p", "seed:=5"])
         sim = processes.start("roomba_sim", "sim", ros_args=[
             "-p", "world:=diff_drive", "-p", "seed:=3", "-p", f"max_steps:={STEPS}",
-            "-p", "wait_subscribers:=2"])
+            "-p", "wait_subscribers:=2"] + (["-p", f"start:={start}"] if start else []))
         assert sim.wait(timeout=60) == 0, processes.output(sim)
         wait_for(lambda: len(scans) >= STEPS and len(odoms) >= STEPS and maps,
                  timeout=15, what="every scan, odom and the map")
@@ -64,11 +66,14 @@ def test_diff_drive_sim_topics_and_run(processes, rclpy_node):  # noqa: F811
     assert (cells[0] == 100).all() and (cells[:, -1] == 100).all()     # walls all round
     assert np.array_equal(cells == 100, dd.occupancy(dd.random_world(3)))
 
-    reference = simulate_continuous([dd.random_world(3)], ["CRASH"], STEPS, [5],
+    world = dd.random_world(3)
+    world = dataclasses.replace(world, start=dd.parse_start(start, world, seed=3))
+    assert (world.start == dd.START) == (not start)
+    reference = simulate_continuous([world], ["CRASH"], STEPS, [5],
                                     lambda r, v, w: (np.zeros(1, int), np.zeros(1, int)))
     odom_xy = np.array([(o.pose.pose.position.x, o.pose.pose.position.y)
                         for o in odoms[:STEPS]])
     assert np.allclose(odom_xy, reference.poses[0, :, :2], atol=1e-4)
     q = odoms[STEPS - 1].pose.pose.orientation
     assert math.isclose(2 * math.atan2(q.z, q.w), reference.poses[0, -1, 2], abs_tol=1e-4)
-    assert odom_xy[-1, 0] > odom_xy[0, 0] + 3                          # it drove
+    assert np.hypot(*(odom_xy[-1] - odom_xy[0])) > 3                  # it drove

@@ -129,6 +129,41 @@ def with_random_starts(worlds: Sequence[World], seed: int,
     return [dataclasses.replace(w, start=random_start(w, rng, clearance)) for w in worlds]
 
 
+#: the seed stream of the sim node's ``start:=random`` pose (its world seed, this)
+START_POSE_STREAM = 29
+
+
+def parse_start(text: str, world: World, seed: int = 0) -> tuple[float, float, float]:
+    """A start pose for ``world`` from the sim node's ``start`` parameter: ``""`` the world's
+    own (:data:`START`), ``"random"`` a :func:`random_start` seeded by ``seed``, or
+    ``"X,Y,YAW"`` (metres, metres, radians, in the map frame). Raises :class:`MapError`
+    with one line for anything else, or a pose whose footprint is outside the room or
+    overlaps an obstacle."""
+    text = str(text).strip()
+    if not text:
+        return tuple(float(v) for v in world.start)
+    if text.lower() == "random":
+        return random_start(world, np.random.default_rng([int(seed), START_POSE_STREAM]))
+    try:
+        x, y, theta = (float(v) for v in text.split(","))
+    except ValueError:
+        raise MapError(f"start {text!r} is not '', 'random' or 'X,Y,YAW' (m, m, rad), e.g. "
+                       f"'5.0,10.0,1.57'") from None
+    if not all(math.isfinite(v) for v in (x, y, theta)):
+        raise MapError(f"start {text!r}: every number must be finite")
+    if not (ROBOT_RADIUS < x < ROOM_WIDTH - ROBOT_RADIUS
+            and ROBOT_RADIUS < y < ROOM_HEIGHT - ROBOT_RADIUS):
+        raise MapError(f"start ({x:g}, {y:g}) is outside the room [0, {ROOM_WIDTH:g}] x "
+                       f"[0, {ROOM_HEIGHT:g}] m (the robot's {ROBOT_RADIUS:g} m radius "
+                       f"included)")
+    clear = float(rect_distance(world.rects, x, y).min())
+    if clear <= ROBOT_RADIUS:
+        raise MapError(f"start ({x:g}, {y:g}) puts the robot ({ROBOT_RADIUS:g} m radius) "
+                       f"{'inside' if clear == 0 else f'{clear:.2f} m from'} a wall or "
+                       f"obstacle of {world.name}; choose a free point")
+    return x, y, float(wrap_to_pi(np.array([theta]))[0])
+
+
 def rect_distance(rects: np.ndarray, x, y) -> np.ndarray:
     """Distance from point(s) (x, y) to rectangles (..., 4), broadcasting; 0 inside."""
     dx = np.maximum(np.maximum(rects[..., 0] - x, x - rects[..., 2]), 0.0)

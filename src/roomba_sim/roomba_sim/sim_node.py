@@ -5,8 +5,8 @@ differential-drive world of :mod:`roomba_sim.diff_drive`, run by IR-SIM) as a RO
 within 8 m), ``odom`` the continuous pose, ``map`` a 0.1 m OccupancyGrid of the 30 × 20 m
 room and its walls (origin (-0.2, -0.2)), ``cmd_vel`` is read as (``linear.x``,
 ``angular.z``) and a lockstep command drives one 0.1 s step; ``seed``/``obstacles`` pick the
-room; ``backend:=numpy`` runs the vectorised engine instead of IR-SIM (the same runs,
-faster); no ``obstacles`` topic.
+room, ``start`` the robot's pose in it (``random``: seeded, 1 m clear); ``backend:=numpy``
+runs the vectorised engine instead of IR-SIM (the same runs, faster); no ``obstacles`` topic.
 Collisions (the step's translation undone) are counted and logged.
 
 Publishes ``scan`` (sensor_msgs/LaserScan: 4 beams at 0, π/2, π, 3π/2 = right, up, left,
@@ -44,7 +44,7 @@ from sensor_msgs.msg import LaserScan
 from std_msgs.msg import UInt8
 
 from roomba_sim.diff_drive import DEFAULT_OBSTACLES as DD_OBSTACLES
-from roomba_sim.node_params import at_least, choice, declare_all, run_node
+from roomba_sim.node_params import ParameterError, at_least, choice, declare_all, run_node
 from roomba_sim.sensors import ObservationError
 from roomba_sim.sim_worlds import WORLDS, DiffDriveSimWorld, GridSimWorld
 from roomba_sim.world import DEFAULT_OBSTACLES
@@ -65,6 +65,8 @@ PARAMETERS = {
     "seed": (0, "seed of the random map"),
     "obstacles": (-1, "obstacles of a random map (-1: the world's default, "
                       f"{DEFAULT_OBSTACLES} cells or {DD_OBSTACLES} rectangles)"),
+    "start": ("", "diff_drive: the start pose: '' (1, 19, east), 'random' (seeded by seed, "
+                  "1 m clear of obstacles) or 'X,Y,YAW' (m, m, rad)"),
     "mode": ("lockstep", "lockstep: one step per command; rate: steps at rate_hz"),
     "rate_hz": (10.0, "steps per second in rate mode"),
     "max_steps": (0, "stop after this many steps (0 = unlimited)"),
@@ -102,13 +104,17 @@ class SimNode(Node):
         self.ack_timeout = at_least("ack_timeout", p["ack_timeout"], 0.0)
         world = choice("world", p["world"], WORLDS)
         if world == "grid":
+            if p["start"].strip():
+                raise ParameterError("parameter 'start' is for world:=diff_drive; a grid map "
+                                     "has its own start cell")
             obstacles = DEFAULT_OBSTACLES if p["obstacles"] == -1 else p["obstacles"]
             map_name = "random" if p["map"].lower() == "random" else p["map"]
             self.world = GridSimWorld(map_name, seed, at_least("obstacles", obstacles, 0))
         else:
             obstacles = DD_OBSTACLES if p["obstacles"] == -1 else p["obstacles"]
             self.world = DiffDriveSimWorld(seed, at_least("obstacles", obstacles, 0),
-                                           choice("backend", p["backend"], ("irsim", "numpy")))
+                                           choice("backend", p["backend"], ("irsim", "numpy")),
+                                           p["start"])
         self.steps = 0
         self.stale_commands = 0
         self.bad_commands = 0

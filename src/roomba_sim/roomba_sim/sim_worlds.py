@@ -7,6 +7,7 @@ how a command steps the robot, and the occupancy grid.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -70,8 +71,9 @@ class DiffDriveSimWorld:
     scan_layout = (dd.ANGLE_MIN, dd.ANGLE_MAX, dd.ANGLE_INCREMENT, dd.RANGE_MIN, dd.RANGE_MAX)
     has_obstacle_bits = False
 
-    def __init__(self, seed: int, obstacles: int, backend: str = "irsim"):
-        self.world = dd.random_world(seed, obstacles)
+    def __init__(self, seed: int, obstacles: int, backend: str = "irsim", start: str = ""):
+        world = dd.random_world(seed, obstacles)
+        self.world = dataclasses.replace(world, start=dd.parse_start(start, world, seed))
         self.backend = backend
         if backend == "irsim":
             from roomba_sim.irsim_world import IrSimWorld

@@ -90,6 +90,30 @@ def test_random_starts_are_clear_seeded_and_shared_by_nothing_else():
         dd.random_start(full, np.random.default_rng(0))
 
 
+def test_the_sim_nodes_start_parameter():
+    world = dd.random_world(3)
+    assert dd.parse_start("", world) == dd.START
+    assert dd.parse_start(" 5, 10.5, 1.5 ", world) == (5.0, 10.5, 1.5)
+    assert dd.parse_start("5,10.5,4", world)[2] == pytest.approx(4 - 2 * math.pi)
+    pose = dd.parse_start("random", world, seed=3)
+    assert pose == dd.parse_start("RANDOM", world, seed=3) != dd.parse_start("random", world, 4)
+    assert dd.rect_distance(world.rects, *pose[:2]).min() > dd.RANDOM_START_CLEARANCE
+    x0, y0, x1, y1 = world.obstacles[0]
+    for bad, message in (("1,2", "is not"), ("a,b,c", "is not"), ("nan,1,0", "finite"),
+                         ("-3,5,0", "outside the room"), ("29.9,5,0", "outside the room"),
+                         (f"{(x0 + x1) / 2},{(y0 + y1) / 2},0", "inside")):
+        with pytest.raises(MapError, match=message):
+            dd.parse_start(bad, world)
+    # the sim's world starts there, on either backend
+    from roomba_sim.sim_worlds import DiffDriveSimWorld
+
+    for backend in ("numpy", "irsim"):
+        sim = DiffDriveSimWorld(3, dd.DEFAULT_OBSTACLES, backend, start="6,7,-1")
+        assert sim.pose() == pytest.approx((6.0, 7.0, -1.0))
+        sim.step((0.3, 0.0))
+        assert sim.pose()[0] == pytest.approx(6.0 + 0.03 * math.cos(-1.0))
+
+
 def test_beam_angles_and_ranges_in_the_empty_room():
     assert dd.N_BEAMS == 360
     assert dd.BEAM_ANGLES[180] == 0.0 and math.isclose(dd.BEAM_ANGLES[1] - dd.BEAM_ANGLES[0],
