@@ -59,12 +59,16 @@ from lfo_cloner.rollout import TablePolicy
 from lfo_recognizer.alphabets import Alphabet, load_alphabet
 from lfo_recognizer.diff_drive import DEFAULT_STEPS as TRAINING_STEPS
 from lfo_recognizer.diff_drive import (
+    DEFAULT_TRAIN_STARTS,
     DIFF_DRIVE_CONTEXT_PARAMS,
     DIFF_DRIVE_CONTEXTS,
     BatchObserver,
+    check_starts,
+    held_out_worlds,
     test_runs,
     traces_by_strategy,
     training_runs,
+    validation_worlds,
 )
 from lfo_recognizer.recognition import DEFAULT_SEED, derive_seeds
 from roomba_sim.batch import MixedPolicy, Policy, agent_uniforms
@@ -75,7 +79,6 @@ from roomba_sim.diff_drive import (
     ROBOT_RADIUS,
     BatchEngine,
     World,
-    random_world,
 )
 from roomba_sim.diff_strategies import STRATEGY_NAMES
 from roomba_sim.errors import LfoError
@@ -170,20 +173,24 @@ def run_diff_drive(models: Sequence[int] = (1, 2, 3), seed: int = DEFAULT_SEED,
                                               CONTEXT_LEARNER_NAME),
                    alphabet: Alphabet | str = "diff_drive", commands: str = "alphabet",
                    training_steps: int = TRAINING_STEPS, progress: bool = False,
-                   validation_worlds: int = DEFAULT_VALIDATION_WORLDS
+                   n_validation_worlds: int = DEFAULT_VALIDATION_WORLDS,
+                   starts: str = "fixed", train_starts: int = 1
                    ) -> tuple[dict[int, CloningTables], dict]:
-    """Tables 4-6 of every learner and memory model on the diff-drive world; and timings."""
+    """Tables 4-6 of every learner and memory model on the diff-drive world; and timings.
+    ``starts``/``train_starts``: the recognition experiment's start poses
+    (:mod:`lfo_recognizer.diff_drive`); the clones start where the test robots did."""
+    check_starts(starts, train_starts)
     alphabet = load_alphabet(alphabet)
     learners, with_context = split_context_learner(learners)
     n_s, n_l, sizes = len(STRATEGY_NAMES), len(learners), (alphabet.n_percepts,
                                                             alphabet.n_actions)
     timing: dict[str, float] = {}
     started = time.perf_counter()
-    train_runs = training_runs(training_steps, seed, alphabet)
+    train_runs = training_runs(training_steps, seed, alphabet, starts, train_starts)
     train = traces_by_strategy(train_runs, alphabet)
-    test = test_runs(n_worlds, steps, seed, obstacles, alphabet)
+    test = test_runs(n_worlds, steps, seed, obstacles, alphabet, starts)
     timing["simulate_training_and_test_s"] = round(time.perf_counter() - started, 2)
-    worlds = [random_world(w, obstacles) for w in _world_seeds(seed, n_worlds)]
+    worlds = held_out_worlds(n_worlds, seed, obstacles, starts)
     cmd = command_table(alphabet, commands, train_runs)
 
     # fit every table learner, score Table 4, collect the distinct rollouts
@@ -207,8 +214,8 @@ def run_diff_drive(models: Sequence[int] = (1, 2, 3), seed: int = DEFAULT_SEED,
         t0 = time.perf_counter()
         ctx_params = _context_params(clones[0])
         chosen, selection = select_diff_drive_rollout(train, ctx_params, seed, steps,
-                                                      validation_worlds, alphabet, cmd,
-                                                      progress)
+                                                      n_validation_worlds, alphabet, cmd,
+                                                      progress, starts)
         ctx_params["rollout"] = chosen
         ctx_params["rollout_selection"] = selection
         actors = [ContextCloner(tuple(chosen["contexts"]), alphabet=alphabet,
@@ -284,8 +291,8 @@ def run_diff_drive(models: Sequence[int] = (1, 2, 3), seed: int = DEFAULT_SEED,
 
 
 def select_diff_drive_rollout(train: dict, base: dict, seed: int, steps: int, n_worlds: int,
-                              alphabet: Alphabet, commands: np.ndarray, progress: bool = False
-                              ) -> tuple[dict, dict]:
+                              alphabet: Alphabet, commands: np.ndarray, progress: bool = False,
+                              starts: str = "fixed") -> tuple[dict, dict]:
     """The grid's rule (:func:`lfo_cloner.experiment.select_rollout_settings`) on diff-drive
     validation worlds (:func:`lfo_recognizer.diff_drive.validation_runs`: seeds disjoint from
     the test and training worlds) with ``steps``-step reference runs; returns (chosen
@@ -293,8 +300,8 @@ def select_diff_drive_rollout(train: dict, base: dict, seed: int, steps: int, n_
     from lfo_cloner.experiment import rollout_candidates, select_rollout_settings
     from lfo_recognizer.diff_drive import validation_runs
 
-    reference, record = validation_runs(n_worlds, steps, seed, alphabet)
-    worlds = [random_world(w) for w in record["world_seeds"]]
+    reference, record = validation_runs(n_worlds, steps, seed, alphabet, starts)
+    worlds = validation_worlds(n_worlds, seed, starts)
     n_s = len(STRATEGY_NAMES)
     seeds = derive_seeds(seed, n_s * n_worlds, stream=VALIDATION_ROLLOUT_STREAM)
     strategy_of = np.repeat(np.arange(n_s), n_worlds)
@@ -320,11 +327,6 @@ def select_diff_drive_rollout(train: dict, base: dict, seed: int, steps: int, n_
                     "clones, memory models and strategies", "trail": trail}
 
 
-def _world_seeds(seed: int, n_worlds: int) -> list[int]:
-    from lfo_recognizer.diff_drive import test_world_seeds
-    return test_world_seeds(seed, n_worlds)
-
-
 def _context_params(clone: ContextCloner) -> dict:
     params = {k: v for k, v in vars(clone).items() if not k.endswith("_") and k != "alphabet"}
     params["strength"], params["adapt"] = float(params["strength"]), float(params["adapt"])
@@ -345,7 +347,9 @@ def format_diff_drive(results: dict[int, CloningTables], info: dict, config: dic
         "paper in brackets", "the paper's grid value in brackets")
     out = [f"# Behavioural cloning on the diff-drive world: seed {config['seed']}, "
            f"{config['worlds']} held-out worlds, {config['steps']} steps, alphabet "
-           f"{config['alphabet']}, commands {config['commands']}\n", text]
+           f"{config['alphabet']}, commands {config['commands']}"
+           + (", random start poses" if config.get("starts") == "random" else "") + "\n",
+           text]
     for model, share in info["collision_share"].items():
         names = results[model].learners
         rows = [[s] + [f"{v:.3f}" for v in share[i]] for i, s in enumerate(STRATEGY_NAMES)]
@@ -386,11 +390,18 @@ def main(args) -> int:
     training_steps = args.training_steps or TRAINING_STEPS
     if training_steps < 3:
         raise LfoError("--training-steps must be at least 3")
+    starts = getattr(args, "starts", None) or "fixed"
+    if starts == "fixed" and getattr(args, "train_starts", None) is not None:
+        raise LfoError("--train-starts needs --starts random (the fixed start has one training "
+                       "run per world and strategy: the bags)")
+    train_starts = getattr(args, "train_starts", None) or (
+        DEFAULT_TRAIN_STARTS if starts == "random" else 1)
     results, info = run_diff_drive(args.models, args.seed, n_worlds, steps, obstacles,
                                    args.learners, alphabet, args.commands, training_steps,
                                    progress=not args.quiet,
-                                   validation_worlds=args.validation_maps
-                                   or DEFAULT_VALIDATION_WORLDS)
+                                   n_validation_worlds=args.validation_maps
+                                   or DEFAULT_VALIDATION_WORLDS, starts=starts,
+                                   train_starts=train_starts)
     elapsed = time.perf_counter() - started
     first = results[args.models[0]]
     config = {"world": "diff_drive", "seed": args.seed, "worlds": n_worlds, "maps": n_worlds,
@@ -401,6 +412,11 @@ def main(args) -> int:
                           f"strategy" + (" (bags/diff_drive)" if training_steps == TRAINING_STEPS
                                          else ""),
               "seconds": round(elapsed, 2)}
+    if starts == "random":
+        # only here, so that the fixed start's output stays what is committed
+        config.update(starts="random", train_starts=train_starts,
+                      training=f"6 training worlds (seeds 101-106) x {train_starts} random "
+                               f"starts x {training_steps} steps per strategy (simulated)")
     print(format_diff_drive(results, info, config))
     if first.context is not None:
         chosen = first.context.params["rollout"]

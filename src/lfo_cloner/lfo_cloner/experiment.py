@@ -542,6 +542,12 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--validation-maps", type=natural,
                         help="validation maps (worlds) on which the CTX clone's rollout "
                              "settings are chosen (default 20; diff_drive 4)")
+    parser.add_argument("--starts", choices=["fixed", "random"], default="fixed",
+                        help="diff_drive: start poses, as the recognition experiment's: fixed "
+                             "(1, 19, east, as the bags) or random per world")
+    parser.add_argument("--train-starts", type=natural, metavar="K",
+                        help="diff_drive with --starts random: training runs per training "
+                             "world and strategy (default 16)")
     parser.add_argument("--alphabet", metavar="PRESET|FILE",
                         help="diff_drive: observation alphabet (default: the diff_drive preset)")
     parser.add_argument("--commands", choices=["alphabet", "demonstrator"], default="alphabet",
@@ -560,9 +566,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     if args.world == "diff_drive":
         from lfo_cloner import diff_drive
         return diff_drive.main(args)
-    if args.alphabet is not None or args.commands != "alphabet" or args.training_steps:
-        raise LfoError("--alphabet, --commands and --training-steps apply to --world "
-                       "diff_drive only")
+    if (args.alphabet is not None or args.commands != "alphabet" or args.training_steps
+            or args.starts != "fixed" or args.train_starts is not None):
+        raise LfoError("--alphabet, --commands, --training-steps, --starts and --train-starts "
+                       "apply to --world diff_drive only")
     args.maps = DEFAULT_TEST_MAPS if args.maps is None else args.maps
     args.steps = DEFAULT_STEPS if args.steps is None else args.steps
     args.obstacles = DEFAULT_OBSTACLES if args.obstacles is None else args.obstacles

@@ -115,3 +115,22 @@ def test_tiny_experiment_json_and_a_trivially_clonable_strategy(tmp_path):
         assert m["accuracy"][crash][1] == 1.0
         assert m["mc_distance_per_map"][crash][1] == pytest.approx(own.tolist(), abs=1e-5)
         assert m["stuck_clones"][crash][1] == 0
+
+
+def test_random_starts_clone_from_where_the_test_robots_started(tmp_path):
+    from lfo_recognizer.diff_drive import held_out_worlds
+
+    worlds = held_out_worlds(2, starts="random")
+    reference = held_out_runs(2, 5, starts="random")
+    assert all(w.start != worlds[0].start for w in worlds[1:])
+    for i, pose in enumerate(reference.poses[:, 0]):       # pose before the first step
+        assert pose == pytest.approx(worlds[i % 2].start, abs=1e-5)
+    out = tmp_path / "c.json"
+    assert experiment_main(["--world", "diff_drive", "--maps", "2", "--steps", "30",
+                            "--training-steps", "60", "--models", "1", "--learners", "DT",
+                            "--starts", "random", "--train-starts", "2", "--quiet",
+                            "--json", str(out)]) == 0
+    config = json.loads(out.read_text())["config"]
+    assert config["starts"] == "random" and config["train_starts"] == 2
+    with pytest.raises(LfoError, match="--starts"):
+        experiment_main(["--starts", "random"])

@@ -41,6 +41,7 @@ from roomba_sim.diff_drive import (
     N_BEAMS,
     RANGE_MAX,
     TRAINING_SEEDS,
+    World,
     random_world,
     with_random_starts,
 )
@@ -179,17 +180,35 @@ def training_runs(steps: int = DEFAULT_STEPS, seed: int = DEFAULT_SEED,
     return _runs(worlds, names, steps, robots, alphabet)
 
 
+def held_out_worlds(n_worlds: int = DEFAULT_TEST_WORLDS, seed: int = DEFAULT_SEED,
+                obstacles: int = DEFAULT_OBSTACLES, starts: str = "fixed") -> list[World]:
+    """The held-out test worlds, with their start poses (the recognition and cloning
+    experiments' both)."""
+    check_starts(starts)
+    worlds = [random_world(w, obstacles) for w in test_world_seeds(seed, n_worlds)]
+    if starts == "random":
+        worlds = with_random_starts(worlds, derive_seeds(seed, 1, TEST_START_STREAM)[0])
+    return worlds
+
+
+def validation_worlds(n_worlds: int = DEFAULT_VALIDATION_WORLDS, seed: int = DEFAULT_SEED,
+                      starts: str = "fixed") -> list[World]:
+    """The validation worlds (default obstacles), with their start poses."""
+    check_starts(starts)
+    worlds = [random_world(w) for w in validation_world_seeds(seed, n_worlds)]
+    if starts == "random":
+        worlds = with_random_starts(worlds, derive_seeds(seed, 1, START_STREAM)[0])
+    return worlds
+
+
 def test_runs(n_worlds: int = DEFAULT_TEST_WORLDS, steps: int = DEFAULT_STEPS,
               seed: int = DEFAULT_SEED, obstacles: int = DEFAULT_OBSTACLES,
               alphabet: Alphabet | str = "diff_drive", starts: str = "fixed"
               ) -> ContinuousResult:
     """Every strategy on every test world; robot ``s * n_worlds + i`` is strategy s on world i
     (with random starts all six from world i's one random pose)."""
-    check_starts(starts)
     alphabet = load_alphabet(alphabet)
-    worlds = [random_world(w, obstacles) for w in test_world_seeds(seed, n_worlds)]
-    if starts == "random":
-        worlds = with_random_starts(worlds, derive_seeds(seed, 1, TEST_START_STREAM)[0])
+    worlds = held_out_worlds(n_worlds, seed, obstacles, starts)
     all_worlds = [w for _ in STRATEGY_NAMES for w in worlds]
     names = [s for s in STRATEGY_NAMES for _ in worlds]
     seeds = derive_seeds(seed, len(all_worlds), TEST_STREAM)
@@ -213,12 +232,9 @@ def validation_runs(n_worlds: int = DEFAULT_VALIDATION_WORLDS,
                     alphabet: Alphabet | str = "diff_drive", starts: str = "fixed"
                     ) -> tuple[ContinuousResult, dict]:
     """Every strategy on the validation worlds (default obstacles), and their record."""
-    check_starts(starts)
     alphabet = load_alphabet(alphabet)
     world_seeds = validation_world_seeds(seed, n_worlds)
-    worlds = [random_world(w) for w in world_seeds]
-    if starts == "random":
-        worlds = with_random_starts(worlds, derive_seeds(seed, 1, START_STREAM)[0])
+    worlds = validation_worlds(n_worlds, seed, starts)
     all_worlds = [w for _ in STRATEGY_NAMES for w in worlds]
     names = [s for s in STRATEGY_NAMES for _ in worlds]
     robot_seeds = derive_seeds(seed, len(all_worlds), VALIDATION_AGENT_STREAM)
