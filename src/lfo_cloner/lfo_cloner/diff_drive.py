@@ -59,12 +59,12 @@ from lfo_cloner.rollout import TablePolicy
 from lfo_recognizer.alphabets import Alphabet, load_alphabet
 from lfo_recognizer.diff_drive import DEFAULT_STEPS as TRAINING_STEPS
 from lfo_recognizer.diff_drive import (
-    DEFAULT_TRAIN_STARTS,
     DIFF_DRIVE_CONTEXT_PARAMS,
     DIFF_DRIVE_CONTEXTS,
     BatchObserver,
     check_starts,
     held_out_worlds,
+    starts_of,
     test_runs,
     traces_by_strategy,
     training_runs,
@@ -390,12 +390,7 @@ def main(args) -> int:
     training_steps = args.training_steps or TRAINING_STEPS
     if training_steps < 3:
         raise LfoError("--training-steps must be at least 3")
-    starts = getattr(args, "starts", None) or "fixed"
-    if starts == "fixed" and getattr(args, "train_starts", None) is not None:
-        raise LfoError("--train-starts needs --starts random (the fixed start has one training "
-                       "run per world and strategy: the bags)")
-    train_starts = getattr(args, "train_starts", None) or (
-        DEFAULT_TRAIN_STARTS if starts == "random" else 1)
+    starts, train_starts = starts_of(args)
     results, info = run_diff_drive(args.models, args.seed, n_worlds, steps, obstacles,
                                    args.learners, alphabet, args.commands, training_steps,
                                    progress=not args.quiet,

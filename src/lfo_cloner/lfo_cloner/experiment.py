@@ -512,6 +512,8 @@ def plot_tables(results: dict[int, CloningTables], directory: Path) -> list[Path
 
 
 def build_parser() -> argparse.ArgumentParser:
+    from lfo_recognizer.diff_drive import add_start_arguments
+
     parser = cli.ArgumentParser(
         prog="experiment", description=__doc__.split("\n")[0],
         epilog="example: ros2 run lfo_cloner experiment --json cloning.json --plots plots/; "
@@ -542,12 +544,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--validation-maps", type=natural,
                         help="validation maps (worlds) on which the CTX clone's rollout "
                              "settings are chosen (default 20; diff_drive 4)")
-    parser.add_argument("--starts", choices=["fixed", "random"], default="fixed",
-                        help="diff_drive: start poses, as the recognition experiment's: fixed "
-                             "(1, 19, east, as the bags) or random per world")
-    parser.add_argument("--train-starts", type=natural, metavar="K",
-                        help="diff_drive with --starts random: training runs per training "
-                             "world and strategy (default 16)")
+    add_start_arguments(parser)
     parser.add_argument("--alphabet", metavar="PRESET|FILE",
                         help="diff_drive: observation alphabet (default: the diff_drive preset)")
     parser.add_argument("--commands", choices=["alphabet", "demonstrator"], default="alphabet",
@@ -567,7 +564,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         from lfo_cloner import diff_drive
         return diff_drive.main(args)
     if (args.alphabet is not None or args.commands != "alphabet" or args.training_steps
-            or args.starts != "fixed" or args.train_starts is not None):
+            or args.starts != "fixed" or getattr(args, "train_starts", None) is not None):
         raise LfoError("--alphabet, --commands, --training-steps, --starts and --train-starts "
                        "apply to --world diff_drive only")
     args.maps = DEFAULT_TEST_MAPS if args.maps is None else args.maps

@@ -161,6 +161,32 @@ def check_starts(starts: str, train_starts: int = 1) -> None:
                        f"world and strategy; random starts need at least 1")
 
 
+def add_start_arguments(parser) -> None:
+    """``--starts`` and ``--train-starts`` of both experiments' ``--world diff_drive``."""
+    import argparse
+
+    parser.add_argument("--starts", choices=STARTS, default="fixed",
+                        help="diff_drive: start poses: fixed (1, 19, east, as the bags) or "
+                             "random per world (training runs then simulated, not the bags)")
+    parser.add_argument("--train-starts", type=int, metavar="K", default=argparse.SUPPRESS,
+                        help="diff_drive with --starts random: training runs per training "
+                             f"world and strategy (default {DEFAULT_TRAIN_STARTS})")
+
+
+def starts_of(args) -> tuple[str, int]:
+    """(starts, train_starts) of parsed :func:`add_start_arguments` options, checked."""
+    starts = getattr(args, "starts", None) or "fixed"
+    given = getattr(args, "train_starts", None)
+    if starts == "fixed" and given is not None:
+        raise LfoError("--train-starts needs --starts random (the fixed start has one training "
+                       "run per world and strategy: the bags)")
+    if given is not None and given < 1:
+        raise LfoError(f"--train-starts must be at least 1, not {given}")
+    train_starts = given or (DEFAULT_TRAIN_STARTS if starts == "random" else 1)
+    check_starts(starts, train_starts)
+    return starts, train_starts
+
+
 def training_runs(steps: int = DEFAULT_STEPS, seed: int = DEFAULT_SEED,
                   alphabet: Alphabet | str = "diff_drive", starts: str = "fixed",
                   train_starts: int = 1) -> ContinuousResult:
@@ -565,13 +591,7 @@ def main(args) -> int:
     obstacles = DEFAULT_OBSTACLES if args.obstacles is None else args.obstacles
     alphabet = load_alphabet(args.alphabet or "diff_drive")
     validation = getattr(args, "validation_maps", None) or DEFAULT_VALIDATION_WORLDS
-    starts = getattr(args, "starts", None) or "fixed"
-    if starts == "fixed" and getattr(args, "train_starts", None) is not None:
-        raise LfoError("--train-starts needs --starts random (the fixed start has one training "
-                       "run per world and strategy: the bags)")
-    train_starts = getattr(args, "train_starts", None) or (
-        DEFAULT_TRAIN_STARTS if starts == "random" else 1)
-    check_starts(starts, train_starts)
+    starts, train_starts = starts_of(args)
     methods, info = run_recognition(args.models, args.seed, args.maps, steps, obstacles,
                                     alphabet, context=getattr(args, "context", False),
                                     validation_worlds=validation, starts=starts,

@@ -173,6 +173,8 @@ def plot_confusions(tables: dict[int, RecognitionTables], directory: Path) -> li
 
 
 def build_parser() -> argparse.ArgumentParser:
+    from lfo_recognizer.diff_drive import add_start_arguments
+
     parser = cli.ArgumentParser(
         prog="experiment", description=__doc__.split("\n")[0],
         epilog="example: ros2 run lfo_recognizer experiment --json out.json --plots plots/; "
@@ -188,12 +190,7 @@ def build_parser() -> argparse.ArgumentParser:
                              "the grid's defaults and selected on diff-drive validation worlds")
     parser.add_argument("--alphabet", metavar="PRESET|FILE",
                         help="diff_drive: observation alphabet (default: the diff_drive preset)")
-    parser.add_argument("--starts", choices=["fixed", "random"], default="fixed",
-                        help="diff_drive: start poses: fixed (1, 19, east, as the bags) or "
-                             "random per world (training runs then simulated, not the bags)")
-    parser.add_argument("--train-starts", type=natural, metavar="K",
-                        help="diff_drive with --starts random: training runs per training "
-                             "world and strategy (default 16)")
+    add_start_arguments(parser)
     parser.add_argument("--maps", type=natural, default=DEFAULT_TEST_MAPS,
                         help="random test maps (worlds)")
     parser.add_argument("--steps", type=natural, help=f"steps per trace (default {DEFAULT_STEPS}; "
@@ -233,7 +230,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         from lfo_recognizer import diff_drive
         return diff_drive.main(args)
     for flag, given in (("--starts", args.starts != "fixed"),
-                        ("--train-starts", args.train_starts is not None),
+                        ("--train-starts", getattr(args, "train_starts", None) is not None),
                         ("--alphabet", args.alphabet is not None),
                         ("--context", args.context)):
         if given:
