@@ -144,12 +144,30 @@ def observe_commands(ranges, v, w):
     return zeros, zeros
 
 
-def _runs(worlds, strategies, steps, seeds, alphabet) -> ContinuousResult:
+def _runs(worlds, strategies, steps, seeds, alphabet, progress=None) -> ContinuousResult:
     observer = BatchObserver(alphabet)
     sense = max(SENSE_RANGE, observer.max_threshold) + 0.1
     if sense >= RANGE_MAX:
         sense = RANGE_MAX
-    return simulate_continuous(worlds, strategies, steps, seeds, observer, sense_range=sense)
+    return simulate_continuous(worlds, strategies, steps, seeds, observer, sense_range=sense,
+                               progress=progress)
+
+
+class _Phases:
+    """One tqdm bar per phase of the experiment on stderr (none when ``enabled`` is false)."""
+
+    def __init__(self, enabled: bool):
+        self.enabled = enabled
+
+    def __call__(self, description: str, total: int | None = None, unit: str = "step"):
+        import contextlib
+        import sys
+
+        from tqdm import tqdm
+
+        if not self.enabled:
+            return contextlib.nullcontext(None)
+        return tqdm(total=total, desc=description, unit=unit, file=sys.stderr, leave=False)
 
 
 def check_starts(starts: str, train_starts: int = 1) -> None:
@@ -189,7 +207,7 @@ def starts_of(args) -> tuple[str, int]:
 
 def training_runs(steps: int = DEFAULT_STEPS, seed: int = DEFAULT_SEED,
                   alphabet: Alphabet | str = "diff_drive", starts: str = "fixed",
-                  train_starts: int = 1) -> ContinuousResult:
+                  train_starts: int = 1, progress=None) -> ContinuousResult:
     """The training runs, strategy-major: with the fixed start the 36 of ``bags/diff_drive/``;
     with random starts ``train_starts`` per training world and strategy (world-major within a
     strategy), each from its own random pose."""
@@ -203,7 +221,7 @@ def training_runs(steps: int = DEFAULT_STEPS, seed: int = DEFAULT_SEED,
         worlds = with_random_starts(worlds, derive_seeds(seed, 2, START_STREAM)[1])
         if train_starts > 1:
             robots = derive_seeds(seed, len(names), TRAINING_ROBOT_STREAM)
-    return _runs(worlds, names, steps, robots, alphabet)
+    return _runs(worlds, names, steps, robots, alphabet, progress)
 
 
 def held_out_worlds(n_worlds: int = DEFAULT_TEST_WORLDS, seed: int = DEFAULT_SEED,
@@ -229,7 +247,7 @@ def validation_worlds(n_worlds: int = DEFAULT_VALIDATION_WORLDS, seed: int = DEF
 
 def test_runs(n_worlds: int = DEFAULT_TEST_WORLDS, steps: int = DEFAULT_STEPS,
               seed: int = DEFAULT_SEED, obstacles: int = DEFAULT_OBSTACLES,
-              alphabet: Alphabet | str = "diff_drive", starts: str = "fixed"
+              alphabet: Alphabet | str = "diff_drive", starts: str = "fixed", progress=None
               ) -> ContinuousResult:
     """Every strategy on every test world; robot ``s * n_worlds + i`` is strategy s on world i
     (with random starts all six from world i's one random pose)."""
@@ -238,7 +256,7 @@ def test_runs(n_worlds: int = DEFAULT_TEST_WORLDS, steps: int = DEFAULT_STEPS,
     all_worlds = [w for _ in STRATEGY_NAMES for w in worlds]
     names = [s for s in STRATEGY_NAMES for _ in worlds]
     seeds = derive_seeds(seed, len(all_worlds), TEST_STREAM)
-    return _runs(all_worlds, names, steps, seeds, alphabet)
+    return _runs(all_worlds, names, steps, seeds, alphabet, progress)
 
 
 def validation_world_seeds(seed: int = DEFAULT_SEED,
@@ -255,8 +273,8 @@ def validation_world_seeds(seed: int = DEFAULT_SEED,
 
 def validation_runs(n_worlds: int = DEFAULT_VALIDATION_WORLDS,
                     steps: int = DEFAULT_VALIDATION_STEPS, seed: int = DEFAULT_SEED,
-                    alphabet: Alphabet | str = "diff_drive", starts: str = "fixed"
-                    ) -> tuple[ContinuousResult, dict]:
+                    alphabet: Alphabet | str = "diff_drive", starts: str = "fixed",
+                    progress=None) -> tuple[ContinuousResult, dict]:
     """Every strategy on the validation worlds (default obstacles), and their record."""
     alphabet = load_alphabet(alphabet)
     world_seeds = validation_world_seeds(seed, n_worlds)
@@ -269,7 +287,7 @@ def validation_runs(n_worlds: int = DEFAULT_VALIDATION_WORLDS,
               "obstacles": DEFAULT_OBSTACLES, "starts": starts,
               "world_seeds": [int(w) for w in world_seeds],
               "disjoint_from_test_and_training_worlds": True}
-    return _runs(all_worlds, names, steps, robot_seeds, alphabet), record
+    return _runs(all_worlds, names, steps, robot_seeds, alphabet, progress), record
 
 
 def traces_by_strategy(runs: ContinuousResult, alphabet: Alphabet) -> dict[str, list[Trace]]:
@@ -406,7 +424,8 @@ def evaluate_context(train: dict[str, list[Trace]], test: ContinuousResult, n_wo
 
 def select_context(train: dict[str, list[Trace]], seed: int, alphabet: Alphabet,
                    n_worlds: int = DEFAULT_VALIDATION_WORLDS,
-                   steps: int = DEFAULT_VALIDATION_STEPS, starts: str = "fixed"):
+                   steps: int = DEFAULT_VALIDATION_STEPS, starts: str = "fixed",
+                   phases: _Phases | None = None):
     """The grid's rule (:func:`lfo_recognizer.context_select.select`: greedy forward
     selection, then the hyper-parameter grid, on the recogniser's validation log-loss) on
     diff-drive validation worlds, over :data:`~lfo_recognizer.context.DIFF_DRIVE_FEATURES`,
@@ -415,11 +434,14 @@ def select_context(train: dict[str, list[Trace]], seed: int, alphabet: Alphabet,
     from lfo_recognizer.context import DIFF_DRIVE_FEATURES
     from lfo_recognizer.context_select import select
 
-    runs, record = validation_runs(n_worlds, steps, seed, alphabet, starts)
+    phases = phases or _Phases(False)
+    with phases(f"validation: {6 * n_worlds} runs", steps) as bar:
+        runs, record = validation_runs(n_worlds, steps, seed, alphabet, starts, bar)
     validation = traces_by_strategy(runs, alphabet)
     record["grid"] = {k: list(v) for k, v in DIFF_DRIVE_GRID.items()}
-    return select(train, validation, candidates=DIFF_DRIVE_FEATURES,
-                  grid=DIFF_DRIVE_GRID), record
+    with phases("context selection", unit="model") as bar:
+        return select(train, validation, candidates=DIFF_DRIVE_FEATURES,
+                      grid=DIFF_DRIVE_GRID, progress=bar), record
 
 
 def run_recognition(models: Sequence[int] = (1, 2, 3), seed: int = DEFAULT_SEED,
@@ -428,22 +450,26 @@ def run_recognition(models: Sequence[int] = (1, 2, 3), seed: int = DEFAULT_SEED,
                     alphabet: Alphabet | str = "diff_drive",
                     context: bool = False,
                     validation_worlds: int = DEFAULT_VALIDATION_WORLDS,
-                    starts: str = "fixed", train_starts: int = 1
+                    starts: str = "fixed", train_starts: int = 1, progress: bool = False
                     ) -> tuple[list[MethodResult], dict]:
     """Train on the six training worlds, test on ``n_worlds`` held-out ones; with ``context``,
     the context model twice: with the grid-selected defaults, and selected on
     ``validation_worlds`` diff-drive validation worlds (of at most
     :data:`DEFAULT_VALIDATION_STEPS` steps, and never longer than the test traces);
-    ``starts`` and ``train_starts`` as the module doc."""
+    ``starts`` and ``train_starts`` as the module doc; ``progress``: a bar per phase on
+    stderr."""
     import time
 
     check_starts(starts, train_starts)
     alphabet = load_alphabet(alphabet)
+    phases = _Phases(progress)
     started = time.perf_counter()
-    train = traces_by_strategy(training_runs(steps, seed, alphabet, starts, train_starts),
-                               alphabet)
+    with phases(f"training: {6 * len(TRAINING_SEEDS) * train_starts} runs", steps) as bar:
+        train = traces_by_strategy(training_runs(steps, seed, alphabet, starts, train_starts,
+                                                 bar), alphabet)
     t_train = time.perf_counter()
-    test = test_runs(n_worlds, steps, seed, obstacles, alphabet, starts)
+    with phases(f"test: {6 * n_worlds} runs", steps) as bar:
+        test = test_runs(n_worlds, steps, seed, obstacles, alphabet, starts, bar)
     t_test = time.perf_counter()
     methods, info = [], {}
     for model in models:
@@ -465,7 +491,8 @@ def run_recognition(models: Sequence[int] = (1, 2, 3), seed: int = DEFAULT_SEED,
                 "context model, the committed selection (fixed-start validation)",
                 DIFF_DRIVE_CONTEXTS, DIFF_DRIVE_CONTEXT_PARAMS))
         selection, record = select_context(train, seed, alphabet, validation_worlds,
-                                           min(steps, DEFAULT_VALIDATION_STEPS), starts)
+                                           min(steps, DEFAULT_VALIDATION_STEPS), starts,
+                                           phases)
         info["select_s"] = round(time.perf_counter() - t_select, 2)
         methods.append(evaluate_context(train, test, n_worlds, alphabet,
                                         "context model, selected on diff-drive validation",
@@ -595,7 +622,8 @@ def main(args) -> int:
     methods, info = run_recognition(args.models, args.seed, args.maps, steps, obstacles,
                                     alphabet, context=getattr(args, "context", False),
                                     validation_worlds=validation, starts=starts,
-                                    train_starts=train_starts)
+                                    train_starts=train_starts,
+                                    progress=not getattr(args, "quiet", False))
     config = {"seed": args.seed, "worlds": args.maps, "steps": steps, "obstacles": obstacles,
               "alphabet": alphabet.name,
               "training": "6 training worlds (seeds 101-106) x steps per strategy"}

@@ -35,8 +35,9 @@ class ContinuousResult:
 
 def simulate_continuous(worlds: Sequence[World], strategy_names: Sequence[str], steps: int,
                         seeds: Sequence[int], observe: Observe,
-                        sense_range: float = RANGE_MAX) -> ContinuousResult:
-    """Robot i runs ``strategy_names[i]`` in ``worlds[i]`` for ``steps`` steps."""
+                        sense_range: float = RANGE_MAX, progress=None) -> ContinuousResult:
+    """Robot i runs ``strategy_names[i]`` in ``worlds[i]`` for ``steps`` steps;
+    ``progress`` (e.g. a tqdm bar) gets ``update(1)`` after every step."""
     n = len(worlds)
     engine = BatchEngine(list(worlds), sense_range=sense_range)
     names = sorted(set(strategy_names))
@@ -58,4 +59,6 @@ def simulate_continuous(worlds: Sequence[World], strategy_names: Sequence[str], 
         commands[:, t, 0], commands[:, t, 1] = v, w
         poses[:, t] = engine.pose
         engine.step(v, w)
+        if progress is not None:
+            progress.update(1)
     return ContinuousResult(percepts, actions, commands, poses, engine.collisions.copy())
