@@ -86,7 +86,9 @@ from roomba_sim.errors import LfoError
 #: defaults sized for a few minutes on a 2-core machine (``--maps``/``--steps`` for more)
 DEFAULT_TEST_WORLDS = 20
 DEFAULT_STEPS = 1500
-#: randomness streams (the recognition experiment's diff-drive streams are 20-24)
+#: randomness streams (the recognition experiment's diff-drive streams are 20-24, and 29-31
+#: for random starts: 30 and 31 there with seed 2016 itself, here with seed + model or an
+#: offset, so no generator is shared)
 ROLLOUT_STREAM, ACCURACY_STREAM, CONTEXT_ROLLOUT_STREAM, CONTEXT_ACCURACY_STREAM = 30, 31, 32, 33
 VALIDATION_ROLLOUT_STREAM = 34
 #: validation worlds on which the CTX clone's rollout settings are chosen

@@ -62,18 +62,20 @@ DEFAULT_VALIDATION_WORLDS, DEFAULT_VALIDATION_STEPS = 48, 3000
 #: (the continuous robot's long contexts are sparse for its random strategies)
 DIFF_DRIVE_GRID = {"strength": (0.5, 2.0, 8.0), "adapt": (0.3, 1.0, 3.0),
                    "population": (0.3, 1.0)}
+#: start poses (module doc); the streams of the random poses of the validation and training
+#: worlds (the first and second seed of one stream), of the test worlds, and of the robots of
+#: the training runs when a training world has more than one start. lfo_cloner.diff_drive's
+#: streams 30-34 are drawn with other seeds (seed + model) or offsets, so no generator is
+#: shared.
+STARTS = ("fixed", "random")
+START_STREAM, TRAINING_ROBOT_STREAM, TEST_START_STREAM = 29, 30, 31
+#: training runs per training world and strategy with random starts (64 gave no more than 16
+#: on validation: docs/diff_drive.md, "Random start poses on the test worlds")
+DEFAULT_TRAIN_STARTS = 16
 #: The context model's contexts and hyper-parameters that this experiment selected on the
 #: diff-drive validation worlds (docs/results/diff_drive_recognition.json, "context_selection";
 #: seeds disjoint from the test worlds; a test checks they agree): the demo's act 3 and the
 #: cloning experiment's CTX clone use them.
-#: start poses (module doc); the streams of the random poses of the validation and training
-#: worlds (the first and second seed of one stream), of the test worlds, and of the robots of
-#: the training runs when a training world has more than one start
-STARTS = ("fixed", "random")
-START_STREAM, TRAINING_ROBOT_STREAM, TEST_START_STREAM = 29, 30, 31
-#: training runs per training world and strategy with random starts (64 gave no more than 16
-#: on validation: docs/diff_drive.md, "Start poses")
-DEFAULT_TRAIN_STARTS = 16
 DIFF_DRIVE_CONTEXTS = ("y1", "d3", "long_prev2_run", "x1")
 DIFF_DRIVE_CONTEXT_PARAMS = {"strength": 8.0, "adapt": 0.3, "population": 0.3}
 
@@ -225,7 +227,7 @@ def training_runs(steps: int = DEFAULT_STEPS, seed: int = DEFAULT_SEED,
 
 
 def held_out_worlds(n_worlds: int = DEFAULT_TEST_WORLDS, seed: int = DEFAULT_SEED,
-                obstacles: int = DEFAULT_OBSTACLES, starts: str = "fixed") -> list[World]:
+                    obstacles: int = DEFAULT_OBSTACLES, starts: str = "fixed") -> list[World]:
     """The held-out test worlds, with their start poses (the recognition and cloning
     experiments' both)."""
     check_starts(starts)
