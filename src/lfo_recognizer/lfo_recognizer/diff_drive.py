@@ -155,21 +155,14 @@ def _runs(worlds, strategies, steps, seeds, alphabet, progress=None) -> Continuo
                                progress=progress)
 
 
-class _Phases:
-    """One tqdm bar per phase of the experiment on stderr (none when ``enabled`` is false)."""
+def _bar(description: str, progress: bool, total: int | None = None, unit: str = "step"):
+    """A tqdm bar on stderr for one phase of the experiment (a no-op unless ``progress``)."""
+    import sys
 
-    def __init__(self, enabled: bool):
-        self.enabled = enabled
+    from tqdm import tqdm
 
-    def __call__(self, description: str, total: int | None = None, unit: str = "step"):
-        import contextlib
-        import sys
-
-        from tqdm import tqdm
-
-        if not self.enabled:
-            return contextlib.nullcontext(None)
-        return tqdm(total=total, desc=description, unit=unit, file=sys.stderr, leave=False)
+    return tqdm(total=total, desc=description, unit=unit, file=sys.stderr, leave=False,
+                disable=not progress)
 
 
 def check_starts(starts: str, train_starts: int = 1) -> None:
@@ -427,7 +420,7 @@ def evaluate_context(train: dict[str, list[Trace]], test: ContinuousResult, n_wo
 def select_context(train: dict[str, list[Trace]], seed: int, alphabet: Alphabet,
                    n_worlds: int = DEFAULT_VALIDATION_WORLDS,
                    steps: int = DEFAULT_VALIDATION_STEPS, starts: str = "fixed",
-                   phases: _Phases | None = None):
+                   progress: bool = False):
     """The grid's rule (:func:`lfo_recognizer.context_select.select`: greedy forward
     selection, then the hyper-parameter grid, on the recogniser's validation log-loss) on
     diff-drive validation worlds, over :data:`~lfo_recognizer.context.DIFF_DRIVE_FEATURES`,
@@ -436,12 +429,11 @@ def select_context(train: dict[str, list[Trace]], seed: int, alphabet: Alphabet,
     from lfo_recognizer.context import DIFF_DRIVE_FEATURES
     from lfo_recognizer.context_select import select
 
-    phases = phases or _Phases(False)
-    with phases(f"validation: {6 * n_worlds} runs", steps) as bar:
+    with _bar(f"validation: {6 * n_worlds} runs", progress, steps) as bar:
         runs, record = validation_runs(n_worlds, steps, seed, alphabet, starts, bar)
     validation = traces_by_strategy(runs, alphabet)
     record["grid"] = {k: list(v) for k, v in DIFF_DRIVE_GRID.items()}
-    with phases("context selection", unit="model") as bar:
+    with _bar("context selection", progress, unit="model") as bar:
         return select(train, validation, candidates=DIFF_DRIVE_FEATURES,
                       grid=DIFF_DRIVE_GRID, progress=bar), record
 
@@ -464,13 +456,13 @@ def run_recognition(models: Sequence[int] = (1, 2, 3), seed: int = DEFAULT_SEED,
 
     check_starts(starts, train_starts)
     alphabet = load_alphabet(alphabet)
-    phases = _Phases(progress)
     started = time.perf_counter()
-    with phases(f"training: {6 * len(TRAINING_SEEDS) * train_starts} runs", steps) as bar:
+    with _bar(f"training: {6 * len(TRAINING_SEEDS) * train_starts} runs", progress,
+              steps) as bar:
         train = traces_by_strategy(training_runs(steps, seed, alphabet, starts, train_starts,
                                                  bar), alphabet)
     t_train = time.perf_counter()
-    with phases(f"test: {6 * n_worlds} runs", steps) as bar:
+    with _bar(f"test: {6 * n_worlds} runs", progress, steps) as bar:
         test = test_runs(n_worlds, steps, seed, obstacles, alphabet, starts, bar)
     t_test = time.perf_counter()
     methods, info = [], {}
@@ -494,7 +486,7 @@ def run_recognition(models: Sequence[int] = (1, 2, 3), seed: int = DEFAULT_SEED,
                 DIFF_DRIVE_CONTEXTS, DIFF_DRIVE_CONTEXT_PARAMS))
         selection, record = select_context(train, seed, alphabet, validation_worlds,
                                            min(steps, DEFAULT_VALIDATION_STEPS), starts,
-                                           phases)
+                                           progress)
         info["select_s"] = round(time.perf_counter() - t_select, 2)
         methods.append(evaluate_context(train, test, n_worlds, alphabet,
                                         "context model, selected on diff-drive validation",
