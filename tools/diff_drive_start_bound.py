@@ -54,18 +54,12 @@ def misses(train, runs, n_worlds: int) -> list[str]:
     """The committed context model's misrecognised traces: the name it gave, its margin over
     the true model (nats over the whole trace), and how confined the run was (distinct 1 m
     cells the robot visited in steps 1000 on, and its collisions)."""
-    from lfo_recognizer.context import ContextModel, context_log_proba
-    from lfo_recognizer.traces import Trace
+    from lfo_recognizer.context_select import fit_models, log_likelihoods
 
     names = ds.STRATEGY_NAMES
-    params = dict(dd.DIFF_DRIVE_CONTEXT_PARAMS)
-    population = ContextModel(dd.DIFF_DRIVE_CONTEXTS, **params).counts_of(
-        [t for s in names for t in train[s]])
-    models = [ContextModel(dd.DIFF_DRIVE_CONTEXTS, label=s, alphabet=ALPHABET, **params).fit(
-        train[s], background=population) for s in names]
-    traces = [Trace(x, y, ALPHABET.n_percepts, ALPHABET.n_actions)
-              for x, y in zip(runs.percepts, runs.actions)]
-    log_lik = np.array([rows.sum(axis=1) for rows in context_log_proba(models, traces)])
+    models = fit_models(train, dd.DIFF_DRIVE_CONTEXTS, **dd.DIFF_DRIVE_CONTEXT_PARAMS)
+    by_strategy = dd.traces_by_strategy(runs, ALPHABET)
+    log_lik = log_likelihoods(models, [t for s in names for t in by_strategy[s]]).T  # (n, M)
     truth = np.repeat(np.arange(len(names)), n_worlds)
     named = log_lik.argmax(axis=1)
     cells = np.array([len({(int(x), int(y)) for x, y in pose[1000:, :2]})
