@@ -78,6 +78,11 @@ DEFAULT_TRAIN_STARTS = 16
 #: cloning experiment's CTX clone use them.
 DIFF_DRIVE_CONTEXTS = ("y1", "d3", "long_prev2_run", "x1")
 DIFF_DRIVE_CONTEXT_PARAMS = {"strength": 8.0, "adapt": 0.3, "population": 0.3}
+#: the run n-gram classifier (:mod:`lfo_recognizer.run_grams`): its hyper-parameters and its
+#: random-start training runs per training world and strategy, chosen on the random-start
+#: validation worlds by ``tools/run_gram_select.py`` (the lowest validation log-loss)
+RUN_GRAM_PARAMS = {"n_max": 7, "C": 30.0}
+RUN_GRAM_TRAIN_STARTS = 64
 
 
 def diff_drive_training_seeds(seed: int = DEFAULT_SEED) -> list[int]:
@@ -417,6 +422,38 @@ def evaluate_context(train: dict[str, list[Trace]], test: ContinuousResult, n_wo
     return MethodResult(name, risks.mean(axis=2), confusion, steps)
 
 
+def evaluate_run_grams(train: dict[str, list[Trace]], test: ContinuousResult, n_worlds: int,
+                       name: str = "run n-gram classifier", params: dict | None = None
+                       ) -> MethodResult:
+    """The run n-gram classifier fitted on ``train``, on the test runs. ``mean_risk`` is its
+    mean -log2 P(strategy | trace); steps to decision come from its decisions after each
+    completed run (:meth:`RunGramClassifier.running_predictions`)."""
+    from lfo_recognizer.run_grams import RunGramClassifier
+
+    traces = [t for s in STRATEGY_NAMES for t in train[s]]
+    labels = [s for s in STRATEGY_NAMES for _ in train[s]]
+    model = RunGramClassifier(**(params or RUN_GRAM_PARAMS)).fit(traces, labels)
+    order = [model.classes_.index(s) for s in STRATEGY_NAMES]
+    k, m = len(STRATEGY_NAMES), test.percepts.shape[1]
+    tests = [Trace(x, y, train[STRATEGY_NAMES[0]][0].n_percepts,
+                   train[STRATEGY_NAMES[0]][0].n_actions)
+             for x, y in zip(test.percepts, test.actions)]
+    log_p = model.predict_log_proba(tests)[:, order]                    # (n, k)
+    risks = (-log_p.T / np.log(2)).reshape(k, k, n_worlds)
+    winners = log_p.argmax(axis=1).reshape(k, n_worlds)
+    confusion = np.stack([(winners == j).mean(axis=1) for j in range(k)])
+    truth = np.repeat(np.arange(k), n_worlds)
+    steps = np.empty(len(tests), dtype=np.int64)
+    for i, trace in enumerate(tests):
+        at, decided = model.running_predictions(trace)
+        right = np.asarray(order)[truth[i]] == decided
+        # the first decision of the final streak of right ones (none: finally wrong)
+        wrong_after = np.flatnonzero(~right)
+        first = 0 if wrong_after.size == 0 else wrong_after[-1] + 1
+        steps[i] = at[first] if right[-1] else m + 1
+    return MethodResult(name, risks.mean(axis=2), confusion, steps.reshape(k, n_worlds))
+
+
 def select_context(train: dict[str, list[Trace]], seed: int, alphabet: Alphabet,
                    n_worlds: int = DEFAULT_VALIDATION_WORLDS,
                    steps: int = DEFAULT_VALIDATION_STEPS, starts: str = "fixed",
@@ -491,9 +528,23 @@ def run_recognition(models: Sequence[int] = (1, 2, 3), seed: int = DEFAULT_SEED,
         methods.append(evaluate_context(train, test, n_worlds, alphabet,
                                         "context model, selected on diff-drive validation",
                                         selection.contexts, selection.params))
+        t_grams = time.perf_counter()
+        gram_train, gram_starts = train, train_starts
+        if starts == "random" and train_starts != RUN_GRAM_TRAIN_STARTS:
+            gram_starts = RUN_GRAM_TRAIN_STARTS
+            with _bar(f"classifier training: {6 * len(TRAINING_SEEDS) * gram_starts} runs",
+                      progress, steps) as bar:
+                gram_train = traces_by_strategy(training_runs(
+                    steps, seed, alphabet, starts, gram_starts, bar), alphabet)
+        methods.append(evaluate_run_grams(gram_train, test, n_worlds))
+        info["run_grams_s"] = round(time.perf_counter() - t_grams, 2)
+        info["run_grams"] = {**RUN_GRAM_PARAMS, "train_starts": gram_starts,
+                             "chosen_by": "tools/run_gram_select.py on the 48 random-start "
+                                          "validation worlds (streams 23/24, starts 29)"}
     info.update({"simulate_training_s": round(t_train - started, 2),
             "simulate_test_s": round(t_test - t_train, 2),
-            "score_s": round(time.perf_counter() - t_test - info.get("select_s", 0), 2),
+            "score_s": round(time.perf_counter() - t_test - info.get("select_s", 0)
+                             - info.get("run_grams_s", 0), 2),
             "identifiable_steps": _bound_summary(identifiable_steps(
                 test.percepts, test.actions, len(STRATEGY_NAMES))),
             "collisions_per_run": (test.collisions.reshape(len(STRATEGY_NAMES), -1)
@@ -542,11 +593,11 @@ def format_results(methods: Sequence[MethodResult], config: dict) -> str:
 
 
 def results_to_json(methods: Sequence[MethodResult], config: dict, info: dict) -> dict:
-    timing = {k: v for k, v in info.items() if k != "context_selection"}
+    apart = ("context_selection", "run_grams")
+    timing = {k: v for k, v in info.items() if k not in apart}
     return {"experiment": "recognition on the continuous diff-drive world (issue 9)",
             "config": config, "strategies": list(STRATEGY_NAMES), "timing": timing,
-            **({"context_selection": info["context_selection"]}
-               if "context_selection" in info else {}),
+            **{k: info[k] for k in apart if k in info},
             "methods": [m.to_json() for m in methods]}
 
 
@@ -630,6 +681,13 @@ def main(args) -> int:
                                    "identifiable_steps": info["identifiable_steps"]}))
     if "context_selection" in info:
         print(format_selection(info["context_selection"]))
+    if "run_grams" in info:
+        g = info["run_grams"]
+        print(f"### Run n-gram classifier\n\nLogistic regression on TF-IDF counts of n-grams "
+              f"(n <= {g['n_max']}) of the action runs (`lfo_recognizer.run_grams`), C "
+              f"{g['C']:g}, trained on {g['train_starts']} run(s) per training world and "
+              f"strategy; chosen by {g['chosen_by']}. Steps to decision: its decision after "
+              f"each completed run.\n")
     print(f"_simulated in {info['simulate_training_s'] + info['simulate_test_s']:.1f} s, "
           f"scored in {info['score_s']:.1f} s_")
     if args.json:

@@ -11,6 +11,7 @@ import pytest
 from lfo_recognizer.alphabets import load_alphabet
 from lfo_recognizer.context import DIFF_DRIVE_FEATURES
 from lfo_recognizer.diff_drive import (
+    RUN_GRAM_TRAIN_STARTS,
     BatchObserver,
     decisions,
     diff_drive_training_seeds,
@@ -88,8 +89,14 @@ def test_experiment_selects_the_context_model_on_validation_worlds(tmp_path, cap
                             "--json", str(out)]) == 0
     doc = json.loads(out.read_text())
     names = [m["name"] for m in doc["methods"]]
-    assert names[-2:] == ["context model, grid-selected defaults",
-                          "context model, selected on diff-drive validation"]
+    assert names[-3:] == ["context model, grid-selected defaults",
+                          "context model, selected on diff-drive validation",
+                          "run n-gram classifier"]
+    # the classifier: trained on the bags' runs from the fixed start, decided per run
+    assert doc["run_grams"]["train_starts"] == 1
+    grams = doc["methods"][-1]
+    assert np.allclose(np.array(grams["confusion"]).sum(axis=0), 1.0)
+    assert 1 <= grams["decision_steps_median"] <= 121
     selection = doc["context_selection"]
     assert selection["validation"]["world_seeds"] == validation_world_seeds(2016, 1)
     assert selection["validation"]["steps"] == 120
@@ -141,9 +148,11 @@ def test_random_starts_move_every_run_and_keep_the_worlds(tmp_path):
     doc = json.loads(out.read_text())
     assert doc["config"]["starts"] == "random" and doc["config"]["train_starts"] == 2
     assert doc["context_selection"]["validation"]["starts"] == "random"
-    assert [m["name"] for m in doc["methods"]][-2:] == [
+    assert [m["name"] for m in doc["methods"]][-3:] == [
         "context model, the committed selection (fixed-start validation)",
-        "context model, selected on diff-drive validation"]
+        "context model, selected on diff-drive validation", "run n-gram classifier"]
+    # the classifier's own training starts (chosen on validation), not --train-starts
+    assert doc["run_grams"]["train_starts"] == RUN_GRAM_TRAIN_STARTS != 2
     with pytest.raises(LfoError, match="--train-starts"):
         experiment_main(["--world", "diff_drive", "--maps", "1", "--train-starts", "2"])
     with pytest.raises(LfoError, match="is for --world diff_drive"):

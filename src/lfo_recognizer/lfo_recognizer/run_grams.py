@@ -1,0 +1,272 @@
+"""A discriminative trace classifier: logistic regression on n-grams of the action runs.
+
+The generative recognisers (the paper's PFA, :mod:`lfo_recognizer.context`) sum a
+log-likelihood over every step, so two behaviours that differ only at a few decisions in
+thousands of steps (CRASH against RND_CRASH: one turn's length; ZIGZAG against RND_ZIGZAG:
+the side of a U-turn at a lane's end) are told apart by a few nats that the estimation noise of
+every other step can drown. :class:`RunGramClassifier` is the other family: it learns which
+patterns of a trace tell the behaviours apart, and weighs only those.
+
+**Tokens.** A trace's actions are cut into runs (maximal stretches of one action). Each run
+becomes one token per *resolution*:
+
+* ``exact``: the action and the run's length, capped at ``run_cap`` (longer runs share one
+  value): a timed 10-step turn or a 25-step manoeuvre;
+* ``log2``: the action and the bit length of the run's length (1; 2-3; 4-7; ..);
+* ``none``: the action alone;
+* ``end``: the action and the percept at the step after the run (what the robot saw when it
+  changed its action; -1 for the trace's last run).
+
+**Features.** The counts of every n-gram of consecutive tokens, n = 1..``n_max``, of each
+resolution, as sublinear TF-IDF (1 + log count, times the smoothed inverse document frequency)
+normalised to unit length: scikit-learn's ``DictVectorizer`` and ``TfidfTransformer``. Only
+action codes and percept codes enter the tokens, so any alphabet works.
+
+**Classifier.** Multinomial logistic regression (scikit-learn's ``LogisticRegression``, L2,
+inverse strength ``C``). The fitted vocabulary, IDF weights and coefficients are kept as
+arrays, so :meth:`predict_proba` is a sparse product and a softmax in numpy, and a model file is
+plain JSON (``format: lfo-run-grams``, version 1, sealed with a SHA-256 like the other model
+files; never a pickle).
+
+**Running decisions.** :meth:`running_predictions` classifies every prefix of a trace that
+ends where a run ends (the step at which the action changes), and the whole trace last: the
+decision a live user would see, updated once per completed run.
+"""
+
+from __future__ import annotations
+
+from collections import Counter
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+
+from lfo_recognizer.model_files import FileKind, write_json
+from lfo_recognizer.pfa import ModelFileError, NotFittedError
+from lfo_recognizer.traces import Trace
+from roomba_sim.errors import LfoError
+
+RUN_GRAMS_FILE = FileKind("lfo-run-grams", 1, "model file", ModelFileError,
+                          "fit one with lfo_recognizer.run_grams.RunGramClassifier", "refit",
+                          "lfo_recognizer")
+RESOLUTIONS = ("exact", "log2", "none", "end")
+
+
+class RunGramError(LfoError, ValueError):
+    """Bad hyper-parameters or training data of a run n-gram classifier."""
+
+
+def runs_of(actions: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(action, length, first step) of every maximal run of one action."""
+    actions = np.asarray(actions, dtype=np.int64)
+    if actions.size == 0:
+        empty = np.zeros(0, dtype=np.int64)
+        return empty, empty, empty
+    starts = np.r_[0, np.flatnonzero(np.diff(actions)) + 1]
+    lengths = np.diff(np.r_[starts, actions.size])
+    return actions[starts], lengths, starts
+
+
+def run_tokens(percepts: np.ndarray, actions: np.ndarray, resolution: str,
+               run_cap: int) -> list[str]:
+    """One token per run of ``actions`` at one resolution (see the module doc)."""
+    acts, lengths, starts = runs_of(actions)
+    if resolution == "exact":
+        return [f"{a}:{min(n, run_cap)}" for a, n in zip(acts.tolist(), lengths.tolist())]
+    if resolution == "log2":
+        return [f"{a}:{n.bit_length()}" for a, n in zip(acts.tolist(), lengths.tolist())]
+    if resolution == "none":
+        return [str(a) for a in acts.tolist()]
+    if resolution == "end":
+        ends = np.r_[np.asarray(percepts, dtype=np.int64)[starts[1:]], -1]
+        return [f"{a}:{e}" for a, e in zip(acts.tolist(), ends.tolist())]
+    raise RunGramError(f"unknown resolution {resolution!r}; choose from {', '.join(RESOLUTIONS)}")
+
+
+def ngram_increments(tokens: dict[str, list[str]], n_max: int) -> list[list[str]]:
+    """Per run j, the n-grams (every resolution, n = 1..n_max) that end at run j."""
+    n_runs = len(next(iter(tokens.values()))) if tokens else 0
+    out: list[list[str]] = [[] for _ in range(n_runs)]
+    for resolution, toks in tokens.items():
+        for j in range(n_runs):
+            for n in range(1, min(n_max, j + 1) + 1):
+                out[j].append(f"{resolution}|{','.join(toks[j - n + 1: j + 1])}")
+    return out
+
+
+class RunGramClassifier:
+    """Logistic regression on run n-grams of whole traces (see the module doc).
+
+    ``n_max``: the longest n-gram; ``resolutions``: which tokens (:data:`RESOLUTIONS`);
+    ``C``: the inverse L2 strength; ``run_cap``: the longest exact run length.
+    Learned: ``classes_`` (labels), ``vocabulary_`` (feature → column), ``idf_``, ``coef_``
+    (classes × features), ``intercept_``, ``n_percepts_``, ``n_actions_``.
+    """
+
+    def __init__(self, n_max: int = 7, resolutions: Sequence[str] = RESOLUTIONS,
+                 C: float = 30.0, run_cap: int = 32, max_iter: int = 5000):
+        self.n_max = n_max
+        self.resolutions = tuple(resolutions)
+        self.C = C
+        self.run_cap = run_cap
+        self.max_iter = max_iter
+
+    def _check_params(self) -> None:
+        if not isinstance(self.n_max, (int, np.integer)) or self.n_max < 1:
+            raise RunGramError(f"n_max must be a positive integer, not {self.n_max!r}")
+        if not self.resolutions or set(self.resolutions) - set(RESOLUTIONS):
+            raise RunGramError(f"resolutions {list(self.resolutions)!r}: choose one or more of "
+                               f"{', '.join(RESOLUTIONS)}")
+        if not self.C > 0:
+            raise RunGramError(f"C must be positive, not {self.C!r}")
+        if not isinstance(self.run_cap, (int, np.integer)) or self.run_cap < 1:
+            raise RunGramError(f"run_cap must be a positive integer, not {self.run_cap!r}")
+
+    def tokens(self, trace: Trace) -> dict[str, list[str]]:
+        return {r: run_tokens(trace.percepts, trace.actions, r, self.run_cap)
+                for r in self.resolutions}
+
+    def counts(self, trace: Trace) -> Counter:
+        """The n-gram counts of one whole trace."""
+        return Counter(g for grams in ngram_increments(self.tokens(trace), self.n_max)
+                       for g in grams)
+
+    def fit(self, traces: Sequence[Trace], labels: Sequence[str]) -> RunGramClassifier:
+        """Fit on labelled traces (at least two labels)."""
+        # scikit-learn's vectoriser, TF-IDF and logistic regression: the standard text
+        # classifier, used as is; only their fitted arrays are kept (see predict_proba)
+        from sklearn.feature_extraction import DictVectorizer
+        from sklearn.feature_extraction.text import TfidfTransformer
+        from sklearn.linear_model import LogisticRegression
+
+        self._check_params()
+        traces, labels = list(traces), [str(label) for label in labels]
+        if len(traces) != len(labels):
+            raise RunGramError(f"{len(traces)} traces but {len(labels)} labels")
+        if len(set(labels)) < 2:
+            raise RunGramError("a classifier needs traces of at least two behaviours")
+        vectorizer = DictVectorizer()
+        counts = vectorizer.fit_transform([self.counts(t) for t in traces])
+        tfidf = TfidfTransformer(sublinear_tf=True)
+        features = tfidf.fit_transform(counts)
+        regression = LogisticRegression(C=self.C, max_iter=self.max_iter)
+        regression.fit(features, labels)
+        self.classes_ = [str(c) for c in regression.classes_]
+        self.vocabulary_ = {str(k): int(v) for k, v in vectorizer.vocabulary_.items()}
+        self.idf_ = tfidf.idf_.astype(np.float64)
+        coef = regression.coef_.astype(np.float64)
+        intercept = regression.intercept_.astype(np.float64)
+        if len(self.classes_) == 2:    # scikit-learn keeps one row for two classes
+            coef, intercept = np.vstack([-coef, coef]) / 2, np.r_[-intercept, intercept] / 2
+        self.coef_, self.intercept_ = coef, intercept
+        self.n_percepts_ = max(t.n_percepts for t in traces)
+        self.n_actions_ = max(t.n_actions for t in traces)
+        return self
+
+    def _check_fitted(self) -> None:
+        if not hasattr(self, "coef_"):
+            raise NotFittedError("this RunGramClassifier is not fitted; call fit() or load()")
+
+    def _counts_matrix(self, rows: Sequence[Counter]):
+        """n-gram counts over the fitted vocabulary, one CSR row per Counter (unknown
+        n-grams dropped, as scikit-learn's DictVectorizer does)."""
+        from scipy.sparse import csr_matrix
+
+        indptr, indices, values = [0], [], []
+        for row in rows:
+            for gram, count in row.items():
+                column = self.vocabulary_.get(gram)
+                if column is not None:
+                    indices.append(column)
+                    values.append(count)
+            indptr.append(len(indices))
+        return csr_matrix((np.asarray(values, dtype=np.float64),
+                           np.asarray(indices, dtype=np.int64), np.asarray(indptr)),
+                          shape=(len(rows), len(self.idf_)))
+
+    def _tfidf(self, counts):
+        """Sublinear TF-IDF rows of a CSR count matrix, scaled to unit length (what
+        scikit-learn's TfidfTransformer(sublinear_tf=True) computes)."""
+        from scipy.sparse import csr_matrix, diags
+
+        matrix = csr_matrix(counts, dtype=np.float64, copy=True)
+        matrix.eliminate_zeros()
+        matrix.data = (1.0 + np.log(matrix.data)) * self.idf_[matrix.indices]
+        norms = np.sqrt(np.asarray(matrix.multiply(matrix).sum(axis=1)).ravel())
+        norms[norms == 0] = 1.0
+        return diags(1.0 / norms) @ matrix
+
+    def _log_proba(self, counts) -> np.ndarray:
+        scores = np.asarray(self._tfidf(counts) @ self.coef_.T) + self.intercept_
+        scores -= scores.max(axis=1, keepdims=True)
+        return scores - np.log(np.exp(scores).sum(axis=1, keepdims=True))
+
+    def predict_log_proba(self, traces: Sequence[Trace]) -> np.ndarray:
+        """log P(behaviour | trace): (n traces, n classes), columns in ``classes_`` order."""
+        self._check_fitted()
+        return self._log_proba(self._counts_matrix([self.counts(t) for t in traces]))
+
+    def predict_proba(self, traces: Sequence[Trace]) -> np.ndarray:
+        return np.exp(self.predict_log_proba(traces))
+
+    def predict(self, traces: Sequence[Trace]) -> list[str]:
+        return [self.classes_[i] for i in self.predict_log_proba(traces).argmax(axis=1)]
+
+    def running_predictions(self, trace: Trace) -> tuple[np.ndarray, np.ndarray]:
+        """(steps, class index): the decision after each completed run, and for the whole
+        trace last. ``steps[i]`` is how many steps had been observed when decision i was made
+        (a run is complete at the first step of the next one)."""
+        self._check_fitted()
+        from scipy.sparse import csr_matrix, tril, vstack
+
+        increments = ngram_increments(self.tokens(trace), self.n_max)
+        _, _, starts = runs_of(trace.actions)
+        # run j's "end" token is known once run j + 1 starts: the prefixes of the completed
+        # runs are cumulative sums of the per-run n-gram counts, then the whole trace
+        per_run = self._counts_matrix([Counter(grams) for grams in increments[:-1]])
+        n_done = per_run.shape[0]
+        cumulative = tril(np.ones((n_done, n_done)), format="csr") @ per_run
+        whole = self._counts_matrix([self.counts(trace)])
+        steps = np.r_[starts[1:] + 1, len(trace.actions)].astype(np.int64)
+        return steps, self._log_proba(csr_matrix(vstack([cumulative, whole]))).argmax(axis=1)
+
+    def to_dict(self) -> dict:
+        self._check_fitted()
+        features = sorted(self.vocabulary_, key=self.vocabulary_.get)
+        return RUN_GRAMS_FILE.seal({
+            "n_max": int(self.n_max), "resolutions": list(self.resolutions), "C": float(self.C),
+            "run_cap": int(self.run_cap), "classes": self.classes_, "features": features,
+            "idf": self.idf_.tolist(), "coef": self.coef_.tolist(),
+            "intercept": self.intercept_.tolist(), "n_percepts": int(self.n_percepts_),
+            "n_actions": int(self.n_actions_)})
+
+    def save(self, path: str | Path) -> Path:
+        return write_json(path, self.to_dict())
+
+    @classmethod
+    def from_dict(cls, data: dict, source: str = "model") -> RunGramClassifier:
+        data = RUN_GRAMS_FILE.check(data, source)
+        try:
+            model = cls(int(data["n_max"]), data["resolutions"], float(data["C"]),
+                        int(data["run_cap"]))
+            model._check_params()
+            features = [str(f) for f in data["features"]]
+            model.classes_ = [str(c) for c in data["classes"]]
+            model.vocabulary_ = {f: i for i, f in enumerate(features)}
+            model.idf_ = np.asarray(data["idf"], dtype=np.float64)
+            model.coef_ = np.asarray(data["coef"], dtype=np.float64)
+            model.intercept_ = np.asarray(data["intercept"], dtype=np.float64)
+            model.n_percepts_, model.n_actions_ = int(data["n_percepts"]), int(data["n_actions"])
+        except (KeyError, TypeError, ValueError, RunGramError) as exc:
+            raise ModelFileError(f"{source} is a damaged {RUN_GRAMS_FILE.fmt} file "
+                                 f"({exc.__class__.__name__}: {exc}); refit it") from None
+        k, v = len(model.classes_), len(features)
+        if (model.idf_.shape != (v,) or model.coef_.shape != (k, v)
+                or model.intercept_.shape != (k,)):
+            raise ModelFileError(f"{source}: its arrays do not match its {k} classes and {v} "
+                                 f"features; refit it")
+        return model
+
+    @classmethod
+    def load(cls, path: str | Path) -> RunGramClassifier:
+        return cls.from_dict(RUN_GRAMS_FILE.read(path), str(path))

@@ -1,0 +1,128 @@
+"""The run n-gram classifier: tokens by hand, numpy = scikit-learn, running decisions, files."""
+
+from __future__ import annotations
+
+import json
+from collections import Counter
+
+import numpy as np
+import pytest
+
+from lfo_recognizer.pfa import ModelFileError, NotFittedError
+from lfo_recognizer.run_grams import (
+    RunGramClassifier,
+    RunGramError,
+    ngram_increments,
+    run_tokens,
+    runs_of,
+)
+from lfo_recognizer.traces import Trace
+
+#: actions 1 1 1 2 2 0, percepts 5 5 5 6 7 8: runs (1, 3), (2, 2), (0, 1)
+HAND = Trace(np.array([5, 5, 5, 6, 7, 8]), np.array([1, 1, 1, 2, 2, 0]), 9, 3)
+
+
+def test_runs_and_tokens_by_hand():
+    acts, lengths, starts = runs_of(HAND.actions)
+    assert acts.tolist() == [1, 2, 0] and lengths.tolist() == [3, 2, 1]
+    assert starts.tolist() == [0, 3, 5]
+    assert run_tokens(HAND.percepts, HAND.actions, "exact", 2) == ["1:2", "2:2", "0:1"]
+    assert run_tokens(HAND.percepts, HAND.actions, "log2", 32) == ["1:2", "2:2", "0:1"]
+    assert run_tokens(HAND.percepts, HAND.actions, "none", 32) == ["1", "2", "0"]
+    # the percept at the step after each run; the last run has not ended
+    assert run_tokens(HAND.percepts, HAND.actions, "end", 32) == ["1:6", "2:8", "0:-1"]
+    with pytest.raises(RunGramError, match="unknown resolution"):
+        run_tokens(HAND.percepts, HAND.actions, "cubic", 32)
+    assert runs_of(np.zeros(0))[0].size == 0
+
+
+def test_ngrams_by_hand():
+    grams = ngram_increments({"none": ["1", "2", "0"]}, 2)
+    assert grams == [["none|1"], ["none|2", "none|1,2"], ["none|0", "none|2,0"]]
+    counts = RunGramClassifier(n_max=3, resolutions=("none",)).counts(HAND)
+    assert counts == Counter({"none|1": 1, "none|2": 1, "none|0": 1, "none|1,2": 1,
+                              "none|2,0": 1, "none|1,2,0": 1})
+
+
+def behaviours(n: int, seed: int) -> tuple[list[Trace], list[str]]:
+    """Two behaviours that differ only in their turns' lengths: always 10 steps, or 2-20."""
+    rng = np.random.default_rng(seed)
+    traces, labels = [], []
+    for label in ("FIXED", "RANDOM"):
+        for _ in range(n):
+            actions = []
+            while len(actions) < 400:
+                actions += [0] * int(rng.integers(20, 60))
+                turn = 10 if label == "FIXED" else int(rng.integers(2, 21))
+                actions += [int(rng.integers(1, 3))] * turn
+            actions = np.array(actions[:400])
+            percepts = (actions == 0).astype(np.int64)
+            traces.append(Trace(percepts, actions, 2, 3))
+            labels.append(label)
+    return traces, labels
+
+
+def test_predictions_equal_scikit_learn_and_separate_the_behaviours():
+    from sklearn.feature_extraction import DictVectorizer
+    from sklearn.feature_extraction.text import TfidfTransformer
+    from sklearn.linear_model import LogisticRegression
+    from sklearn.pipeline import make_pipeline
+
+    train, labels = behaviours(20, 1)
+    test, truth = behaviours(20, 2)
+    model = RunGramClassifier(n_max=3, C=10.0).fit(train, labels)
+    pipeline = make_pipeline(DictVectorizer(), TfidfTransformer(sublinear_tf=True),
+                             LogisticRegression(C=10.0, max_iter=5000))
+    pipeline.fit([model.counts(t) for t in train], labels)
+    expected = pipeline.predict_proba([model.counts(t) for t in test])
+    assert model.classes_ == list(pipeline.classes_)
+    np.testing.assert_allclose(model.predict_proba(test), expected, atol=1e-9)
+    assert np.mean(np.array(model.predict(test)) == np.array(truth)) >= 0.95
+
+
+def test_running_decisions_are_the_completed_runs_then_the_whole_trace():
+    train, labels = behaviours(10, 3)
+    model = RunGramClassifier(n_max=2, C=10.0).fit(train, labels)
+    trace = behaviours(1, 4)[0][1]
+    steps, decided = model.running_predictions(trace)
+    increments = ngram_increments(model.tokens(trace), model.n_max)
+    _, _, starts = runs_of(trace.actions)
+    assert steps.tolist() == (starts[1:] + 1).tolist() + [len(trace.actions)]
+    for j in (0, 3, len(starts) - 2):
+        counts = Counter(g for grams in increments[: j + 1] for g in grams)
+        expected = model._log_proba(model._counts_matrix([counts])).argmax()
+        assert decided[j] == expected
+    assert model.classes_[decided[-1]] == model.predict([trace])[0]
+    one_run = Trace(np.zeros(5, dtype=np.int64), np.zeros(5, dtype=np.int64), 2, 3)
+    assert model.running_predictions(one_run)[0].tolist() == [5]
+
+
+def test_save_load_round_trip_and_damaged_files(tmp_path):
+    train, labels = behaviours(10, 5)
+    model = RunGramClassifier(n_max=2, C=3.0).fit(train, labels)
+    path = model.save(tmp_path / "m.json")
+    loaded = RunGramClassifier.load(path)
+    np.testing.assert_array_equal(loaded.predict_proba(train), model.predict_proba(train))
+    data = json.loads(path.read_text())
+    data["coef"][0][0] += 1.0
+    (tmp_path / "edited.json").write_text(json.dumps(data))
+    with pytest.raises(ModelFileError, match="checksum"):
+        RunGramClassifier.load(tmp_path / "edited.json")
+    (tmp_path / "cut.json").write_text(path.read_text()[:100])
+    with pytest.raises(ModelFileError, match="not valid JSON"):
+        RunGramClassifier.load(tmp_path / "cut.json")
+    with pytest.raises(ModelFileError, match="not an lfo-run-grams"):
+        RunGramClassifier.from_dict({"format": "lfo-pfa"})
+
+
+def test_bad_parameters_and_data():
+    train, labels = behaviours(2, 6)
+    with pytest.raises(NotFittedError):
+        RunGramClassifier().predict(train)
+    for params in ({"n_max": 0}, {"C": 0.0}, {"resolutions": ("cubic",)}, {"run_cap": 0}):
+        with pytest.raises(RunGramError):
+            RunGramClassifier(**params).fit(train, labels)
+    with pytest.raises(RunGramError, match="two behaviours"):
+        RunGramClassifier().fit(train[:2], labels[:2])
+    with pytest.raises(RunGramError, match="labels"):
+        RunGramClassifier().fit(train, labels[:-1])

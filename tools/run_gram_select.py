@@ -1,0 +1,71 @@
+#!/usr/bin/env python3
+"""Choose the run n-gram classifier's hyper-parameters on diff-drive validation worlds.
+
+The classifier (:mod:`lfo_recognizer.run_grams`) is fitted on the training worlds with random
+start poses (``--train-starts`` runs per world and strategy, each from its own pose) and
+scored on the 48 validation worlds with random starts (streams 23/24 and 29, disjoint from the
+test worlds), for every point of a small grid: the number of training starts, the longest
+n-gram and C. The rule is the context model's (``lfo_recognizer.context_select``): the
+lowest validation log-loss (the true strategy's -log posterior, nats, averaged). The
+choice is committed as ``lfo_recognizer.diff_drive.RUN_GRAM_PARAMS``; the test worlds are not
+touched here.
+
+    PYTHONPATH=src/roomba_sim:src/lfo_recognizer .venv/bin/python tools/run_gram_select.py
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+import numpy as np
+
+from lfo_recognizer import diff_drive as dd
+from lfo_recognizer.alphabets import load_alphabet
+from lfo_recognizer.run_grams import RunGramClassifier
+from roomba_sim.diff_strategies import STRATEGY_NAMES
+
+
+def labelled(runs, alphabet):
+    by = dd.traces_by_strategy(runs, alphabet)
+    return ([t for s in STRATEGY_NAMES for t in by[s]],
+            [s for s in STRATEGY_NAMES for _ in by[s]])
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(
+        description=__doc__.split("\n\n")[0],
+        epilog="example: tools/run_gram_select.py --train-starts 16 64 --n-max 3 5 7 --C 3 30")
+    parser.add_argument("--train-starts", type=int, nargs="+", default=[16, 64])
+    parser.add_argument("--n-max", type=int, nargs="+", default=[3, 5, 7])
+    parser.add_argument("--C", type=float, nargs="+", default=[3.0, 30.0])
+    args = parser.parse_args()
+    alphabet = load_alphabet("diff_drive")
+    validation, _ = dd.validation_runs(starts="random")
+    val_traces, val_labels = labelled(validation, alphabet)
+    results = []
+    for k in args.train_starts:
+        traces, labels = labelled(dd.training_runs(starts="random", train_starts=k), alphabet)
+        for n_max in args.n_max:
+            for c in args.C:
+                started = time.perf_counter()
+                model = RunGramClassifier(n_max=n_max, C=c).fit(traces, labels)
+                log_p = model.predict_log_proba(val_traces)
+                truth = np.array([model.classes_.index(s) for s in val_labels])
+                wrong = int((log_p.argmax(axis=1) != truth).sum())
+                loss = float(-log_p[np.arange(len(truth)), truth].mean())
+                rates = [float(np.mean(log_p.argmax(axis=1)[truth == i] == i))
+                         for i in range(len(model.classes_))]
+                per = ", ".join(f"{model.classes_[i]} {r:.2f}" for i, r in enumerate(rates))
+                print(f"train_starts {k}, n_max {n_max}, C {c:g}: {wrong} wrong of "
+                      f"{len(truth)}, log-loss {loss:.3f} ({per}; "
+                      f"{time.perf_counter() - started:.0f} s)", flush=True)
+                results.append((loss, wrong, k, n_max, c))
+    loss, wrong, k, n_max, c = min(results)
+    print(f"chosen: train_starts {k}, n_max {n_max}, C {c:g} ({wrong} wrong, log-loss "
+          f"{loss:.3f})")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
