@@ -16,13 +16,14 @@ touched here.
 from __future__ import annotations
 
 import argparse
+import itertools
 import time
 
 import numpy as np
 
 from lfo_recognizer import diff_drive as dd
 from lfo_recognizer.alphabets import load_alphabet
-from lfo_recognizer.run_grams import RunGramClassifier
+from lfo_recognizer.run_grams import RESOLUTIONS, RunGramClassifier
 from roomba_sim.diff_strategies import STRATEGY_NAMES
 
 
@@ -34,11 +35,15 @@ def labelled(runs, alphabet):
 
 def main() -> int:
     parser = argparse.ArgumentParser(
-        description=__doc__.split("\n\n")[0],
-        epilog="example: tools/run_gram_select.py --train-starts 16 64 --n-max 3 5 7 --C 3 30")
+        description=__doc__.split("\n\n")[0], formatter_class=argparse.RawDescriptionHelpFormatter,
+        epilog="example, an ablation of the chosen model:\n  tools/run_gram_select.py "
+               "--train-starts 64 --n-max 1 3 7 --C 30 --resolutions exact none exact,end")
     parser.add_argument("--train-starts", type=int, nargs="+", default=[16, 64])
     parser.add_argument("--n-max", type=int, nargs="+", default=[3, 5, 7])
     parser.add_argument("--C", type=float, nargs="+", default=[3.0, 30.0])
+    parser.add_argument("--resolutions", nargs="+", default=[",".join(RESOLUTIONS)],
+                        metavar="R,R,..", help="token resolutions to try, each a comma list "
+                        f"of {', '.join(RESOLUTIONS)} (the ablation; default all four)")
     args = parser.parse_args()
     alphabet = load_alphabet("diff_drive")
     validation, _ = dd.validation_runs(starts="random")
@@ -46,24 +51,23 @@ def main() -> int:
     results = []
     for k in args.train_starts:
         traces, labels = labelled(dd.training_runs(starts="random", train_starts=k), alphabet)
-        for n_max in args.n_max:
-            for c in args.C:
-                started = time.perf_counter()
-                model = RunGramClassifier(n_max=n_max, C=c).fit(traces, labels)
-                log_p = model.predict_log_proba(val_traces)
-                truth = np.array([model.classes_.index(s) for s in val_labels])
-                wrong = int((log_p.argmax(axis=1) != truth).sum())
-                loss = float(-log_p[np.arange(len(truth)), truth].mean())
-                rates = [float(np.mean(log_p.argmax(axis=1)[truth == i] == i))
-                         for i in range(len(model.classes_))]
-                per = ", ".join(f"{model.classes_[i]} {r:.2f}" for i, r in enumerate(rates))
-                print(f"train_starts {k}, n_max {n_max}, C {c:g}: {wrong} wrong of "
-                      f"{len(truth)}, log-loss {loss:.3f} ({per}; "
-                      f"{time.perf_counter() - started:.0f} s)", flush=True)
-                results.append((loss, wrong, k, n_max, c))
-    loss, wrong, k, n_max, c = min(results)
-    print(f"chosen: train_starts {k}, n_max {n_max}, C {c:g} ({wrong} wrong, log-loss "
-          f"{loss:.3f})")
+        for resolutions, n_max, c in itertools.product(args.resolutions, args.n_max, args.C):
+            started = time.perf_counter()
+            model = RunGramClassifier(n_max=n_max, C=c, resolutions=resolutions.split(","))
+            log_p = model.fit(traces, labels).predict_log_proba(val_traces)
+            truth = np.array([model.classes_.index(s) for s in val_labels])
+            named = log_p.argmax(axis=1)
+            wrong = int((named != truth).sum())
+            loss = float(-log_p[np.arange(len(truth)), truth].mean())
+            per = ", ".join(f"{s} {np.mean(named[truth == i] == i):.2f}"
+                            for s, i in ((s, model.classes_.index(s)) for s in STRATEGY_NAMES))
+            print(f"train_starts {k}, resolutions {resolutions}, n_max {n_max}, C {c:g}: "
+                  f"{wrong} wrong of {len(truth)}, log-loss {loss:.4f} ({per}; "
+                  f"{time.perf_counter() - started:.0f} s)", flush=True)
+            results.append((loss, wrong, k, resolutions, n_max, c))
+    loss, wrong, k, resolutions, n_max, c = min(results)
+    print(f"chosen: train_starts {k}, resolutions {resolutions}, n_max {n_max}, C {c:g} "
+          f"({wrong} wrong, log-loss {loss:.4f})")
     return 0
 
 
