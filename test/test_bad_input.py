@@ -40,6 +40,7 @@ from test_live_recognition import (  # noqa: F401  (fixtures)
 from lfo_recognizer.bags import BagWriter
 from lfo_recognizer.pfa import PFA
 from lfo_recognizer.recognition import RiskStream, training_traces
+from lfo_recognizer.run_grams import RunGramClassifier
 from lfo_recognizer.traces import Trace
 from roomba_sim.commands import ACTION_VELOCITIES
 
@@ -209,6 +210,41 @@ def test_bags_that_still_read(processes, bad_bags, tmp_path, tool):
         assert "cut short" in out
 
 
+#: bad arguments of train_classifier -> a fragment of its one error line
+CLASSIFIER_ERRORS = {
+    "one behaviour": (["--behaviour", "A", "{bag}"], "at least two behaviours"),
+    "a name without bags": (["--behaviour", "A", "{bag}", "--behaviour", "B"],
+                            "give its bags after the name"),
+    "a behaviour twice": (["--behaviour", "A", "{bag}", "--behaviour", "A", "{bag}"],
+                          "is given twice"),
+    "a bad name": (["--behaviour", "A/B", "{bag}", "--behaviour", "C", "{bag}"],
+                   "a name of letters, digits"),
+    "not a .json": (["--behaviour", "A", "{bag}", "--behaviour", "B", "{bag}", "--out",
+                     "{tmp}/model.txt"], "give a .json file name"),
+    "n-max 0": (["--behaviour", "A", "{bag}", "--behaviour", "B", "{bag}", "--n-max", "0"],
+                "--n-max 0: give at least 1"),
+    "a bad bag": (["--behaviour", "A", "{bad}", "--behaviour", "B", "{bag}"],
+                  "corrupt MCAP file"),
+}
+
+
+@pytest.mark.parametrize("case", sorted(CLASSIFIER_ERRORS))
+def test_train_classifier_bad_arguments_are_one_line(processes, bad_bags, tmp_path, case):
+    args, fragment = CLASSIFIER_ERRORS[case]
+    values = {"bag": str(bad_bags["no metadata.yaml"]), "tmp": str(tmp_path),
+              "bad": str(bad_bags["MCAP magic then random bytes"])}
+    args = [a.format_map(values) for a in args]
+    if "--out" not in args:
+        args += ["--out", str(tmp_path / "out" / "m.run_grams.json")]
+    result = processes.run("lfo_recognizer", "train_classifier", *args, timeout=60)
+    out = result.stdout + result.stderr
+    assert "Traceback" not in out and result.returncode == 2, out
+    lines = result.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("train_classifier: error: "), out
+    assert fragment in lines[0], lines[0]
+    assert not (tmp_path / "out").exists()
+
+
 # ================================================================== node files / parameters
 @pytest.fixture(scope="module")
 def bad_files(tmp_path_factory, models) -> dict[str, str]:  # noqa: F811
@@ -240,6 +276,16 @@ def bad_files(tmp_path_factory, models) -> dict[str, str]:  # noqa: F811
     PFA(model=1, label="TURTLE", alphabet="diff_drive").fit(
         Trace(rng.integers(0, 24, 300), rng.integers(0, 7, 300), 24, 7)).save(root / "diff.json")
     files["diff"] = str(root / "diff.json")
+    # run n-gram classifiers: two of the grid (one file is all a recogniser takes), tampered
+    grid = [Trace(rng.integers(0, 16, 200), rng.integers(0, 4, 200)) for _ in range(4)]
+    for name in ("a", "b"):
+        RunGramClassifier(n_max=2).fit(grid, ["P", "Q"] * 2).save(root / f"{name}.run_grams.json")
+        files[f"grams_{name}"] = str(root / f"{name}.run_grams.json")
+    document = json.loads((root / "a.run_grams.json").read_text())
+    document["coef"][0][0] += 1.0
+    (root / "tampered.run_grams.json").write_text(json.dumps(document))
+    files["grams_tampered"] = str(root / "tampered.run_grams.json")
+    files["models_dir"] = str(models)
     files["model1"] = str(models / "RND_WALK.json")
     files["model3"] = str(root / "model3.json")
     files["proc"] = "/proc/lfo_cannot_create_this"
@@ -309,6 +355,16 @@ NODE_CASES = {
         "was trained with alphabet 'grid'"),
     "clone diff_drive model, grid alphabet": (
         "lfo_cloner", "clone", ["model:={diff}"], "pass -p alphabet:=diff_drive"),
+    "recognize run_grams, none in the directory": (
+        "lfo_recognizer", "recognize", ["models:={models_dir}", "method:=run_grams"],
+        "holds no *.run_grams.json model files"),
+    "recognize two classifiers": (
+        "lfo_recognizer", "recognize", ["models:={grams_a},{grams_b}"],
+        "method run_grams takes one classifier file"),
+    "recognize tampered classifier": (
+        "lfo_recognizer", "recognize", ["models:={grams_tampered}"], "fails its checksum"),
+    "recognize classifier and PFA together": (
+        "lfo_recognizer", "recognize", ["models:={grams_a},{model1}"], "mix kinds"),
     "clone no model": ("lfo_cloner", "clone", [], "parameter 'model' is empty"),
     "clone truncated model": ("lfo_cloner", "clone", ["model:={truncated}"],
                               "not JSON (truncated?)"),

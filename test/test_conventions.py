@@ -31,7 +31,8 @@ NODES = {("roomba_sim", "sim"): SIM_PARAMETERS,
          ("lfo_recognizer", "record"): RECORD_PARAMETERS,
          ("lfo_recognizer", "recognize"): RECOGNIZE_PARAMETERS,
          ("lfo_cloner", "clone"): driver_parameters(CLONE_PARAMETERS)}
-TOOLS = [("lfo_recognizer", "train"), ("lfo_recognizer", "plot"),
+TOOLS = [("lfo_recognizer", "train"), ("lfo_recognizer", "train_classifier"),
+         ("lfo_recognizer", "plot"),
          ("lfo_recognizer", "experiment"), ("lfo_cloner", "fit"), ("lfo_cloner", "experiment")]
 
 

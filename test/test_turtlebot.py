@@ -38,6 +38,7 @@ from test_live_recognition import LATCHED, rclpy_node  # noqa: F401  (fixture)
 from lfo_recognizer.alphabets import load_alphabet
 from lfo_recognizer.bags import BagWriter
 from lfo_recognizer.pfa import PFA
+from lfo_recognizer.run_grams import RunGramClassifier, RunGramStream
 from lfo_recognizer.traces import Trace
 
 TRAIN_WORLDS = (1, 2, 3)
@@ -98,6 +99,13 @@ def diff_models(tmp_path_factory, ros_env):
         assert result.returncode == 0, result.stderr
         assert "alphabet diff_drive" in result.stdout, result.stdout
         assert f"{TRAIN_STEPS * len(TRAIN_WORLDS)} steps" in result.stdout, result.stdout
+    # one run n-gram classifier of the three drivers (method:=run_grams), from the same bags
+    behaviours = [arg for s in STRATEGIES for arg in
+                  ("--behaviour", s, *(str(root / "bags" / f"{s}_{w}") for w in TRAIN_WORLDS))]
+    result = procs.run("lfo_recognizer", "train_classifier", *behaviours, "--out",
+                       str(out / "drivers.run_grams.json"), "--alphabet", "diff_drive", "--quiet")
+    assert result.returncode == 0, result.stderr
+    assert f"{', '.join(sorted(STRATEGIES))}" in result.stdout, result.stdout
     return out
 
 
@@ -108,8 +116,13 @@ def offline_risks(models_dir, run) -> dict[str, dict[str, float]]:
     x = [alphabet.percept(r, *as_sent) for r in run.ranges]      # LaserScan fields are float32
     y = [alphabet.action(v, 0.0, w) for v, w in run.commands]
     trace = Trace(np.array(x), np.array(y), alphabet.n_percepts, alphabet.n_actions)
+    classifier = RunGramClassifier.load(models_dir / "drivers.run_grams.json")
+    stream = RunGramStream(classifier)
+    for percept, action in zip(x, y):
+        stream.update(percept, action)
     return {"pfa": {p.stem.split(".")[0]: PFA.load(p).risk(trace)
-                    for p in models_dir.glob(f"*.model{MEMORY_MODEL}.json")}}
+                    for p in models_dir.glob(f"*.model{MEMORY_MODEL}.json")},
+            "run_grams": dict(zip(stream.labels, stream.risk.tolist()))}
 
 
 class Listener:
@@ -153,8 +166,10 @@ def test_turtlebot_scan_and_twist_recognised_live(processes, diff_models,
     # one recognize per method, each watching the three robots (outputs NS/<node name>/...).
     # Only the PFA: the context model's default contexts (chosen on the grid) tell WANDER
     # from WALL on this stream in 7 of 20 held-out rooms after 150 steps (PFA: 20 of 20).
-    methods = {"pfa": ["-p", "method:=pfa", "-p", f"model:={MEMORY_MODEL}"]}
-    node_names = {"pfa": "recognize"}
+    # And the run n-gram classifier: its risk is -log2 P(driver | the runs completed so far).
+    methods = {"pfa": ["-p", "method:=pfa", "-p", f"model:={MEMORY_MODEL}"],
+               "run_grams": ["-p", "method:=run_grams", "-r", "__node:=recognize_grams"]}
+    node_names = {"pfa": "recognize", "run_grams": "recognize_grams"}
     listeners = {(m, s): Listener(node, f"{ns}/{node_names[m]}")
                  for m in methods for s, ns in robots.items()}
     try:
@@ -187,9 +202,10 @@ def test_turtlebot_scan_and_twist_recognised_live(processes, diff_models,
             assert sorted(live) == sorted(expected)
             for name, value in expected.items():           # the exact same stream
                 assert live[name] == pytest.approx(value, rel=1e-9, abs=1e-12), (method, s)
-            # not a near tie: the runner-up's log-likelihood is > 3 nats (20:1) lower
-            margin = (sorted(live.values())[1] - live[s]) * STEPS
-            assert margin > 3.0, (method, s, live)
+            # not a near tie: the runner-up's log-likelihood is > 3 nats (20:1) lower; the
+            # classifier's posterior is > 2:1 (its 150 steps are a few runs)
+            margin = (sorted(live.values())[1] - live[s]) * (STEPS if method == "pfa" else 1)
+            assert margin > (3.0 if method == "pfa" else 1.0), (method, s, live)
         for proc in recognizers.values():
             assert processes.interrupt(proc) == 0
     finally:

@@ -27,6 +27,7 @@ setup(
             'train = lfo_recognizer.entry:train',
             'recognize = lfo_recognizer.entry:recognize',
             'plot = lfo_recognizer.entry:plot',
+            'train_classifier = lfo_recognizer.entry:train_classifier',
         ],
     },
 )

@@ -3,7 +3,10 @@
 Loads one model per behaviour (``models``: a directory or a comma-separated list of files):
 with ``method:=context`` (the default) the adaptive context models ``NAME.context.json``
 (:mod:`lfo_recognizer.context`), with ``method:=pfa`` the paper's PFAs ``NAME.model{N}.json``
-of memory model ``model:=N`` (``score:=joint|policy``). It subscribes ``scan``
+of memory model ``model:=N`` (``score:=joint|policy``), with ``method:=run_grams`` one run
+n-gram classifier ``NAME.run_grams.json`` of every behaviour (``train_classifier``,
+:mod:`lfo_recognizer.run_grams`: its risk is -log2 P(behaviour | the runs completed so far),
+its window risk the same, and it has no ``~/switch``). It subscribes ``scan``
 (sensor_msgs/LaserScan) and ``cmd_vel`` (geometry_msgs/TwistStamped, or Twist with
 ``stamped_cmd_vel:=false``), pairs them with :class:`lfo_recognizer.observations.
 ObservationPairer` and discretises with the ``alphabet`` (``grid``, ``diff_drive`` or a
@@ -86,17 +89,21 @@ from lfo_recognizer.observations import (
 )
 from lfo_recognizer.pfa import SCORES, ModelFileError, load_models
 from lfo_recognizer.recognition import RiskStream
+from lfo_recognizer.run_grams import RunGramClassifier, RunGramStream
 from lfo_recognizer.switching import DEFAULT_THRESHOLD, StreamNamer, SwitchDetector
 from lfo_recognizer.traces import MEMORY_MODELS
 from roomba_sim.node_params import ParameterError, at_least, choice, declare_all, run_node
 
 LATCHED = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
                      durability=DurabilityPolicy.TRANSIENT_LOCAL)
-METHODS = ("context", "pfa")
+METHODS = ("context", "pfa", "run_grams")
+#: the file name pattern of each method's models in a ``models`` directory
+RUN_GRAMS_PATTERN = "*.run_grams.json"
 PARAMETERS = {
-    "models": ("", "directory of model files (NAME.context.json, NAME.model{N}.json), or "
-                   "comma-separated model files"),
-    "method": ("context", "context (adaptive context model) or pfa (the paper's PFA)"),
+    "models": ("", "directory of model files (NAME.context.json, NAME.model{N}.json, "
+                   "NAME.run_grams.json), or comma-separated model files"),
+    "method": ("context", "context (adaptive context model), pfa (the paper's PFA) or "
+                          "run_grams (one run n-gram classifier file of every behaviour)"),
     "model": (1, "pfa: memory model N (1, 2 or 3): from a directory, the *.model{N}.json files"),
     "switch_threshold": (DEFAULT_THRESHOLD, "method context: nats of evidence for a ~/switch "
                                             "(CUSUM)"),
@@ -236,11 +243,12 @@ def model_paths(spec: str, method: str = "pfa", model: int = 1) -> list[Path]:
                              "files or a comma-separated list of files (-p models:=DIR)")
     path = Path(spec)
     if "," not in spec and path.is_dir():
-        pattern = "*.context.json" if method == "context" else f"*.model{model}.json"
+        pattern = {"context": "*.context.json", "run_grams": RUN_GRAMS_PATTERN}.get(
+            method, f"*.model{model}.json")
         files = sorted(path.glob(pattern))
         if not files and method == "pfa":          # PFA files named otherwise
             files = [f for f in sorted(path.glob("*.json"))
-                     if not f.name.endswith(".context.json")]
+                     if not f.name.endswith((".context.json", ".run_grams.json"))]
         if not files:
             raise ModelFileError(f"model directory {spec!r} holds no {pattern} model files; "
                                  f"train some with 'ros2 run lfo_recognizer train'")
@@ -249,13 +257,17 @@ def model_paths(spec: str, method: str = "pfa", model: int = 1) -> list[Path]:
 
 
 def file_method(path: Path) -> str | None:
-    """'context' or 'pfa' from a model file's ``format`` field (None if unreadable: the
-    loader then gives the one-line error)."""
+    """'context', 'pfa' or 'run_grams' from a model file's ``format`` field (None if
+    unreadable: the loader then gives the one-line error)."""
     try:
         head = path.read_text(encoding="utf-8")[:200]
     except (OSError, UnicodeDecodeError):
         return None
-    return "context" if '"lfo-context"' in head else "pfa" if '"lfo-pfa"' in head else None
+    for method, fmt in (("context", "lfo-context"), ("pfa", "lfo-pfa"),
+                        ("run_grams", "lfo-run-grams")):
+        if f'"{fmt}"' in head:
+            return method
+    return None
 
 
 def load_recognizer_models(p: dict, warn=print) -> tuple[str, list, str, str]:
@@ -271,15 +283,29 @@ def load_recognizer_models(p: dict, warn=print) -> tuple[str, list, str, str]:
     directory = bool(spec) and "," not in spec and Path(spec).is_dir()
     if directory and method == "context" and not any(Path(spec).glob("*.context.json")) \
             and any(Path(spec).glob("*.json")):
-        warn(f"model directory {spec!r} holds no *.context.json files; using its PFA files "
-             f"(method:=pfa, model:={model})")
-        method = "pfa"
+        if any(Path(spec).glob(RUN_GRAMS_PATTERN)):
+            warn(f"model directory {spec!r} holds no *.context.json files; using its run "
+                 f"n-gram classifier (method:=run_grams)")
+            method = "run_grams"
+        else:
+            warn(f"model directory {spec!r} holds no *.context.json files; using its PFA "
+                 f"files (method:=pfa, model:={model})")
+            method = "pfa"
     paths = model_paths(spec, method, model)
     if not directory:
         found = {file_method(path) for path in paths} - {None}
         if len(found) > 1:
-            raise ModelFileError("the model files mix context models and PFAs; pass one kind")
+            raise ModelFileError("the model files mix kinds (context models, PFAs, run "
+                                 "n-gram classifiers); pass one kind")
         method = found.pop() if found else method
+    if method == "run_grams":
+        if len(paths) != 1:
+            raise ModelFileError(f"method run_grams takes one classifier file (it holds every "
+                                 f"behaviour), not {len(paths)}: "
+                                 f"{', '.join(p.name for p in paths)}")
+        classifier = RunGramClassifier.load(paths[0])
+        return method, [classifier], "", (f"a run n-gram classifier (n <= {classifier.n_max}, "
+                                          f"{len(classifier.vocabulary_)} n-grams)")
     if method == "context":
         models = load_context_models(paths)
         shape = (f"chain mixtures of {len(models[0].chains)} chains"
@@ -295,6 +321,8 @@ def new_stream(method: str, models: list, window: int, score: str = ""
     """A fresh risk stream over ``models`` (what :func:`load_recognizer_models` gave)."""
     if method == "context":
         return open_stream(models, window=window)
+    if method == "run_grams":
+        return RunGramStream(models[0], window=window)
     return RiskStream(models, window=window, score=score)
 
 
@@ -590,7 +618,8 @@ class RecognizeNode(Node):
             p, self.get_logger().warning)
         for model in self.models:
             check_alphabet(getattr(model, "alphabet_", None), self.alphabet,
-                           f"model {model.label or '?'!r}", (model.n_percepts_, model.n_actions_))
+                           f"model {getattr(model, 'label', None) or '?'!r}",
+                           (model.n_percepts_, model.n_actions_))
         self.window = window
         self.switch_threshold = at_least("switch_threshold", p["switch_threshold"], 0.0,
                                          strict=True)

@@ -30,17 +30,19 @@ files; never a pickle).
 
 **Running decisions.** :meth:`running_predictions` classifies every prefix of a trace that
 ends where a run ends (the step at which the action changes), and the whole trace last: the
-decision a live user would see, updated once per completed run.
+decision a live user would see, updated once per completed run. :class:`RunGramStream` makes
+the same decisions one observation at a time, for ``recognize -p method:=run_grams``.
 """
 
 from __future__ import annotations
 
-from collections import Counter
+from collections import Counter, deque
 from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
 
+from lfo_recognizer.alphabets import stored_alphabet
 from lfo_recognizer.model_files import FileKind, write_json
 from lfo_recognizer.pfa import ModelFileError, NotFittedError
 from lfo_recognizer.traces import Trace
@@ -131,8 +133,10 @@ class RunGramClassifier:
         return Counter(g for grams in ngram_increments(self.tokens(trace), self.n_max)
                        for g in grams)
 
-    def fit(self, traces: Sequence[Trace], labels: Sequence[str]) -> RunGramClassifier:
-        """Fit on labelled traces (at least two labels)."""
+    def fit(self, traces: Sequence[Trace], labels: Sequence[str],
+            alphabet=None) -> RunGramClassifier:
+        """Fit on labelled traces (at least two labels); ``alphabet`` (an Alphabet, preset
+        name or file: the one the traces were extracted with) is stored in the model file."""
         # scikit-learn's vectoriser, TF-IDF and logistic regression: the standard text
         # classifier, used as is; only their fitted arrays are kept (see predict_proba)
         from sklearn.feature_extraction import DictVectorizer
@@ -161,6 +165,7 @@ class RunGramClassifier:
         self.coef_, self.intercept_ = coef, intercept
         self.n_percepts_ = max(t.n_percepts for t in traces)
         self.n_actions_ = max(t.n_actions for t in traces)
+        self.alphabet_ = stored_alphabet(alphabet, self.n_percepts_, self.n_actions_)
         return self
 
     def _check_fitted(self) -> None:
@@ -212,13 +217,13 @@ class RunGramClassifier:
     def predict(self, traces: Sequence[Trace]) -> list[str]:
         return [self.classes_[i] for i in self.predict_log_proba(traces).argmax(axis=1)]
 
-    def running_predictions(self, trace: Trace) -> tuple[np.ndarray, np.ndarray]:
-        """(steps, class index): the decision after each completed run, and for the whole
-        trace last. ``steps[i]`` is how many steps had been observed when decision i was made
+    def running_log_proba(self, trace: Trace) -> tuple[np.ndarray, np.ndarray]:
+        """(steps, log P(behaviour | prefix)): after each completed run, and for the whole
+        trace last. ``steps[i]`` is how many steps had been observed when row i was computed
         (a run is complete at the first step of the next one)."""
-        self._check_fitted()
         from scipy.sparse import csr_matrix, tril, vstack
 
+        self._check_fitted()
         increments = ngram_increments(self.tokens(trace), self.n_max)
         _, _, starts = runs_of(trace.actions)
         # run j's "end" token is known once run j + 1 starts: the prefixes of the completed
@@ -228,7 +233,13 @@ class RunGramClassifier:
         cumulative = tril(np.ones((n_done, n_done)), format="csr") @ per_run
         whole = self._counts_matrix([self.counts(trace)])
         steps = np.r_[starts[1:] + 1, len(trace.actions)].astype(np.int64)
-        return steps, self._log_proba(csr_matrix(vstack([cumulative, whole]))).argmax(axis=1)
+        return steps, self._log_proba(csr_matrix(vstack([cumulative, whole])))
+
+    def running_predictions(self, trace: Trace) -> tuple[np.ndarray, np.ndarray]:
+        """(steps, class index) of :meth:`running_log_proba`: the decision after each
+        completed run, and for the whole trace last."""
+        steps, log_p = self.running_log_proba(trace)
+        return steps, log_p.argmax(axis=1)
 
     def to_dict(self) -> dict:
         self._check_fitted()
@@ -238,7 +249,7 @@ class RunGramClassifier:
             "run_cap": int(self.run_cap), "classes": self.classes_, "features": features,
             "idf": self.idf_.tolist(), "coef": self.coef_.tolist(),
             "intercept": self.intercept_.tolist(), "n_percepts": int(self.n_percepts_),
-            "n_actions": int(self.n_actions_)})
+            "n_actions": int(self.n_actions_), "alphabet": self.alphabet_})
 
     def save(self, path: str | Path) -> Path:
         return write_json(path, self.to_dict())
@@ -257,6 +268,7 @@ class RunGramClassifier:
             model.coef_ = np.asarray(data["coef"], dtype=np.float64)
             model.intercept_ = np.asarray(data["intercept"], dtype=np.float64)
             model.n_percepts_, model.n_actions_ = int(data["n_percepts"]), int(data["n_actions"])
+            model.alphabet_ = data.get("alphabet")
         except (KeyError, TypeError, ValueError, RunGramError) as exc:
             raise ModelFileError(f"{source} is a damaged {RUN_GRAMS_FILE.fmt} file "
                                  f"({exc.__class__.__name__}: {exc}); refit it") from None
@@ -270,3 +282,83 @@ class RunGramClassifier:
     @classmethod
     def load(cls, path: str | Path) -> RunGramClassifier:
         return cls.from_dict(RUN_GRAMS_FILE.read(path), str(path))
+
+
+class RunGramStream:
+    """The live decision of a :class:`RunGramClassifier` over one observation stream, with
+    the interface of the recognizer's risk streams (``labels``, ``update``, ``risk``,
+    ``window_risk``, ``recognized``, ``steps``, ``reset``).
+
+    ``risk`` is -log2 P(behaviour | the runs completed so far), one value per label: the
+    smallest is the decision. It changes when a run ends (the first step of a new action),
+    and equals :meth:`RunGramClassifier.running_log_proba`'s rows (a test checks it). An
+    update costs O(n_max × resolutions × labels): the TF-IDF dot products and the squared
+    norm are kept, and only the n-grams that end at the completed run change them. The
+    classifier has no window: ``window_risk`` is ``risk``.
+    """
+
+    def __init__(self, model: RunGramClassifier, window: int = 100):
+        model._check_fitted()
+        self.model = model
+        self.labels = list(model.classes_)
+        self.window = window
+        self.reset()
+
+    def reset(self) -> None:
+        self.steps = 0
+        self._action: int | None = None
+        self._length = 0
+        self._tokens = {r: deque(maxlen=self.model.n_max) for r in self.model.resolutions}
+        self._counts: dict[int, int] = {}
+        self._dot = np.zeros(len(self.labels))
+        self._norm2 = 0.0
+        self._risk = self._risk_of(self._dot, 1.0)
+
+    def _risk_of(self, dot: np.ndarray, norm: float) -> np.ndarray:
+        scores = dot / norm + self.model.intercept_
+        scores = scores - scores.max()
+        log_p = scores - np.log(np.exp(scores).sum())
+        return -log_p / np.log(2)
+
+    def _complete_run(self, end_percept: int) -> None:
+        model = self.model
+        token = {"exact": f"{self._action}:{min(self._length, model.run_cap)}",
+                 "log2": f"{self._action}:{self._length.bit_length()}",
+                 "none": str(self._action), "end": f"{self._action}:{end_percept}"}
+        for resolution, tokens in self._tokens.items():
+            tokens.append(token[resolution])
+            recent = list(tokens)
+            for n in range(1, len(recent) + 1):
+                column = model.vocabulary_.get(f"{resolution}|{','.join(recent[-n:])}")
+                if column is None:
+                    continue
+                count = self._counts.get(column, 0)
+                idf = model.idf_[column]
+                old = (1.0 + np.log(count)) * idf if count else 0.0
+                new = (1.0 + np.log(count + 1)) * idf
+                self._counts[column] = count + 1
+                self._dot += (new - old) * model.coef_[:, column]
+                self._norm2 += new * new - old * old
+        norm = np.sqrt(self._norm2) if self._norm2 > 0 else 1.0
+        self._risk = self._risk_of(self._dot, norm)
+
+    def update(self, percept: int, action: int) -> None:
+        """Record one observation (x_t, y_t)."""
+        action = int(action)
+        if self._action is not None and action != self._action:
+            self._complete_run(int(percept))
+            self._length = 0
+        self._action = action
+        self._length += 1
+        self.steps += 1
+
+    @property
+    def risk(self) -> np.ndarray:
+        return self._risk.copy()
+
+    @property
+    def window_risk(self) -> np.ndarray:
+        return self.risk
+
+    def recognized(self, windowed: bool = False) -> str:
+        return self.labels[int(np.argmin(self._risk))]

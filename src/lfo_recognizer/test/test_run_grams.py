@@ -8,10 +8,12 @@ from collections import Counter
 import numpy as np
 import pytest
 
+from lfo_recognizer.alphabets import AlphabetError
 from lfo_recognizer.pfa import ModelFileError, NotFittedError
 from lfo_recognizer.run_grams import (
     RunGramClassifier,
     RunGramError,
+    RunGramStream,
     ngram_increments,
     run_tokens,
     runs_of,
@@ -126,3 +128,24 @@ def test_bad_parameters_and_data():
         RunGramClassifier().fit(train[:2], labels[:2])
     with pytest.raises(RunGramError, match="labels"):
         RunGramClassifier().fit(train, labels[:-1])
+    with pytest.raises(AlphabetError, match="alphabet 'diff_drive' has 24"):
+        RunGramClassifier().fit(train, labels, alphabet="diff_drive")
+
+
+def test_stream_equals_the_running_batch_decisions():
+    train, labels = behaviours(10, 7)
+    model = RunGramClassifier(n_max=3, C=10.0).fit(train, labels)
+    for trace in behaviours(2, 8)[0][1::2]:
+        steps, log_p = model.running_log_proba(trace)
+        stream = RunGramStream(model)
+        at = {int(s): i for i, s in enumerate(steps[:-1])}
+        checked = 0
+        for t, (x, a) in enumerate(zip(trace.percepts, trace.actions), start=1):
+            stream.update(int(x), int(a))
+            if t in at:
+                np.testing.assert_allclose(stream.risk, -log_p[at[t]] / np.log(2), atol=1e-9)
+                checked += 1
+        assert checked == len(steps) - 1 > 10 and stream.steps == len(trace.actions)
+        assert stream.recognized() == stream.labels[int(np.argmin(stream.risk))]
+        stream.reset()
+        assert stream.steps == 0 and np.isfinite(stream.risk).all()
