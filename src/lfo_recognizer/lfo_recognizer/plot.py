@@ -194,8 +194,9 @@ def model_files(paths: Sequence[Path], model: int | None) -> list[Path]:
     for p in paths:
         if p.is_dir():
             pattern = f"*.model{model}.json" if model else "*.json"
-            files += sorted(f for f in p.glob(pattern)          # PFAs only: not the
-                            if not f.name.endswith(".context.json"))  # context models
+            # PFAs only: not the context models or run n-gram classifiers
+            files += sorted(f for f in p.glob(pattern)
+                            if not f.name.endswith((".context.json", ".run_grams.json")))
         elif p.is_file():
             files.append(p)
         else:
