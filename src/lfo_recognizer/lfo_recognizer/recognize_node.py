@@ -97,7 +97,7 @@ from roomba_sim.node_params import ParameterError, at_least, choice, declare_all
 LATCHED = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
                      durability=DurabilityPolicy.TRANSIENT_LOCAL)
 METHODS = ("context", "pfa", "run_grams")
-#: the file name pattern of each method's models in a ``models`` directory
+#: the file name of a run n-gram classifier (``train_classifier``) in a ``models`` directory
 RUN_GRAMS_PATTERN = "*.run_grams.json"
 PARAMETERS = {
     "models": ("", "directory of model files (NAME.context.json, NAME.model{N}.json, "
@@ -250,8 +250,9 @@ def model_paths(spec: str, method: str = "pfa", model: int = 1) -> list[Path]:
             files = [f for f in sorted(path.glob("*.json"))
                      if not f.name.endswith((".context.json", ".run_grams.json"))]
         if not files:
+            tool = "train_classifier" if method == "run_grams" else "train"
             raise ModelFileError(f"model directory {spec!r} holds no {pattern} model files; "
-                                 f"train some with 'ros2 run lfo_recognizer train'")
+                                 f"train some with 'ros2 run lfo_recognizer {tool}'")
         return files
     return [Path(part.strip()) for part in spec.split(",") if part.strip()]
 
