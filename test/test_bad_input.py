@@ -220,7 +220,7 @@ CLASSIFIER_ERRORS = {
     "a bad name": (["--behaviour", "A/B", "{bag}", "--behaviour", "C", "{bag}"],
                    "a name of letters, digits"),
     "not a .json": (["--behaviour", "A", "{bag}", "--behaviour", "B", "{bag}", "--out",
-                     "{tmp}/model.txt"], "give a .json file name"),
+                     "{tmp}/model.txt"], "the file name must end in .json"),
     "n-max 0": (["--behaviour", "A", "{bag}", "--behaviour", "B", "{bag}", "--n-max", "0"],
                 "--n-max 0: give at least 1"),
     "a bad bag": (["--behaviour", "A", "{bad}", "--behaviour", "B", "{bag}"],

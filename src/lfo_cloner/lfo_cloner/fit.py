@@ -23,11 +23,10 @@ from pathlib import Path
 from lfo_cloner.learners import ALL_LEARNER_NAMES, make_learner
 from lfo_recognizer import cli
 from lfo_recognizer.alphabets import load_alphabet
-from lfo_recognizer.cli import any_case, output_file, positive_float, run_tool
+from lfo_recognizer.cli import add_bag_arguments, any_case, output_file, run_tool
 from lfo_recognizer.distributed import BagSettings, read_traces_mapped
 from lfo_recognizer.train import add_cluster_arguments
 from roomba_sim.errors import LfoError
-from roomba_sim.sensors import DEFAULT_OBSTACLE_RANGE
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -43,13 +42,7 @@ def build_parser() -> argparse.ArgumentParser:
                         help="memory model")
     parser.add_argument("--out", type=output_file([".json"]), required=True,
                         help="learner file to write (.json)")
-    parser.add_argument("--scan-topic", default="scan", help="sensor_msgs/LaserScan topic")
-    parser.add_argument("--cmd-topic", default="cmd_vel",
-                        help="geometry_msgs/Twist or TwistStamped topic")
-    parser.add_argument("--obstacle-range", type=positive_float, default=DEFAULT_OBSTACLE_RANGE,
-                        help="a sector reading at most this many metres is an obstacle")
-    parser.add_argument("--alphabet", default="grid", metavar="NAME_OR_FILE",
-                        help="observation alphabet: grid, diff_drive or a YAML/JSON file")
+    add_bag_arguments(parser)
     add_cluster_arguments(parser)
     return parser
 

@@ -105,6 +105,33 @@ def output_file(suffixes: Sequence[str]) -> Callable[[str], Path]:
     return convert
 
 
+def add_bag_arguments(parser: argparse.ArgumentParser, extra_topics: Sequence[str] = ()
+                      ) -> None:
+    """The options of every tool that reads bags: ``--scan-topic``, ``--cmd-topic`` (then
+    ``--NAME-topic`` for each of ``extra_topics``), ``--obstacle-range`` and ``--alphabet``."""
+    from lfo_recognizer.observations import DEFAULT_OBSTACLE_RANGE
+
+    # a parser whose formatter adds the defaults itself gets none in the text
+    shown = not issubclass(parser.formatter_class, argparse.ArgumentDefaultsHelpFormatter)
+
+    def default(text: str) -> str:
+        return f" (default: {text})" if shown else ""
+
+    parser.add_argument("--scan-topic", default="scan",
+                        help="sensor_msgs/LaserScan topic" + default("scan"))
+    parser.add_argument("--cmd-topic", default="cmd_vel",
+                        help="geometry_msgs/Twist or TwistStamped topic" + default("cmd_vel"))
+    for name in extra_topics:
+        parser.add_argument(f"--{name}-topic", default=name,
+                            help=f"the {name} topic" + default(name))
+    parser.add_argument("--obstacle-range", type=positive_float, default=DEFAULT_OBSTACLE_RANGE,
+                        help="the grid alphabet's threshold: a sector reading at most this "
+                             "many metres is an obstacle" + default("%(default)s"))
+    parser.add_argument("--alphabet", default="grid", metavar="NAME_OR_FILE",
+                        help="observation alphabet: grid, diff_drive or a YAML/JSON alphabet "
+                             "file; a model's must match" + default("grid"))
+
+
 def output_dir(text: str) -> Path:
     """argparse type: a directory to write into: existing, or creatable (not a file)."""
     path = Path(text)

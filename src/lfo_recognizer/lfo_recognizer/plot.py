@@ -21,7 +21,7 @@ import numpy as np
 from lfo_recognizer import cli
 from lfo_recognizer.alphabets import check_alphabet, load_alphabet
 from lfo_recognizer.bags import BagError, BagReader, extract_observations, get_message
-from lfo_recognizer.cli import any_case, output_file, positive_float, run_tool
+from lfo_recognizer.cli import add_bag_arguments, any_case, output_file, run_tool
 from lfo_recognizer.observations import DEFAULT_OBSTACLE_RANGE
 from lfo_recognizer.pfa import SCORES, ModelFileError, load_models
 from roomba_sim.errors import LfoError
@@ -219,14 +219,7 @@ def build_parser() -> argparse.ArgumentParser:
                         help="in directories, take only NAME.model{N}.json")
     parser.add_argument("--out", type=output_file([".png", ".pdf", ".svg"]),
                         help="picture to write: .png, .pdf or .svg (default: <bag>.png)")
-    parser.add_argument("--scan-topic", default="scan")
-    parser.add_argument("--cmd-topic", default="cmd_vel")
-    parser.add_argument("--map-topic", default="map")
-    parser.add_argument("--odom-topic", default="odom")
-    parser.add_argument("--obstacle-range", type=positive_float, default=DEFAULT_OBSTACLE_RANGE)
-    parser.add_argument("--alphabet", default="grid", metavar="NAME_OR_FILE",
-                        help="observation alphabet of the models: grid, diff_drive or a "
-                             "YAML/JSON file (default: grid)")
+    add_bag_arguments(parser, extra_topics=("map", "odom"))
     parser.add_argument("--score", type=any_case(SCORES), choices=SCORES, default="joint",
                         help="joint: Eq. 5; policy: actions only (default: joint)")
     return parser

@@ -32,7 +32,7 @@ from tqdm import tqdm
 from lfo_recognizer import cli
 from lfo_recognizer.alphabets import load_alphabet
 from lfo_recognizer.bags import BagError
-from lfo_recognizer.cli import output_dir, positive_float, run_tool
+from lfo_recognizer.cli import output_dir, run_tool
 from lfo_recognizer.context import (
     DEFAULT_ADAPT,
     DEFAULT_CONTEXTS,
@@ -50,7 +50,6 @@ from lfo_recognizer.distributed import (
     train_counts,
 )
 from lfo_recognizer.mixture import DEFAULT_CHAINS, parse_chains
-from lfo_recognizer.observations import DEFAULT_OBSTACLE_RANGE
 from lfo_recognizer.traces import MEMORY_MODELS
 from roomba_sim.errors import LfoError
 
@@ -77,16 +76,7 @@ def build_parser() -> argparse.ArgumentParser:
                         help="directory for NAME.model{N}.json (created if missing)")
     parser.add_argument("--model", type=int, choices=MEMORY_MODELS, action="append",
                         help="memory model to fit (repeatable; default: 1, 2 and 3)")
-    parser.add_argument("--scan-topic", default="scan",
-                        help="sensor_msgs/LaserScan topic (default: scan)")
-    parser.add_argument("--cmd-topic", default="cmd_vel",
-                        help="geometry_msgs/Twist or TwistStamped topic (default: cmd_vel)")
-    parser.add_argument("--obstacle-range", type=positive_float, default=DEFAULT_OBSTACLE_RANGE,
-                        help="a sector reading at most this many metres is an obstacle "
-                             "(default: %(default)s)")
-    parser.add_argument("--alphabet", default="grid", metavar="NAME_OR_FILE",
-                        help="observation alphabet: grid, diff_drive or a YAML/JSON alphabet "
-                             "file (default: grid)")
+    cli.add_bag_arguments(parser)
     parser.add_argument("--contexts", type=_checked(parse_contexts), default=None,
                         metavar="F1,F2,..",
                         help="context model features, coarse to fine (default: the selection "

@@ -22,9 +22,8 @@ from pathlib import Path
 from lfo_recognizer import cli
 from lfo_recognizer.alphabets import load_alphabet
 from lfo_recognizer.bags import BagError, read_traces
-from lfo_recognizer.cli import positive_float, run_tool
+from lfo_recognizer.cli import output_file, positive_float, run_tool
 from lfo_recognizer.diff_drive import RUN_GRAM_PARAMS
-from lfo_recognizer.observations import DEFAULT_OBSTACLE_RANGE
 from lfo_recognizer.run_grams import RunGramClassifier
 from lfo_recognizer.train import save
 from roomba_sim.errors import LfoError
@@ -42,19 +41,10 @@ def build_parser():
                         metavar=("NAME", "BAG_OR_DIR"),
                         help="a behaviour's name, then its bags (repeat for every behaviour; "
                              "at least two)")
-    parser.add_argument("--out", required=True, type=Path, metavar="FILE",
+    parser.add_argument("--out", required=True, type=output_file([".json"]), metavar="FILE",
                         help="the model file to write (NAME.run_grams.json: recognize finds "
                              "it in a directory)")
-    parser.add_argument("--alphabet", default="grid", metavar="NAME_OR_FILE",
-                        help="observation alphabet: grid, diff_drive or a YAML/JSON alphabet "
-                             "file (default: grid)")
-    parser.add_argument("--scan-topic", default="scan",
-                        help="sensor_msgs/LaserScan topic (default: scan)")
-    parser.add_argument("--cmd-topic", default="cmd_vel",
-                        help="geometry_msgs/Twist or TwistStamped topic (default: cmd_vel)")
-    parser.add_argument("--obstacle-range", type=positive_float, default=DEFAULT_OBSTACLE_RANGE,
-                        help="the grid alphabet's obstacle threshold in metres (default: "
-                             f"{DEFAULT_OBSTACLE_RANGE})")
+    cli.add_bag_arguments(parser)
     parser.add_argument("--n-max", type=int, default=RUN_GRAM_PARAMS["n_max"],
                         help="longest n-gram of runs (default: the diff-drive validation's "
                              f"choice, {RUN_GRAM_PARAMS['n_max']})")
@@ -81,8 +71,6 @@ def main(argv: Sequence[str] | None = None) -> int:
         raise LfoError("a classifier needs at least two behaviours (repeat --behaviour)")
     if args.n_max < 1:
         raise LfoError(f"--n-max {args.n_max}: give at least 1")
-    if not args.out.name.endswith(".json"):
-        raise LfoError(f"--out {args.out}: give a .json file name (NAME.run_grams.json)")
     alphabet = load_alphabet(args.alphabet, args.obstacle_range)
     started = time.perf_counter()
     traces, labels = [], []
