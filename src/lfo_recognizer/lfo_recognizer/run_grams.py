@@ -102,7 +102,7 @@ class RunGramClassifier:
     ``n_max``: the longest n-gram; ``resolutions``: which tokens (:data:`RESOLUTIONS`);
     ``C``: the inverse L2 strength; ``run_cap``: the longest exact run length.
     Learned: ``classes_`` (labels), ``vocabulary_`` (feature → column), ``idf_``, ``coef_``
-    (classes × features), ``intercept_``, ``n_percepts_``, ``n_actions_``.
+    (classes × features), ``intercept_``, ``n_percepts_``, ``n_actions_``, ``alphabet_``.
     """
 
     def __init__(self, n_max: int = 7, resolutions: Sequence[str] = RESOLUTIONS,
@@ -149,6 +149,10 @@ class RunGramClassifier:
             raise RunGramError(f"{len(traces)} traces but {len(labels)} labels")
         if len(set(labels)) < 2:
             raise RunGramError("a classifier needs traces of at least two behaviours")
+        sizes = {(t.n_percepts, t.n_actions) for t in traces}
+        if len(sizes) > 1:
+            raise RunGramError(f"the traces mix alphabet sizes {sorted(sizes)}; extract them "
+                               f"all with one alphabet")
         vectorizer = DictVectorizer()
         counts = vectorizer.fit_transform([self.counts(t) for t in traces])
         tfidf = TfidfTransformer(sublinear_tf=True)
@@ -163,8 +167,7 @@ class RunGramClassifier:
         if len(self.classes_) == 2:    # scikit-learn keeps one row for two classes
             coef, intercept = np.vstack([-coef, coef]) / 2, np.r_[-intercept, intercept] / 2
         self.coef_, self.intercept_ = coef, intercept
-        self.n_percepts_ = max(t.n_percepts for t in traces)
-        self.n_actions_ = max(t.n_actions for t in traces)
+        (self.n_percepts_, self.n_actions_), = sizes
         self.alphabet_ = stored_alphabet(alphabet, self.n_percepts_, self.n_actions_)
         return self
 

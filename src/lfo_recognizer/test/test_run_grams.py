@@ -128,6 +128,8 @@ def test_bad_parameters_and_data():
         RunGramClassifier().fit(train[:2], labels[:2])
     with pytest.raises(RunGramError, match="labels"):
         RunGramClassifier().fit(train, labels[:-1])
+    with pytest.raises(RunGramError, match="mix alphabet sizes"):
+        RunGramClassifier().fit([*train[:-1], Trace(np.zeros(5), np.zeros(5), 16, 4)], labels)
     with pytest.raises(AlphabetError, match="alphabet 'diff_drive' has 24"):
         RunGramClassifier().fit(train, labels, alphabet="diff_drive")
 
