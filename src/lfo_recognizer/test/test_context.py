@@ -358,7 +358,7 @@ def test_recognize_parameters_pick_the_model_files(train, tmp_path):
     mixed = f"{tmp_path / 'WALK.model1.json'},{tmp_path / 'WALK.model3.json'}"
     with pytest.raises(ModelFileError, match="-p model:=N"):
         make_stream({**params, "models": mixed}, 50)
-    with pytest.raises(ModelFileError, match="mix context models and PFAs"):
+    with pytest.raises(ModelFileError, match="mix kinds \\(context models, PFAs"):
         make_stream({**params, "models": f"{tmp_path / 'WALK.model1.json'},"
                                          f"{tmp_path / 'WALK.context.json'}"}, 50)
     only_pfa = tmp_path / "pfa_only"
