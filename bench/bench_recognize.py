@@ -35,7 +35,8 @@ Usage: ``python bench/bench_recognize.py [--duration 0.75] [--steps 2] [--sweeps
 makes single trials noisy: compare the
 ratio, not the absolute rates, and repeat (``--sweeps``). ``--context`` also bisects
 ``method:=context`` (the default) beside ``method:=pfa`` and reports context / pfa (target
->= 0.8). ``--baseline DIR`` bisects a third receiver in the same interleaving: the
+>= 0.8); ``--run-grams`` likewise ``method:=run_grams``, the run n-gram classifier.
+``--baseline DIR`` bisects a third receiver in the same interleaving: the
 ``recognize`` of the ``lfo_recognizer`` package in DIR (e.g. ``git archive main
 src/lfo_recognizer/lfo_recognizer | tar -x -C /tmp/main`` and ``--baseline
 /tmp/main/src/lfo_recognizer``), so a change is compared with the code before it in one run.
@@ -107,18 +108,26 @@ def private_domain() -> dict[str, str]:
     return dict(os.environ, PYTHONUNBUFFERED="1")
 
 
-def train_models(model: int = 1, context: bool = False) -> Path:
+def train_models(model: int = 1, context: bool = False, run_grams: bool = False) -> Path:
     """6 PFAs (one per strategy) from the training maps, in a temporary directory; with
     ``context`` also the 6 context models (as ``train`` writes them for the grid,
-    ``NAME.context.json``: chain mixtures over the nine default chains)."""
+    ``NAME.context.json``: chain mixtures over the nine default chains), with ``run_grams``
+    the run n-gram classifier of all six (``six.run_grams.json``, as ``train_classifier``
+    writes it)."""
     from lfo_recognizer.mixture import ChainMixture
     from lfo_recognizer.pfa import PFA
     from lfo_recognizer.recognition import training_traces
+    from lfo_recognizer.run_grams import RunGramClassifier
     models = Path(tempfile.mkdtemp(prefix="bench_models_"))
-    for name, traces in training_traces().items():
+    everything = training_traces()
+    for name, traces in everything.items():
         PFA(model=model, label=name).fit(traces).save(models / f"{name}.json")
         if context:
             ChainMixture(label=name).fit(traces).save(models / f"{name}.context.json")
+    if run_grams:
+        RunGramClassifier().fit([t for ts in everything.values() for t in ts],
+                                [n for n, ts in everything.items() for _ in ts],
+                                "grid").save(models / "six.run_grams.json")
     return models
 
 
@@ -291,11 +300,12 @@ class Trials:
         params = ("log_every:=0", "stale_after:=0.0")
         self.cmds = {"raw": ([sys.executable, "-c", RAW_RECEIVER], env),
                      "recognize": (recognize_cmd(models, *params), env),
-                     "context": (recognize_cmd(models, *params, method="context"), env)}
+                     "context": (recognize_cmd(models, *params, method="context"), env),
+                     "run_grams": (recognize_cmd(models, *params, method="run_grams"), env)}
         if baseline:        # the recognize of another source tree, e.g. main's (A/B)
             # the PFA files named one by one: an older tree reads every *.json of a directory
             pfas = ",".join(str(f) for f in sorted(models.glob("*.json"))
-                            if not f.name.endswith(".context.json"))
+                            if not f.name.endswith((".context.json", ".run_grams.json")))
             self.cmds["baseline"] = (
                 [sys.executable, "-c", "import sys; from lfo_recognizer.recognize_node import "
                  "main; sys.exit(main())", "--ros-args", "-p", f"models:={pfas}",
@@ -440,17 +450,21 @@ def main() -> int:
                         help="also bisect recognize with method:=context (the default method; "
                              "'recognize' is method:=pfa) and report context / pfa "
                              "(target >= 0.8)")
+    parser.add_argument("--run-grams", action="store_true",
+                        help="also bisect recognize with method:=run_grams (the run n-gram "
+                             "classifier) and report run_grams / pfa (the same bar, 0.8)")
     args = parser.parse_args()
     if args.full:
         args.duration, args.steps, args.samples, args.warmup = 2.0, 6, 2000, 300
         args.latency_rates = "200,1000"
-    kinds = (("raw", "recognize") + (("context",) if args.context else ())
-             + (("baseline",) if args.baseline else ()))
+    methods = [m for m, on in (("context", args.context), ("run_grams", args.run_grams)) if on]
+    kinds = ("raw", "recognize", *methods) + (("baseline",) if args.baseline else ())
     env = private_domain()
-    models = train_models(context=args.context)
+    models = train_models(context=args.context, run_grams=args.run_grams)
     pub = Publisher()
     try:
-        ratios, baselines, context_ratios = [], [], []
+        ratios, baselines = [], []
+        method_ratios: dict[str, list] = {m: [] for m in methods}
         for sweep in range(args.sweeps):
             print(f"sweep {sweep + 1}: bisection {args.low:.0f}..{args.high:.0f} pairs/s, "
                   f"{args.duration:g} s per trial, {', '.join(kinds)} interleaved", flush=True)
@@ -462,10 +476,9 @@ def main() -> int:
                 base = best["baseline"]
                 baselines.append((base, base / best["raw"] if best["raw"] else float("nan"),
                                   ratio / (base / best["raw"]) if base else float("nan")))
-            if args.context:
-                context_ratios.append((best["recognize"], best["context"],
-                                       best["context"] / best["recognize"]
-                                       if best["recognize"] else float("nan")))
+            for m in methods:
+                method_ratios[m].append((best["recognize"], best[m], best[m] / best["recognize"]
+                                         if best["recognize"] else float("nan")))
         lat = latency(pub, env, models, [float(r) for r in args.latency_rates.split(",")],
                       args.samples, args.warmup)
     finally:
@@ -488,16 +501,16 @@ def main() -> int:
         for k, (base, base_ratio, rel) in enumerate(baselines, 1):
             print(f"| {k} | {base:.0f} | {base_ratio:.2f} | {rel:.2f} |")
     missed = bool(ratios) and statistics.median(r for _, _, r in ratios) < 0.8
-    if context_ratios:
+    for m, rows in method_ratios.items():
         print()
-        print("| sweep | method:=pfa (obs/s) | method:=context (obs/s) | context / pfa |")
+        print(f"| sweep | method:=pfa (obs/s) | method:={m} (obs/s) | {m} / pfa |")
         print("|---|---|---|---|")
-        for k, (pfa, ctx, ratio) in enumerate(context_ratios, 1):
-            print(f"| {k} | {pfa:.0f} | {ctx:.0f} | {ratio:.2f} |")
-        med = statistics.median(r for _, _, r in context_ratios)
-        print(f"median context / pfa {med:.2f} (target >= 0.80): "
+        for k, (pfa, other, ratio) in enumerate(rows, 1):
+            print(f"| {k} | {pfa:.0f} | {other:.0f} | {ratio:.2f} |")
+        med = statistics.median(r for _, _, r in rows) if rows else float("nan")
+        print(f"median {m} / pfa {med:.2f} (target >= 0.80): "
               f"{'OK' if med >= 0.8 else 'BELOW TARGET'}")
-        missed = missed or med < 0.8
+        missed = missed or not med >= 0.8
     print()
     print("| offered (pairs/s) | samples | p50 (ms) | p99 (ms) | max (ms) |")
     print("|---|---|---|---|---|")
