@@ -325,23 +325,31 @@ class RunGramStream:
 
     def _complete_run(self, end_percept: int) -> None:
         model = self.model
+        vocabulary = model.vocabulary_
         token = {"exact": f"{self._action}:{min(self._length, model.run_cap)}",
                  "log2": f"{self._action}:{self._length.bit_length()}",
                  "none": str(self._action), "end": f"{self._action}:{end_percept}"}
+        columns = []
         for resolution, tokens in self._tokens.items():
             tokens.append(token[resolution])
-            recent = list(tokens)
-            for n in range(1, len(recent) + 1):
-                column = model.vocabulary_.get(f"{resolution}|{','.join(recent[-n:])}")
-                if column is None:
-                    continue
-                count = self._counts.get(column, 0)
-                idf = model.idf_[column]
-                old = (1.0 + np.log(count)) * idf if count else 0.0
-                new = (1.0 + np.log(count + 1)) * idf
-                self._counts[column] = count + 1
-                self._dot += (new - old) * model.coef_[:, column]
-                self._norm2 += new * new - old * old
+            gram = ""
+            for tok in reversed(tokens):        # the n-grams ending here, n = 1, 2, ..
+                gram = f"{tok},{gram}" if gram else tok
+                column = vocabulary.get(f"{resolution}|{gram}")
+                if column is not None:
+                    columns.append(column)
+        if columns:
+            # one vectorised update of the dot products and the squared norm: a column's
+            # weight goes from (1 + ln c) idf to (1 + ln(c + 1)) idf (0 before it is seen)
+            cols = np.asarray(columns)
+            counts = np.array([self._counts.get(c, 0) for c in columns], dtype=np.float64)
+            for c in columns:
+                self._counts[c] = self._counts.get(c, 0) + 1
+            idf = model.idf_[cols]
+            old = np.where(counts > 0, 1.0 + np.log(np.maximum(counts, 1.0)), 0.0) * idf
+            new = (1.0 + np.log(counts + 1.0)) * idf
+            self._dot += model.coef_[:, cols] @ (new - old)
+            self._norm2 += float(new @ new - old @ old)
         norm = np.sqrt(self._norm2) if self._norm2 > 0 else 1.0
         self._risk = self._risk_of(self._dot, norm)
 
