@@ -423,11 +423,12 @@ def evaluate_context(train: dict[str, list[Trace]], test: ContinuousResult, n_wo
 
 
 def evaluate_run_grams(train: dict[str, list[Trace]], test: ContinuousResult, n_worlds: int,
-                       name: str = "run n-gram classifier", params: dict | None = None
-                       ) -> MethodResult:
+                       alphabet: Alphabet, name: str = "run n-gram classifier",
+                       params: dict | None = None) -> MethodResult:
     """The run n-gram classifier fitted on ``train``, on the test runs. ``mean_risk`` is its
     mean -log2 P(strategy | trace); steps to decision come from its decisions after each
-    completed run (:meth:`RunGramClassifier.running_predictions`)."""
+    completed run (:meth:`RunGramClassifier.running_log_proba`, whose last row is the whole
+    trace's)."""
     from lfo_recognizer.run_grams import RunGramClassifier
 
     traces = [t for s in STRATEGY_NAMES for t in train[s]]
@@ -435,22 +436,21 @@ def evaluate_run_grams(train: dict[str, list[Trace]], test: ContinuousResult, n_
     model = RunGramClassifier(**(params or RUN_GRAM_PARAMS)).fit(traces, labels)
     order = [model.classes_.index(s) for s in STRATEGY_NAMES]
     k, m = len(STRATEGY_NAMES), test.percepts.shape[1]
-    tests = [Trace(x, y, train[STRATEGY_NAMES[0]][0].n_percepts,
-                   train[STRATEGY_NAMES[0]][0].n_actions)
-             for x, y in zip(test.percepts, test.actions)]
-    log_p = model.predict_log_proba(tests)[:, order]                    # (n, k)
-    risks = (-log_p.T / np.log(2)).reshape(k, k, n_worlds)
-    winners = log_p.argmax(axis=1).reshape(k, n_worlds)
-    confusion = np.stack([(winners == j).mean(axis=1) for j in range(k)])
     truth = np.repeat(np.arange(k), n_worlds)
-    steps = np.empty(len(tests), dtype=np.int64)
-    for i, trace in enumerate(tests):
-        at, decided = model.running_predictions(trace)
-        right = np.asarray(order)[truth[i]] == decided
+    log_p = np.empty((len(truth), k))
+    steps = np.empty(len(truth), dtype=np.int64)
+    for i, (x, y) in enumerate(zip(test.percepts, test.actions)):
+        at, running = model.running_log_proba(Trace(x, y, alphabet.n_percepts,
+                                                    alphabet.n_actions))
+        log_p[i] = running[-1, order]
+        right = running.argmax(axis=1) == order[truth[i]]
         # the first decision of the final streak of right ones (none: finally wrong)
         wrong_after = np.flatnonzero(~right)
         first = 0 if wrong_after.size == 0 else wrong_after[-1] + 1
         steps[i] = at[first] if right[-1] else m + 1
+    risks = (-log_p.T / np.log(2)).reshape(k, k, n_worlds)
+    winners = log_p.argmax(axis=1).reshape(k, n_worlds)
+    confusion = np.stack([(winners == j).mean(axis=1) for j in range(k)])
     return MethodResult(name, risks.mean(axis=2), confusion, steps.reshape(k, n_worlds))
 
 
@@ -536,7 +536,7 @@ def run_recognition(models: Sequence[int] = (1, 2, 3), seed: int = DEFAULT_SEED,
                       progress, steps) as bar:
                 gram_train = traces_by_strategy(training_runs(
                     steps, seed, alphabet, starts, gram_starts, bar), alphabet)
-        methods.append(evaluate_run_grams(gram_train, test, n_worlds))
+        methods.append(evaluate_run_grams(gram_train, test, n_worlds, alphabet))
         info["run_grams_s"] = round(time.perf_counter() - t_grams, 2)
         info["run_grams"] = {**RUN_GRAM_PARAMS, "train_starts": gram_starts,
                              "chosen_by": "tools/run_gram_select.py on the 48 random-start "

@@ -52,6 +52,8 @@ RUN_GRAMS_FILE = FileKind("lfo-run-grams", 1, "model file", ModelFileError,
                           "fit one with lfo_recognizer.run_grams.RunGramClassifier", "refit",
                           "lfo_recognizer")
 RESOLUTIONS = ("exact", "log2", "none", "end")
+#: completed runs per block of :meth:`RunGramClassifier.running_log_proba`'s prefixes
+RUNNING_BLOCK = 256
 
 
 class RunGramError(LfoError, ValueError):
@@ -224,19 +226,26 @@ class RunGramClassifier:
         """(steps, log P(behaviour | prefix)): after each completed run, and for the whole
         trace last. ``steps[i]`` is how many steps had been observed when row i was computed
         (a run is complete at the first step of the next one)."""
-        from scipy.sparse import csr_matrix, tril, vstack
+        from scipy.sparse import csr_matrix, tril
 
         self._check_fitted()
         increments = ngram_increments(self.tokens(trace), self.n_max)
         _, _, starts = runs_of(trace.actions)
         # run j's "end" token is known once run j + 1 starts: the prefixes of the completed
-        # runs are cumulative sums of the per-run n-gram counts, then the whole trace
+        # runs are cumulative sums of the per-run n-gram counts (in blocks of RUNNING_BLOCK
+        # runs, so memory stays bounded on long traces), then the whole trace
         per_run = self._counts_matrix([Counter(grams) for grams in increments[:-1]])
-        n_done = per_run.shape[0]
-        cumulative = tril(np.ones((n_done, n_done)), format="csr") @ per_run
-        whole = self._counts_matrix([self.counts(trace)])
+        blocks, before = [], csr_matrix((1, per_run.shape[1]))
+        for first in range(0, per_run.shape[0], RUNNING_BLOCK):
+            block = per_run[first:first + RUNNING_BLOCK]
+            n = block.shape[0]
+            cumulative = (tril(np.ones((n, n)), format="csr") @ block
+                          + csr_matrix(np.ones((n, 1))) @ before)
+            blocks.append(self._log_proba(cumulative))
+            before = cumulative[n - 1]
+        blocks.append(self._log_proba(self._counts_matrix([self.counts(trace)])))
         steps = np.r_[starts[1:] + 1, len(trace.actions)].astype(np.int64)
-        return steps, self._log_proba(csr_matrix(vstack([cumulative, whole])))
+        return steps, np.vstack(blocks)
 
     def running_predictions(self, trace: Trace) -> tuple[np.ndarray, np.ndarray]:
         """(steps, class index) of :meth:`running_log_proba`: the decision after each

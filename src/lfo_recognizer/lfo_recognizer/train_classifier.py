@@ -17,7 +17,6 @@ import re
 import sys
 import time
 from collections.abc import Sequence
-from pathlib import Path
 
 from lfo_recognizer import cli
 from lfo_recognizer.alphabets import load_alphabet
@@ -87,11 +86,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         traces += read
         labels += [name] * len(read)
     model = RunGramClassifier(n_max=args.n_max, C=args.C).fit(traces, labels, alphabet)
-    if args.out.parent != Path(""):
-        try:
-            args.out.parent.mkdir(parents=True, exist_ok=True)
-        except OSError as exc:
-            raise LfoError(f"cannot create {args.out.parent} ({exc.strerror})") from None
+    try:
+        args.out.parent.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise LfoError(f"cannot create {args.out.parent} ({exc.strerror})") from None
     path = save(model, args.out)
     print(f"{path}: run n-gram classifier of {', '.join(model.classes_)} (n <= {args.n_max}, "
           f"C {args.C:g}, {len(model.vocabulary_)} n-grams), alphabet {alphabet.name}, "
