@@ -225,14 +225,27 @@ def training_runs(steps: int = DEFAULT_STEPS, seed: int = DEFAULT_SEED,
 
 
 def held_out_worlds(n_worlds: int = DEFAULT_TEST_WORLDS, seed: int = DEFAULT_SEED,
-                    obstacles: int = DEFAULT_OBSTACLES, starts: str = "fixed") -> list[World]:
+                    obstacles: int = DEFAULT_OBSTACLES, starts: str = "fixed",
+                    first_world: int = 0) -> list[World]:
     """The held-out test worlds, with their start poses (the recognition and cloning
-    experiments' both)."""
+    experiments' both): worlds ``first_world`` .. ``first_world + n_worlds - 1`` of the test
+    streams, so ``first_world=100`` is a second test set, disjoint from the default one, and
+    each world is the same whichever range it is drawn in."""
     check_starts(starts)
-    worlds = [random_world(w, obstacles) for w in test_world_seeds(seed, n_worlds)]
+    check_first_world(first_world)
+    seeds = test_world_seeds(seed, first_world + n_worlds)
+    worlds = [random_world(w, obstacles) for w in seeds]
     if starts == "random":
         worlds = with_random_starts(worlds, derive_seeds(seed, 1, TEST_START_STREAM)[0])
-    return worlds
+    return worlds[first_world:]
+
+
+def check_first_world(first_world: int) -> None:
+    """Test worlds may start anywhere before the 1000th (the validation worlds are checked
+    disjoint from the first 1000)."""
+    if not 0 <= first_world < 1000 - DEFAULT_TEST_WORLDS:
+        raise LfoError(f"--first-world must lie in 0..{999 - DEFAULT_TEST_WORLDS}, not "
+                       f"{first_world}")
 
 
 def validation_worlds(n_worlds: int = DEFAULT_VALIDATION_WORLDS, seed: int = DEFAULT_SEED,
@@ -247,15 +260,20 @@ def validation_worlds(n_worlds: int = DEFAULT_VALIDATION_WORLDS, seed: int = DEF
 
 def test_runs(n_worlds: int = DEFAULT_TEST_WORLDS, steps: int = DEFAULT_STEPS,
               seed: int = DEFAULT_SEED, obstacles: int = DEFAULT_OBSTACLES,
-              alphabet: Alphabet | str = "diff_drive", starts: str = "fixed", progress=None
-              ) -> ContinuousResult:
+              alphabet: Alphabet | str = "diff_drive", starts: str = "fixed", progress=None,
+              first_world: int = 0) -> ContinuousResult:
     """Every strategy on every test world; robot ``s * n_worlds + i`` is strategy s on world i
-    (with random starts all six from world i's one random pose)."""
+    (with random starts all six from world i's one random pose). With ``first_world`` the
+    worlds of :func:`held_out_worlds`, and each robot is the one it would be in a run of the
+    first ``first_world + n_worlds`` worlds."""
     alphabet = load_alphabet(alphabet)
-    worlds = held_out_worlds(n_worlds, seed, obstacles, starts)
+    worlds = held_out_worlds(n_worlds, seed, obstacles, starts, first_world)
     all_worlds = [w for _ in STRATEGY_NAMES for w in worlds]
     names = [s for s in STRATEGY_NAMES for _ in worlds]
-    seeds = derive_seeds(seed, len(all_worlds), TEST_STREAM)
+    total = first_world + n_worlds
+    every = derive_seeds(seed, len(STRATEGY_NAMES) * total, TEST_STREAM)
+    seeds = [every[s * total + first_world + i] for s in range(len(STRATEGY_NAMES))
+             for i in range(n_worlds)]
     return _runs(all_worlds, names, steps, seeds, alphabet, progress)
 
 
@@ -481,17 +499,18 @@ def run_recognition(models: Sequence[int] = (1, 2, 3), seed: int = DEFAULT_SEED,
                     alphabet: Alphabet | str = "diff_drive",
                     context: bool = False,
                     validation_worlds: int = DEFAULT_VALIDATION_WORLDS,
-                    starts: str = "fixed", train_starts: int = 1, progress: bool = False
-                    ) -> tuple[list[MethodResult], dict]:
+                    starts: str = "fixed", train_starts: int = 1, progress: bool = False,
+                    first_world: int = 0) -> tuple[list[MethodResult], dict]:
     """Train on the six training worlds, test on ``n_worlds`` held-out ones; with ``context``,
     the context model twice: with the grid-selected defaults, and selected on
     ``validation_worlds`` diff-drive validation worlds (of at most
     :data:`DEFAULT_VALIDATION_STEPS` steps, and never longer than the test traces);
     ``starts`` and ``train_starts`` as the module doc; ``progress``: a bar per phase on
-    stderr."""
+    stderr; ``first_world``: the first test world (:func:`held_out_worlds`)."""
     import time
 
     check_starts(starts, train_starts)
+    check_first_world(first_world)
     alphabet = load_alphabet(alphabet)
     started = time.perf_counter()
     with _bar(f"training: {6 * len(TRAINING_SEEDS) * train_starts} runs", progress,
@@ -500,7 +519,7 @@ def run_recognition(models: Sequence[int] = (1, 2, 3), seed: int = DEFAULT_SEED,
                                                  bar), alphabet)
     t_train = time.perf_counter()
     with _bar(f"test: {6 * n_worlds} runs", progress, steps) as bar:
-        test = test_runs(n_worlds, steps, seed, obstacles, alphabet, starts, bar)
+        test = test_runs(n_worlds, steps, seed, obstacles, alphabet, starts, bar, first_world)
     t_test = time.perf_counter()
     methods, info = [], {}
     for model in models:
@@ -566,10 +585,12 @@ def format_results(methods: Sequence[MethodResult], config: dict) -> str:
     from lfo_recognizer.cli import markdown_table
 
     names = list(STRATEGY_NAMES)
+    first = config.get("first_world", 0)
     out = [f"# Behaviour recognition on the diff-drive world: seed {config['seed']}, "
            f"{config['worlds']} held-out worlds, {config['steps']} steps, alphabet "
            f"{config['alphabet']}"
-           + (", random start poses" if config.get("starts") == "random" else "") + "\n"]
+           + (", random start poses" if config.get("starts") == "random" else "")
+           + (f", test worlds {first}-{first + config['worlds'] - 1}" if first else "") + "\n"]
     rows = [[m.name] + [f"{v:.2f}" for v in np.diag(m.confusion)]
             + [f"{np.diag(m.confusion).mean():.3f}", f"{np.median(m.decision_steps):.0f}"]
             for m in methods]
@@ -668,7 +689,8 @@ def main(args) -> int:
                                     alphabet, context=getattr(args, "context", False),
                                     validation_worlds=validation, starts=starts,
                                     train_starts=train_starts,
-                                    progress=not getattr(args, "quiet", False))
+                                    progress=not getattr(args, "quiet", False),
+                                    first_world=args.first_world)
     config = {"seed": args.seed, "worlds": args.maps, "steps": steps, "obstacles": obstacles,
               "alphabet": alphabet.name,
               "training": "6 training worlds (seeds 101-106) x steps per strategy"}
@@ -677,6 +699,8 @@ def main(args) -> int:
         config.update(starts="random", train_starts=train_starts,
                       training=f"6 training worlds (seeds 101-106) x {train_starts} random "
                                f"starts x steps per strategy (simulated, not the bags)")
+    if args.first_world:
+        config["first_world"] = args.first_world
     print(format_results(methods, {**config,
                                    "identifiable_steps": info["identifiable_steps"]}))
     if "context_selection" in info:

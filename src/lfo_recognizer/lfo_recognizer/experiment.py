@@ -193,6 +193,10 @@ def build_parser() -> argparse.ArgumentParser:
     add_start_arguments(parser)
     parser.add_argument("--maps", type=natural, default=DEFAULT_TEST_MAPS,
                         help="random test maps (worlds)")
+    parser.add_argument("--first-world", type=natural, default=0, metavar="K",
+                        help="diff_drive: the test worlds are K .. K+maps-1 of the test "
+                             "streams; --first-world 100 is a second test set, disjoint from "
+                             "the default one")
     parser.add_argument("--steps", type=natural, help=f"steps per trace (default {DEFAULT_STEPS}; "
                                                       "diff_drive 3000)")
     parser.add_argument("--obstacles", type=natural,
@@ -232,7 +236,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     for flag, given in (("--starts", args.starts != "fixed"),
                         ("--train-starts", getattr(args, "train_starts", None) is not None),
                         ("--alphabet", args.alphabet is not None),
-                        ("--context", args.context)):
+                        ("--context", args.context),
+                        ("--first-world", args.first_world != 0)):
         if given:
             raise LfoError(f"{flag} is for --world diff_drive; the grid world has one start, "
                            f"one alphabet and always runs the context model")

@@ -159,6 +159,25 @@ def test_random_starts_move_every_run_and_keep_the_worlds(tmp_path):
         experiment_main(["--starts", "random"])
 
 
+def test_a_second_test_set_is_a_slice_of_a_longer_one(capsys):
+    """--first-world K: worlds K.. of the test streams, each robot the one it is in a run of
+    the first K + maps worlds (so a second test set is disjoint from the first)."""
+    alphabet = load_alphabet("diff_drive")
+    for starts in ("fixed", "random"):
+        longer = held_out_test_runs(3, 25, alphabet=alphabet, starts=starts)
+        second = held_out_test_runs(1, 25, alphabet=alphabet, starts=starts, first_world=2)
+        rows = [s * 3 + 2 for s in range(6)]
+        assert np.array_equal(longer.percepts[rows], second.percepts)
+        assert np.array_equal(longer.actions[rows], second.actions)
+        assert not np.array_equal(longer.actions[[s * 3 for s in range(6)]], second.actions)
+    assert experiment_main(["--world", "diff_drive", "--maps", "1", "--steps", "30",
+                            "--models", "1", "--first-world", "100", "--quiet"]) == 0
+    assert "test worlds 100-100" in capsys.readouterr().out
+    for bad in (["--world", "diff_drive", "--first-world", "950"], ["--first-world", "100"]):
+        with pytest.raises(LfoError, match="first-world"):
+            experiment_main(bad)
+
+
 @pytest.mark.skipif(not (BAGS / "CRASH_world101").is_dir(), reason="no diff-drive bags")
 def test_a_bag_holds_the_experiments_training_run():
     from lfo_recognizer.bags import read_traces
