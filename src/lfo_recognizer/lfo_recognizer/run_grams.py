@@ -31,14 +31,19 @@ files; never a pickle).
 **Running decisions.** :meth:`running_predictions` classifies every prefix of a trace that
 ends where a run ends (the step at which the action changes), and the whole trace last: the
 decision a live user would see, updated once per completed run. :class:`RunGramStream` makes
-the same decisions one observation at a time, for ``recognize -p method:=run_grams``.
+the same decisions one observation at a time, for ``recognize -p method:=run_grams``: a step
+that continues a run costs an integer comparison; a completed run, a walk down a suffix trie of
+the vocabulary's n-grams over integer token ids (built once per model, no strings built) and
+a product over the few columns it finds.
 """
 
 from __future__ import annotations
 
+import math
 from collections import Counter, deque
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from pathlib import Path
+from types import MappingProxyType
 
 import numpy as np
 
@@ -54,6 +59,9 @@ RUN_GRAMS_FILE = FileKind("lfo-run-grams", 1, "model file", ModelFileError,
 RESOLUTIONS = ("exact", "log2", "none", "end")
 #: completed runs per block of :meth:`RunGramClassifier.running_log_proba`'s prefixes
 RUNNING_BLOCK = 256
+_LN2 = math.log(2.0)
+#: the action of a :class:`RunGramStream` before its first observation
+_NO_ACTION = object()
 
 
 class RunGramError(LfoError, ValueError):
@@ -295,18 +303,131 @@ class RunGramClassifier:
     def load(cls, path: str | Path) -> RunGramClassifier:
         return cls.from_dict(RUN_GRAMS_FILE.read(path), str(path))
 
+    def _stream_source(self) -> tuple:
+        """What :class:`_StreamTables` are built from: the fitted objects, then the
+        parameters."""
+        return (self.vocabulary_, self.idf_, self.coef_, self.intercept_,
+                (self.n_max, self.resolutions, self.run_cap))
+
+    def _stream_tables(self) -> _StreamTables:
+        """The tables of :class:`RunGramStream`, built once per fitted model (kept in a
+        private attribute, not in the model file; rebuilt if a fitted object or a parameter
+        was replaced, as by a new :meth:`fit`)."""
+        self._check_fitted()
+        tables = getattr(self, "_stream_cache", None)
+        source = self._stream_source()
+        if (tables is None or any(a is not b for a, b in zip(tables.source[:-1], source[:-1]))
+                or tables.source[-1] != source[-1]):
+            tables = self._stream_cache = _StreamTables(self)
+        return tables
+
+
+#: how many count steps :data:`_WEIGHT_STEPS` tabulates (higher counts are computed)
+_STEP_TABLE = 4096
+#: the child of a trie node without children (never modified)
+_LEAF: Mapping[int, tuple] = MappingProxyType({})
+
+
+def _weight_step(count: int) -> tuple[float, float]:
+    """(w(c + 1) - w(c), w(c + 1)² - w(c)²) of the sublinear term frequency w(c) = 1 + ln c
+    (w(0) = 0): how a column's weight and squared weight (per idf) change at one more count."""
+    old = 1.0 + math.log(count) if count > 0 else 0.0
+    new = 1.0 + math.log(count + 1)
+    return new - old, new * new - old * old
+
+
+_WEIGHT_STEPS = [_weight_step(c) for c in range(_STEP_TABLE)]
+
+
+def _token_key(text: str, parts: int) -> int | tuple[int, int] | None:
+    """The key of a token's text (``parts`` 1: ``action``, 2: ``(action, value)``), or None
+    if the stream never writes that text (not ``parts`` canonical integers)."""
+    texts = text.split(":")
+    if len(texts) != parts:
+        return None
+    try:
+        values = [int(t) for t in texts]
+    except ValueError:
+        return None
+    if any(str(v) != t for v, t in zip(values, texts)):
+        return None
+    return values[0] if parts == 1 else (values[0], values[1])
+
+
+class _StreamTables:
+    """What :class:`RunGramStream` needs of a fitted model, built once from its arrays.
+
+    Per resolution, ``tokens`` maps a run's key to a token id: ``(action, min(length,
+    run_cap))`` (exact), ``(action, length.bit_length())`` (log2), ``action`` (none),
+    ``(action, end percept)`` (end); and ``tries`` is the reverse suffix trie of the
+    vocabulary's n-grams over token ids: node = {token id: (column or -1, child node, idf,
+    idf²)}, the root's keys the newest token. Walking it from the newest token back gives the
+    columns of the n-grams that end at a run (n = 1, 2, ..); the walk stops where the trie has
+    no node. A node without an n-gram (column -1) is kept when a longer n-gram goes through it
+    (a vocabulary with a gap), so the walk gives exactly the n-grams that the vocabulary has.
+    """
+
+    def __init__(self, model: RunGramClassifier):
+        self.source = model._stream_source()
+        self.coef_T = np.ascontiguousarray(model.coef_.T, dtype=np.float64)
+        self.intercept = [float(b) for b in model.intercept_]
+        resolutions = list(dict.fromkeys(model.resolutions))
+        self.lanes = [RESOLUTIONS.index(r) for r in resolutions]
+        self.tokens: list[dict] = [{} for _ in resolutions]
+        self.tries: list[dict] = [{} for _ in resolutions]
+        lane_of = {r: i for i, r in enumerate(resolutions)}
+        parts = [1 if r == "none" else 2 for r in resolutions]
+        idf = model.idf_.tolist()
+        # a token text's id per resolution (-1: a text the stream never writes)
+        ids_of: list[dict[str, int]] = [{} for _ in resolutions]
+        for feature, column in model.vocabulary_.items():
+            resolution, _, body = feature.partition("|")
+            lane = lane_of.get(resolution)
+            texts = body.split(",")
+            if lane is None or len(texts) > model.n_max:
+                continue                   # a feature the stream never looks up
+            known, tokens = ids_of[lane], self.tokens[lane]
+            ids = []
+            for text in texts:
+                token = known.get(text)
+                if token is None:
+                    key = _token_key(text, parts[lane])
+                    token = known[text] = (-1 if key is None
+                                           else tokens.setdefault(key, len(tokens)))
+                ids.append(token)
+            if -1 in ids:
+                continue
+            node = self.tries[lane]
+            for token in reversed(ids[1:]):    # from the newest token back to the second
+                entry = node.get(token)
+                if entry is None:
+                    entry = node[token] = (-1, {}, 0.0, 0.0)    # -1 until its own gram
+                elif entry[1] is _LEAF:
+                    entry = node[token] = (entry[0], {}, entry[2], entry[3])
+                node = entry[1]
+            entry = node.get(ids[0])
+            node[ids[0]] = (int(column), _LEAF if entry is None else entry[1], idf[column],
+                            idf[column] ** 2)
+
 
 class RunGramStream:
     """The live decision of a :class:`RunGramClassifier` over one observation stream, with
     the interface of the recognizer's risk streams (``labels``, ``update``, ``risk``,
     ``window_risk``, ``recognized``, ``steps``, ``reset``).
 
-    ``risk`` is -log2 P(behaviour | the runs completed so far), one value per label: the
-    smallest is the decision. It changes when a run ends (the first step of a new action),
-    and equals :meth:`RunGramClassifier.running_log_proba`'s rows (a test checks it). An
-    update costs O(n_max × resolutions × labels): the TF-IDF dot products and the squared
-    norm are kept, and only the n-grams that end at the completed run change them. The
-    classifier has no window: ``window_risk`` is ``risk``.
+    ``risk`` is -log2 P(behaviour | the runs completed so far), one value per label (a new
+    array at each read): the smallest is the decision. It changes when a run ends (the first
+    step of a new action), and equals :meth:`RunGramClassifier.running_log_proba`'s rows (a
+    test checks it).
+
+    Cost: an update that continues the current run is an integer comparison and an
+    increment. A completed run is looked up without building strings: its token ids (one
+    dict look-up per resolution) are walked back down a reverse suffix trie of the
+    vocabulary (built once per model, :class:`_StreamTables`), at most ``n_max`` nodes per
+    resolution, giving the columns of the n-grams that end at it; the TF-IDF dot products
+    (one row gather of ``coef_.T`` and a product, labels wide) and the squared norm are kept
+    and changed by those columns only. The softmax is computed when ``risk`` is next read.
+    The classifier has no window: ``window_risk`` is ``risk``.
     """
 
     def __init__(self, model: RunGramClassifier, window: int = 100):
@@ -314,71 +435,86 @@ class RunGramStream:
         self.model = model
         self.labels = list(model.classes_)
         self.window = window
+        self._tables = model._stream_tables()
         self.reset()
 
     def reset(self) -> None:
         self.steps = 0
-        self._action: int | None = None
-        self._length = 0
-        self._tokens = {r: deque(maxlen=self.model.n_max) for r in self.model.resolutions}
-        self._counts: dict[int, int] = {}
+        self._action: object = _NO_ACTION
+        self._run_start = 0                # the step at which the current run began
+        tables = self._tables
+        # per resolution: which key of a run, its token ids, its trie, the last n_max ids
+        self._lanes = [(kind, tokens, trie, deque(maxlen=self.model.n_max))
+                       for kind, tokens, trie in zip(tables.lanes, tables.tokens, tables.tries)]
+        self._counts = [0] * len(self.model.idf_)
         self._dot = np.zeros(len(self.labels))
         self._norm2 = 0.0
-        self._risk = self._risk_of(self._dot, 1.0)
+        self._risk: np.ndarray | None = None
 
-    def _risk_of(self, dot: np.ndarray, norm: float) -> np.ndarray:
-        scores = dot / norm + self.model.intercept_
-        scores = scores - scores.max()
-        log_p = scores - np.log(np.exp(scores).sum())
-        return -log_p / np.log(2)
-
-    def _complete_run(self, end_percept: int) -> None:
-        model = self.model
-        vocabulary = model.vocabulary_
-        token = {"exact": f"{self._action}:{min(self._length, model.run_cap)}",
-                 "log2": f"{self._action}:{self._length.bit_length()}",
-                 "none": str(self._action), "end": f"{self._action}:{end_percept}"}
-        columns = []
-        for resolution, tokens in self._tokens.items():
-            tokens.append(token[resolution])
-            gram = ""
-            for tok in reversed(tokens):        # the n-grams ending here, n = 1, 2, ..
-                gram = f"{tok},{gram}" if gram else tok
-                column = vocabulary.get(f"{resolution}|{gram}")
-                if column is not None:
+    def _complete_run(self, action: int, length: int, end_percept: int) -> None:
+        """Add the n-grams that end at a completed run to the dot products and the norm."""
+        keys = ((action, min(length, self.model.run_cap)), (action, length.bit_length()),
+                action, (action, end_percept))
+        counts, steps = self._counts, _WEIGHT_STEPS
+        columns: list[int] = []
+        weights: list[float] = []
+        norm2 = 0.0
+        for kind, token_ids, node, history in self._lanes:
+            history.append(token_ids.get(keys[kind], -1))
+            for token in reversed(history):    # the n-grams ending here, n = 1, 2, ..
+                entry = node.get(token)
+                if entry is None:
+                    break
+                column, node, idf, idf2 = entry
+                if column >= 0:
+                    # the column's weight goes from w(c) idf to w(c + 1) idf, w(c) = 1 + ln c
+                    count = counts[column]
+                    counts[column] = count + 1
+                    step, step2 = (steps[count] if count < _STEP_TABLE
+                                   else _weight_step(count))
                     columns.append(column)
+                    weights.append(idf * step)
+                    norm2 += idf2 * step2
         if columns:
-            # one vectorised update of the dot products and the squared norm: a column's
-            # weight goes from (1 + ln c) idf to (1 + ln(c + 1)) idf (0 before it is seen)
-            cols = np.asarray(columns)
-            counts = np.array([self._counts.get(c, 0) for c in columns], dtype=np.float64)
-            for c in columns:
-                self._counts[c] = self._counts.get(c, 0) + 1
-            idf = model.idf_[cols]
-            old = np.where(counts > 0, 1.0 + np.log(np.maximum(counts, 1.0)), 0.0) * idf
-            new = (1.0 + np.log(counts + 1.0)) * idf
-            self._dot += model.coef_[:, cols] @ (new - old)
-            self._norm2 += float(new @ new - old @ old)
-        norm = np.sqrt(self._norm2) if self._norm2 > 0 else 1.0
-        self._risk = self._risk_of(self._dot, norm)
+            self._dot += np.array(weights) @ self._tables.coef_T.take(columns, axis=0)
+            self._norm2 += norm2
+            self._risk = None
+
+    def _start_run(self, percept: int, action: int) -> None:
+        """An observation whose action differs from the run's (or the first one)."""
+        action = int(action)
+        previous = self._action
+        if action == previous:             # equal once made an int: the run goes on
+            return
+        if previous is not _NO_ACTION:
+            self._complete_run(previous, self.steps - self._run_start, int(percept))
+        self._action, self._run_start = action, self.steps
 
     def update(self, percept: int, action: int) -> None:
         """Record one observation (x_t, y_t)."""
-        action = int(action)
-        if self._action is not None and action != self._action:
-            self._complete_run(int(percept))
-            self._length = 0
-        self._action = action
-        self._length += 1
+        if action != self._action:
+            self._start_run(percept, action)
         self.steps += 1
+
+    def _risk_now(self) -> np.ndarray:
+        """-log2 of the softmax of the scores, computed when ``risk`` is read after a change."""
+        norm2 = self._norm2
+        norm = math.sqrt(norm2) if norm2 > 0 else 1.0
+        scores = [d / norm + b for d, b in zip(self._dot.tolist(), self._tables.intercept)]
+        top = max(scores)
+        log_total = top + math.log(sum([math.exp(s - top) for s in scores]))
+        risk = self._risk = np.array([(log_total - s) / _LN2 for s in scores])
+        return risk
 
     @property
     def risk(self) -> np.ndarray:
-        return self._risk.copy()
+        risk = self._risk
+        return (self._risk_now() if risk is None else risk).copy()
 
     @property
     def window_risk(self) -> np.ndarray:
         return self.risk
 
     def recognized(self, windowed: bool = False) -> str:
-        return self.labels[int(np.argmin(self._risk))]
+        risk = self._risk
+        return self.labels[int(np.argmin(self._risk_now() if risk is None else risk))]

@@ -8,9 +8,11 @@ from collections import Counter
 import numpy as np
 import pytest
 
+from lfo_recognizer import run_grams
 from lfo_recognizer.alphabets import AlphabetError
 from lfo_recognizer.pfa import ModelFileError, NotFittedError
 from lfo_recognizer.run_grams import (
+    RUN_GRAMS_FILE,
     RunGramClassifier,
     RunGramError,
     RunGramStream,
@@ -151,3 +153,78 @@ def test_stream_equals_the_running_batch_decisions():
         assert stream.recognized() == stream.labels[int(np.argmin(stream.risk))]
         stream.reset()
         assert stream.steps == 0 and np.isfinite(stream.risk).all()
+
+
+def assert_stream_equals_batch(model: RunGramClassifier, trace: Trace) -> int:
+    """Feed ``trace`` to a stream; its risk equals the batch rows at every completed run.
+    Returns how many runs were checked."""
+    steps, log_p = model.running_log_proba(trace)
+    at = {int(s): i for i, s in enumerate(steps[:-1])}
+    stream = RunGramStream(model)
+    for t, (x, a) in enumerate(zip(trace.percepts.tolist(), trace.actions.tolist()), start=1):
+        stream.update(x, a)
+        if t in at:
+            np.testing.assert_allclose(stream.risk, -log_p[at[t]] / np.log(2), atol=1e-9)
+    return len(at)
+
+
+def random_traces(n: int, steps: int, seed: int) -> list[Trace]:
+    """Runs of 1-3 steps of 3 random actions, 4 random percepts: many distinct n-grams."""
+    rng = np.random.default_rng(seed)
+    traces = []
+    for _ in range(n):
+        actions: list[int] = []
+        while len(actions) < steps:
+            actions += [int(rng.integers(3))] * int(rng.integers(1, 4))
+        traces.append(Trace(rng.integers(4, size=steps), np.array(actions[:steps]), 4, 3))
+    return traces
+
+
+def test_stream_equals_the_batch_on_long_random_traces(monkeypatch):
+    train = random_traces(12, 600, 9)
+    model = RunGramClassifier(n_max=5, C=10.0, run_cap=2).fit(train, ["A", "B", "C"] * 4)
+    long = random_traces(1, 3000, 10)[0]
+    assert assert_stream_equals_batch(model, long) > 1000
+    # a loaded model lists its features in column order (longer n-grams before their suffixes)
+    assert assert_stream_equals_batch(RunGramClassifier.from_dict(model.to_dict()), long) > 1000
+    # counts past the tabulated weight steps are computed
+    monkeypatch.setattr(run_grams, "_STEP_TABLE", 3)
+    assert assert_stream_equals_batch(model, long) > 1000
+    monkeypatch.undo()
+    # a refit model rebuilds the stream's tables
+    model.fit(random_traces(6, 600, 11), ["A", "B"] * 3)
+    assert RunGramStream(model).labels == ["A", "B"]
+    assert assert_stream_equals_batch(model, long) > 1000
+    # risk is the caller's copy
+    stream = RunGramStream(model)
+    for x, a in zip(long.percepts[:50].tolist(), long.actions[:50].tolist()):
+        stream.update(x, a)
+    risk = stream.risk
+    risk[:] = 0.0
+    assert stream.risk.min() > 0 and stream.window_risk.tolist() == stream.risk.tolist()
+
+
+def test_stream_equals_the_batch_when_the_vocabulary_has_gaps():
+    """A file whose vocabulary lacks some n-grams' suffixes (not what fit writes) or has
+    features the stream never writes: the stream still finds exactly the batch's n-grams."""
+    train = random_traces(8, 400, 12)
+    model = RunGramClassifier(n_max=4, C=10.0).fit(train, ["A", "B"] * 4)
+    data = {k: v for k, v in model.to_dict().items() if k not in ("format", "version", "sha256")}
+    # every none 2-gram, every other log2 1-gram
+    removed = {f for i, f in enumerate(data["features"])
+               if (f.startswith("none|") and f.count(",") == 1)
+               or (f.startswith("log2|") and "," not in f and i % 2)}
+    keep = [i for i, f in enumerate(data["features"]) if f not in removed]
+    # junk: texts the stream never writes, a resolution it does not use, n > n_max
+    junk = ["exact|01:1", "exact|+1:1", "exact|1:1,", "none|", "none|1 ", "end|1:1:1", "log2|x",
+            "cubic|1", "none|" + ",".join(["0", "1"] * 3)]
+    data["features"] = [data["features"][i] for i in keep] + junk
+    data["idf"] = [data["idf"][i] for i in keep] + [1.0] * len(junk)
+    data["coef"] = [[row[i] for i in keep] + [5.0] * len(junk) for row in data["coef"]]
+    gappy = RunGramClassifier.from_dict(RUN_GRAMS_FILE.seal(data))
+    long = random_traces(1, 2000, 13)[0]
+    # the trace has n-grams whose suffix is gone: a walk that stops at a gap would miss them
+    beyond = [g for grams in ngram_increments(gappy.tokens(long), gappy.n_max) for g in grams
+              if g in gappy.vocabulary_ and g.startswith("none|") and g.count(",") >= 2]
+    assert removed and len(beyond) > 100
+    assert assert_stream_equals_batch(gappy, long) > 500
