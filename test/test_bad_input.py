@@ -223,6 +223,8 @@ CLASSIFIER_ERRORS = {
                      "{tmp}/model.txt"], "the file name must end in .json"),
     "n-max 0": (["--behaviour", "A", "{bag}", "--behaviour", "B", "{bag}", "--n-max", "0"],
                 "--n-max 0: give at least 1"),
+    "run-cap 0": (["--behaviour", "A", "{bag}", "--behaviour", "B", "{bag}", "--run-cap", "0"],
+                  "--run-cap 0: give at least 1"),
     "a bad bag": (["--behaviour", "A", "{bad}", "--behaviour", "B", "{bag}"],
                   "corrupt MCAP file"),
 }

@@ -5,10 +5,10 @@ The classifier (:mod:`lfo_recognizer.run_grams`) is fitted on the training world
 start poses (``--train-starts`` runs per world and strategy, each from its own pose) and
 scored on the 48 validation worlds with random starts (streams 23/24 and 29, disjoint from the
 test worlds), for every point of a small grid: the number of training starts, the longest
-n-gram and C. The rule is the context model's (``lfo_recognizer.context_select``): the
-lowest validation log-loss (the true strategy's -log posterior, nats, averaged). The
-choice is committed as ``lfo_recognizer.diff_drive.RUN_GRAM_PARAMS``; the test worlds are not
-touched here.
+n-gram, C and the longest exact run length (``--run-cap``). The rule is the context model's
+(``lfo_recognizer.context_select``): the lowest validation log-loss (the true strategy's -log
+posterior, nats, averaged). The choice is committed as
+``lfo_recognizer.diff_drive.RUN_GRAM_PARAMS``; the test worlds are not touched here.
 
     PYTHONPATH=src/roomba_sim:src/lfo_recognizer .venv/bin/python tools/run_gram_select.py
 """
@@ -41,6 +41,8 @@ def main() -> int:
     parser.add_argument("--train-starts", type=int, nargs="+", default=[16, 64])
     parser.add_argument("--n-max", type=int, nargs="+", default=[3, 5, 7])
     parser.add_argument("--C", type=float, nargs="+", default=[3.0, 30.0])
+    parser.add_argument("--run-cap", type=int, nargs="+", default=[32],
+                        help="longest exact run length (longer runs share one token)")
     parser.add_argument("--resolutions", nargs="+", default=[",".join(RESOLUTIONS)],
                         metavar="R,R,..", help="token resolutions to try, each a comma list "
                         f"of {', '.join(RESOLUTIONS)} (the ablation; default all four)")
@@ -51,9 +53,11 @@ def main() -> int:
     results = []
     for k in args.train_starts:
         traces, labels = labelled(dd.training_runs(starts="random", train_starts=k), alphabet)
-        for resolutions, n_max, c in itertools.product(args.resolutions, args.n_max, args.C):
+        for resolutions, n_max, c, cap in itertools.product(args.resolutions, args.n_max,
+                                                            args.C, args.run_cap):
             started = time.perf_counter()
-            model = RunGramClassifier(n_max=n_max, C=c, resolutions=resolutions.split(","))
+            model = RunGramClassifier(n_max=n_max, C=c, resolutions=resolutions.split(","),
+                                      run_cap=cap)
             log_p = model.fit(traces, labels).predict_log_proba(val_traces)
             truth = np.array([model.classes_.index(s) for s in val_labels])
             named = log_p.argmax(axis=1)
@@ -61,13 +65,14 @@ def main() -> int:
             loss = float(-log_p[np.arange(len(truth)), truth].mean())
             per = ", ".join(f"{s} {np.mean(named[truth == i] == i):.2f}"
                             for s, i in ((s, model.classes_.index(s)) for s in STRATEGY_NAMES))
-            print(f"train_starts {k}, resolutions {resolutions}, n_max {n_max}, C {c:g}: "
+            print(f"train_starts {k}, resolutions {resolutions}, n_max {n_max}, C {c:g}, "
+                  f"run_cap {cap}: "
                   f"{wrong} wrong of {len(truth)}, log-loss {loss:.4f} ({per}; "
                   f"{time.perf_counter() - started:.0f} s)", flush=True)
-            results.append((loss, wrong, k, resolutions, n_max, c))
-    loss, wrong, k, resolutions, n_max, c = min(results)
-    print(f"chosen: train_starts {k}, resolutions {resolutions}, n_max {n_max}, C {c:g} "
-          f"({wrong} wrong, log-loss {loss:.4f})")
+            results.append((loss, wrong, k, resolutions, n_max, c, cap))
+    loss, wrong, k, resolutions, n_max, c, cap = min(results)
+    print(f"chosen: train_starts {k}, resolutions {resolutions}, n_max {n_max}, C {c:g}, "
+          f"run_cap {cap} ({wrong} wrong, log-loss {loss:.4f})")
     return 0
 
 

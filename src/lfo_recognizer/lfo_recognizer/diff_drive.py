@@ -81,7 +81,7 @@ DIFF_DRIVE_CONTEXT_PARAMS = {"strength": 8.0, "adapt": 0.3, "population": 0.3}
 #: the run n-gram classifier (:mod:`lfo_recognizer.run_grams`): its hyper-parameters and its
 #: random-start training runs per training world and strategy, chosen on the random-start
 #: validation worlds by ``tools/run_gram_select.py`` (the lowest validation log-loss)
-RUN_GRAM_PARAMS = {"n_max": 7, "C": 30.0}
+RUN_GRAM_PARAMS = {"n_max": 7, "C": 300.0, "run_cap": 48}
 RUN_GRAM_TRAIN_STARTS = 64
 
 
@@ -709,7 +709,8 @@ def main(args) -> int:
         g = info["run_grams"]
         print(f"### Run n-gram classifier\n\nLogistic regression on TF-IDF counts of n-grams "
               f"(n <= {g['n_max']}) of the action runs (`lfo_recognizer.run_grams`), C "
-              f"{g['C']:g}, trained on {g['train_starts']} run(s) per training world and "
+              f"{g['C']:g}, exact run lengths capped at {g.get('run_cap', 32)}, trained on "
+              f"{g['train_starts']} run(s) per training world and "
               f"strategy; chosen by {g['chosen_by']}. Steps to decision: its decision after "
               f"each completed run.\n")
     print(f"_simulated in {info['simulate_training_s'] + info['simulate_test_s']:.1f} s, "

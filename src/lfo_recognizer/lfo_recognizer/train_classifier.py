@@ -50,6 +50,9 @@ def build_parser():
     parser.add_argument("--C", type=positive_float, default=RUN_GRAM_PARAMS["C"],
                         help="inverse L2 strength of the logistic regression (default: "
                              f"{RUN_GRAM_PARAMS['C']:g})")
+    parser.add_argument("--run-cap", type=int, default=RUN_GRAM_PARAMS["run_cap"],
+                        help="longest exact run length; longer runs share one token "
+                             f"(default: {RUN_GRAM_PARAMS['run_cap']})")
     parser.add_argument("--quiet", action="store_true", help="no per-behaviour lines")
     return parser
 
@@ -68,8 +71,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         groups[name] = bags
     if len(groups) < 2:
         raise LfoError("a classifier needs at least two behaviours (repeat --behaviour)")
-    if args.n_max < 1:
-        raise LfoError(f"--n-max {args.n_max}: give at least 1")
+    for flag, value in (("--n-max", args.n_max), ("--run-cap", args.run_cap)):
+        if value < 1:
+            raise LfoError(f"{flag} {value}: give at least 1")
     alphabet = load_alphabet(args.alphabet, args.obstacle_range)
     started = time.perf_counter()
     traces, labels = [], []
@@ -85,14 +89,16 @@ def main(argv: Sequence[str] | None = None) -> int:
                   file=sys.stderr)
         traces += read
         labels += [name] * len(read)
-    model = RunGramClassifier(n_max=args.n_max, C=args.C).fit(traces, labels, alphabet)
+    model = RunGramClassifier(n_max=args.n_max, C=args.C, run_cap=args.run_cap).fit(
+        traces, labels, alphabet)
     try:
         args.out.parent.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
         raise LfoError(f"cannot create {args.out.parent} ({exc.strerror})") from None
     path = save(model, args.out)
     print(f"{path}: run n-gram classifier of {', '.join(model.classes_)} (n <= {args.n_max}, "
-          f"C {args.C:g}, {len(model.vocabulary_)} n-grams), alphabet {alphabet.name}, "
+          f"C {args.C:g}, runs capped at {args.run_cap}, {len(model.vocabulary_)} n-grams), "
+          f"alphabet {alphabet.name}, "
           f"{len(traces)} bags, {time.perf_counter() - started:.1f} s")
     return 0
 
