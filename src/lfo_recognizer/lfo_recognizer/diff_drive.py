@@ -709,7 +709,7 @@ def main(args) -> int:
         g = info["run_grams"]
         print(f"### Run n-gram classifier\n\nLogistic regression on TF-IDF counts of n-grams "
               f"(n <= {g['n_max']}) of the action runs (`lfo_recognizer.run_grams`), C "
-              f"{g['C']:g}, exact run lengths capped at {g.get('run_cap', 32)}, trained on "
+              f"{g['C']:g}, exact run lengths capped at {g['run_cap']}, trained on "
               f"{g['train_starts']} run(s) per training world and "
               f"strategy; chosen by {g['chosen_by']}. Steps to decision: its decision after "
               f"each completed run.\n")
