@@ -232,7 +232,7 @@ def held_out_worlds(n_worlds: int = DEFAULT_TEST_WORLDS, seed: int = DEFAULT_SEE
     streams, so ``first_world=100`` is a second test set, disjoint from the default one, and
     each world is the same whichever range it is drawn in."""
     check_starts(starts)
-    check_first_world(first_world)
+    check_first_world(first_world, n_worlds)
     seeds = test_world_seeds(seed, first_world + n_worlds)
     worlds = [random_world(w, obstacles) for w in seeds]
     if starts == "random":
@@ -240,12 +240,19 @@ def held_out_worlds(n_worlds: int = DEFAULT_TEST_WORLDS, seed: int = DEFAULT_SEE
     return worlds[first_world:]
 
 
-def check_first_world(first_world: int) -> None:
-    """Test worlds may start anywhere before the 1000th (the validation worlds are checked
-    disjoint from the first 1000)."""
-    if not 0 <= first_world < 1000 - DEFAULT_TEST_WORLDS:
-        raise LfoError(f"--first-world must lie in 0..{999 - DEFAULT_TEST_WORLDS}, not "
-                       f"{first_world}")
+#: the validation worlds are checked disjoint from this many first test worlds
+CHECKED_TEST_WORLDS = 1000
+
+
+def check_first_world(first_world: int, n_worlds: int = DEFAULT_TEST_WORLDS) -> None:
+    """A later test set, worlds ``first_world`` .. ``first_world + n_worlds - 1``, must lie
+    among the first :data:`CHECKED_TEST_WORLDS` (the ones the validation worlds are checked
+    disjoint from); the default set (``first_world`` 0) is any number of worlds, as before."""
+    if first_world < 0 or (first_world > 0
+                           and first_world + n_worlds > CHECKED_TEST_WORLDS):
+        raise LfoError(f"--first-world {first_world} with {n_worlds} worlds: the test worlds "
+                       f"must lie in 0..{CHECKED_TEST_WORLDS - 1}, so give at most "
+                       f"{CHECKED_TEST_WORLDS - n_worlds}")
 
 
 def validation_worlds(n_worlds: int = DEFAULT_VALIDATION_WORLDS, seed: int = DEFAULT_SEED,
@@ -282,7 +289,8 @@ def validation_world_seeds(seed: int = DEFAULT_SEED,
     """Seeds of the context model's validation worlds: disjoint from the training worlds and
     from the first 1000 test-world seeds (checked)."""
     seeds = derive_seeds(seed, n_worlds, VALIDATION_WORLD_STREAM)
-    held_out = set(test_world_seeds(seed, max(1000, n_worlds))) | set(TRAINING_SEEDS)
+    held_out = (set(test_world_seeds(seed, max(CHECKED_TEST_WORLDS, n_worlds)))
+                | set(TRAINING_SEEDS))
     if set(seeds) & held_out:
         raise LfoError("validation world seeds overlap the test or training worlds; choose "
                        "another seed")
@@ -510,7 +518,7 @@ def run_recognition(models: Sequence[int] = (1, 2, 3), seed: int = DEFAULT_SEED,
     import time
 
     check_starts(starts, train_starts)
-    check_first_world(first_world)
+    check_first_world(first_world, n_worlds)
     alphabet = load_alphabet(alphabet)
     started = time.perf_counter()
     with _bar(f"training: {6 * len(TRAINING_SEEDS) * train_starts} runs", progress,

@@ -173,7 +173,9 @@ def test_a_second_test_set_is_a_slice_of_a_longer_one(capsys):
     assert experiment_main(["--world", "diff_drive", "--maps", "1", "--steps", "30",
                             "--models", "1", "--first-world", "100", "--quiet"]) == 0
     assert "test worlds 100-100" in capsys.readouterr().out
-    for bad in (["--world", "diff_drive", "--first-world", "950"], ["--first-world", "100"]):
+    for bad in (["--world", "diff_drive", "--first-world", "950"],
+                ["--world", "diff_drive", "--first-world", "850", "--maps", "200"],
+                ["--first-world", "100"]):
         with pytest.raises(LfoError, match="first-world"):
             experiment_main(bad)
 
