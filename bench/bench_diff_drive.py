@@ -11,7 +11,9 @@ Same run both ways: one world (``--seed``), one strategy and seed, ``--steps`` s
 
 Both runs must end in the same pose (the node pipeline reproduces the in-process run).
 Exits 1 when DDS / raw < ``--bar`` (default 0.6; the median over ``--rounds`` interleaved
-pairs, default 3) or the poses differ.
+pairs, default 3) or the poses differ. The sim's default ``speculate:=true`` takes the next
+step with the last command while the strategy answers (its log gives how many were right);
+``--ablation`` adds a ``speculate:=false`` run to every round and prints its median beside.
 
 Usage (after `make`): .venv/bin/python bench/bench_diff_drive.py [--steps 600] [--bar 0.6]
 """
@@ -60,9 +62,10 @@ def raw_rate(world_seed: int, strategy: str, seed: int, steps: int) -> tuple[flo
     return steps / elapsed, pose
 
 
-def dds_rate(world_seed: int, strategy: str, seed: int, steps: int,
-             domain: int) -> tuple[float, np.ndarray]:
-    """Steps per second of sim + strategy nodes in lockstep (the sim's own figure)."""
+def dds_rate(world_seed: int, strategy: str, seed: int, steps: int, domain: int,
+             speculate: bool = True) -> tuple[float, np.ndarray, str]:
+    """Steps per second of sim + strategy nodes in lockstep (the sim's own figure), the final
+    pose, and how many steps the sim took ahead ('' without ``speculate``)."""
     env = {**os.environ, "ROS_DOMAIN_ID": str(domain),
            "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST", "PYTHONUNBUFFERED": "1"}
     ns = ("-r", f"__ns:=/bench_diff_drive_{os.getpid()}")   # no cross-talk with other runs
@@ -74,7 +77,8 @@ def dds_rate(world_seed: int, strategy: str, seed: int, steps: int,
         sim = subprocess.run([exe("roomba_sim", "sim"), "--ros-args", *ns,
                               "-p", "world:=diff_drive", "-p", f"seed:={world_seed}",
                               "-p", f"max_steps:={steps}",
-                              "-p", "wait_subscribers:=1", "-p", "mode:=lockstep"],
+                              "-p", "wait_subscribers:=1", "-p", "mode:=lockstep",
+                              "-p", f"speculate:={str(speculate).lower()}"],
                              env=env, capture_output=True, text=True, timeout=120)
     finally:
         if strat.poll() is None:
@@ -86,7 +90,9 @@ def dds_rate(world_seed: int, strategy: str, seed: int, steps: int,
     if sim.returncode != 0 or m is None:
         sys.exit(f"bench_diff_drive: the sim failed (exit {sim.returncode}):\n{out[-2000:]}")
     elapsed = float(m.group(4))
-    return (steps - 1) / elapsed, np.array([float(m.group(i)) for i in (1, 2, 3)])
+    ahead = re.search(r"(\d+) of (\d+) steps taken ahead", out)
+    return ((steps - 1) / elapsed, np.array([float(m.group(i)) for i in (1, 2, 3)]),
+            f"{ahead[1]} of {ahead[2]} steps taken ahead right" if ahead else "")
 
 
 def main() -> int:
@@ -101,23 +107,34 @@ def main() -> int:
     parser.add_argument("--rounds", type=int, default=3,
                         help="raw, DDS, raw, DDS, ... this many pairs; the median of their ratios "
                              "is judged (one pair swings 0.5x-0.9x on this shared machine)")
+    parser.add_argument("--ablation", action="store_true",
+                        help="also run the sim with speculate:=false in every round (its order "
+                             "against the default alternates) and print its median ratio")
     args = parser.parse_args()
 
-    ratios, same = [], True
-    for _ in range(max(1, args.rounds)):
+    ratios, plain_ratios, same = [], [], True
+    for round_ in range(max(1, args.rounds)):
         raw, raw_pose = raw_rate(args.world_seed, args.strategy, args.seed, args.steps)
-        dds, dds_pose = dds_rate(args.world_seed, args.strategy, args.seed, args.steps,
-                                 args.domain)
-        ratios.append(dds / raw)
-        same &= bool(np.allclose(raw_pose, dds_pose, atol=0.006))   # the sim logs 2 decimals
-        print(f"{args.strategy} on world {args.world_seed}, {args.steps} steps: raw IR-SIM "
-              f"{raw:.0f} steps/s, sim + strategy over DDS (lockstep) {dds:.0f} steps/s: "
-              f"{dds / raw:.2f}x; final pose raw {np.round(raw_pose, 2).tolist()}, "
-              f"DDS {dds_pose.tolist()}")
+        runs = {}
+        for speculate in ((True, False) if round_ % 2 == 0 else (False, True))[
+                :: 1 if args.ablation else 2][:2 if args.ablation else 1]:
+            runs[speculate] = dds_rate(args.world_seed, args.strategy, args.seed, args.steps,
+                                       args.domain, speculate)
+        for speculate, (dds, dds_pose, ahead) in sorted(runs.items(), reverse=True):
+            (ratios if speculate else plain_ratios).append(dds / raw)
+            same &= bool(np.allclose(raw_pose, dds_pose, atol=0.006))  # the sim logs 2 decimals
+            print(f"{args.strategy} on world {args.world_seed}, {args.steps} steps: raw IR-SIM "
+                  f"{raw:.0f} steps/s, sim + strategy over DDS (lockstep"
+                  f"{'' if speculate else ', speculate:=false'}) {dds:.0f} steps/s: "
+                  f"{dds / raw:.2f}x; final pose raw {np.round(raw_pose, 2).tolist()}, "
+                  f"DDS {dds_pose.tolist()}" + (f"; {ahead}" if ahead else ""))
     ratio = float(np.median(ratios))
     print(f"DDS / raw, median of {len(ratios)} interleaved pairs: {ratio:.2f}x (bar {args.bar}x; "
           f"pairs {', '.join(f'{r:.2f}' for r in ratios)}); final poses "
           f"{'the same' if same else 'DIFFERENT'} both ways")
+    if plain_ratios:
+        print(f"ablation, speculate:=false: median {float(np.median(plain_ratios)):.2f}x "
+              f"(pairs {', '.join(f'{r:.2f}' for r in plain_ratios)})")
     return 0 if ratio >= args.bar and same else 1
 
 

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import re
 
 import numpy as np
 import pytest
@@ -24,8 +25,8 @@ pytest.importorskip("irsim")
 STEPS = 200
 
 
-@pytest.mark.parametrize("start", ["", "random"])
-def test_diff_drive_sim_topics_and_run(processes, rclpy_node, start):  # noqa: F811
+@pytest.mark.parametrize(("start", "speculate"), [("", True), ("random", True), ("", False)])
+def test_diff_drive_sim_topics_and_run(processes, rclpy_node, start, speculate):  # noqa: F811
     scans, odoms, maps = [], [], []
     deep = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
     latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
@@ -38,12 +39,18 @@ def test_diff_drive_sim_topics_and_run(processes, rclpy_node, start):  # noqa: F
             "-p", "world:=diff_drive", "-p", "strategy:=CRASH", "-p", "seed:=5"])
         sim = processes.start("roomba_sim", "sim", ros_args=[
             "-p", "world:=diff_drive", "-p", "seed:=3", "-p", f"max_steps:={STEPS}",
-            "-p", "wait_subscribers:=2"] + (["-p", f"start:={start}"] if start else []))
+            "-p", "wait_subscribers:=2", "-p", f"speculate:={str(speculate).lower()}"]
+            + (["-p", f"start:={start}"] if start else []))
         assert sim.wait(timeout=60) == 0, processes.output(sim)
         wait_for(lambda: len(scans) >= STEPS and len(odoms) >= STEPS and maps,
                  timeout=15, what="every scan, odom and the map")
         log = processes.output(sim)
         assert f"max_steps {STEPS} reached" in log and "0 collisions" in log
+        # CRASH holds one command for most steps: most steps were taken while it answered
+        ahead = re.search(r"(\d+) of (\d+) steps taken ahead", log)
+        assert (ahead is not None) == speculate, log
+        if speculate:
+            assert int(ahead[2]) >= int(ahead[1]) > STEPS // 2, log
         assert processes.interrupt(strategy) == 0
     finally:
         for sub in subs:

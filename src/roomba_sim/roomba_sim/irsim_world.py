@@ -109,6 +109,29 @@ class IrSimWorld:
         self.collisions += 1
         return True
 
+    def checkpoint(self) -> tuple:
+        """What :meth:`restore` needs to undo the steps taken after this call."""
+        robot, world = self.robot, self.env._world
+        return (robot.state.copy(), robot._velocity.copy(), robot._drive_velocity.copy(),
+                robot.collision_flag, list(robot.collision_obj), robot.arrive_flag,
+                robot.stop_flag, len(robot.trajectory), world.count, self.collisions)
+
+    def restore(self, saved: tuple) -> None:
+        """Put the robot, the world clock and the collision count back as they were at
+        :meth:`checkpoint`. The next :meth:`step` then equals a step taken from there: IR-SIM
+        recomputes the geometry index, the lidar and the collision status at every step, and
+        the kinematics read only the state (no noise, no acceleration limit in these worlds)."""
+        robot, world = self.robot, self.env._world
+        (state, velocity, drive_velocity, robot.collision_flag, collision_obj,
+         robot.arrive_flag, robot.stop_flag, trajectory, count, self.collisions) = saved
+        robot.set_state(state)
+        robot._velocity, robot._drive_velocity = velocity, drive_velocity
+        robot.collision_obj = collision_obj
+        del robot.trajectory[trajectory:]
+        world.count = count
+        world.sampling = count % world.sample_steps == 0
+        world._wp.time, world._wp.count = world.time, count
+
     def ranges(self) -> np.ndarray:
         """The 360 quantised ranges (RANGE_MAX: no return), beam i at -π + i°."""
         return quantize(np.asarray(self.lidar.range_data, dtype=np.float64))

@@ -26,6 +26,13 @@ current scan is republished (same stamp, so the answer is the same) every
 steps at ``rate_hz`` holding the last command. Every new scan has a new, strictly increasing
 stamp from the node clock. ``max_steps`` (0 = unlimited) ends the node cleanly (exit code 0),
 once every scan subscriber acknowledged every scan (at most ``ACK_TIMEOUT`` s).
+
+Stepping ahead (``speculate``, lockstep with IR-SIM): once a scan is out, and the last two
+commands were the same, the sim takes the next step with that command while the strategy
+answers (:meth:`roomba_sim.sim_worlds.DiffDriveSimWorld.speculate`). An answer that differs
+undoes it and takes its own step. Either way each step is the one the answer asks for, so a
+run is the same with or without it; the IR-SIM step, about half of a lockstep step, overlaps
+the DDS round trip instead of following it.
 """
 
 from __future__ import annotations
@@ -75,6 +82,9 @@ PARAMETERS = {
     "start_delay": (0.5, "with wait_subscribers: start once no reader joined scan, obstacles "
                          "or odom for this many seconds (the readers' side of discovery "
                          "completes too)"),
+    "speculate": (True, "lockstep, world:=diff_drive with IR-SIM: take the next step with "
+                        "the last command while its answer is on the way (undone if the "
+                        "answer differs: the run is the same either way)"),
     "republish_period": (0.5, "lockstep: republish the waiting scan after this many seconds"),
     "frame_id": ("base_link", "frame of scan and child frame of odom"),
     "ack_timeout": (5.0, "at max_steps: wait up to this many seconds until every reliable "
@@ -100,6 +110,7 @@ class SimNode(Node):
                                          strict=True) * 1e9)
         rate_hz = at_least("rate_hz", p["rate_hz"], 0.0, strict=True)
         self.frame_id = p["frame_id"]
+        speculate = p["speculate"]
         seed = at_least("seed", p["seed"], 0)
         self.ack_timeout = at_least("ack_timeout", p["ack_timeout"], 0.0)
         world = choice("world", p["world"], WORLDS)
@@ -115,10 +126,13 @@ class SimNode(Node):
             self.world = DiffDriveSimWorld(seed, at_least("obstacles", obstacles, 0),
                                            choice("backend", p["backend"], ("irsim", "numpy")),
                                            p["start"])
+        self.speculative = (speculate and self.mode == "lockstep"
+                            and hasattr(self.world, "speculate"))
         self.steps = 0
         self.stale_commands = 0
         self.bad_commands = 0
         self.held_action: int | None = None      # rate mode: the command being held
+        self.previous_command = None
         self.started = False
         self.t_start = 0.0
         self.last_stamp_ns = 0
@@ -256,11 +270,16 @@ class SimNode(Node):
                     f"max_steps {self.max_steps} reached at {self.pose_text()} "
                     f"in {elapsed:.3f} s ({self.steps / elapsed:.0f} steps/s); "
                     f"{self.stale_commands} stale and {self.bad_commands} bad commands, "
-                    f"{self.world.collisions} collisions; exiting")
+                    f"{self.world.collisions} collisions"
+                    + (f", {self.world.speculation_hits} of {self.world.speculated} "
+                       f"steps taken ahead" if self.speculative else "") + "; exiting")
                 self.wait_for_readers()
                 self.done.set_result(self.steps)
             return
         self.publish_state()
+        if self.speculative and command == self.previous_command:
+            self.world.speculate(command)       # a run of one command goes on, most likely
+        self.previous_command = command
 
     def publish_state(self):
         now = self.get_clock().now().nanoseconds

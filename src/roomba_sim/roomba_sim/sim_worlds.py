@@ -81,10 +81,13 @@ class DiffDriveSimWorld:
         else:
             self.sim = dd.BatchEngine([self.world])
         self.collided = False
+        self.speculation: tuple | None = None     # (command, checkpoint, collided)
+        self.speculated = self.speculation_hits = 0
+        self._commit()
 
     @property
     def collisions(self) -> int:
-        return int(np.sum(self.sim.collisions))
+        return self._collisions
 
     def describe(self) -> str:
         x, y, theta = self.pose()
@@ -101,18 +104,47 @@ class DiffDriveSimWorld:
 
     def step(self, command) -> None:
         v, w = command if command is not None else (0.0, 0.0)
-        if self.backend == "irsim":
-            self.collided = self.sim.step(v, w)
+        pending, self.speculation = self.speculation, None
+        if pending is not None and pending[0] == (v, w):
+            self.collided = pending[2]             # the step is already taken
+            self.speculation_hits += 1
         else:
-            self.collided = bool(self.sim.step(np.array([v]), np.array([w]))[0])
+            if pending is not None:
+                self.sim.restore(pending[1])
+            self.collided = self._engine_step(v, w)
+        self._commit()
+
+    def speculate(self, command) -> None:
+        """Take the next step now, assuming it will be ``command`` (IR-SIM only), so the sim
+        can step while the strategy's answer is on its way. :meth:`step` with the same command
+        then costs nothing; with another, it undoes this step and takes that one: either way
+        it equals a step taken from the committed state. ``pose``/``ranges``/``collisions``
+        stay those of the committed step until then."""
+        if self.backend != "irsim" or self.speculation is not None:
+            return
+        v, w = command if command is not None else (0.0, 0.0)
+        saved = self.sim.checkpoint()
+        self.speculation = ((v, w), saved, self._engine_step(v, w))
+        self.speculated += 1
+
+    def _engine_step(self, v: float, w: float) -> bool:
+        if self.backend == "irsim":
+            return self.sim.step(v, w)
+        return bool(self.sim.step(np.array([v]), np.array([w]))[0])
+
+    def _commit(self) -> None:
+        """Read the state just stepped to: what pose/ranges/collisions report."""
+        r = self.sim.ranges() if self.backend == "irsim" else self.sim.ranges()[0]
+        self._ranges = dd.to_rep117(r)
+        p = self.sim.pose if self.backend == "irsim" else self.sim.pose[0]
+        self._pose = float(p[0]), float(p[1]), float(p[2])
+        self._collisions = int(np.sum(self.sim.collisions))
 
     def ranges(self) -> np.ndarray:
-        r = self.sim.ranges() if self.backend == "irsim" else self.sim.ranges()[0]
-        return dd.to_rep117(r)
+        return self._ranges
 
     def pose(self) -> tuple[float, float, float]:
-        p = self.sim.pose if self.backend == "irsim" else self.sim.pose[0]
-        return float(p[0]), float(p[1]), float(p[2])
+        return self._pose
 
     def occupancy(self) -> tuple[np.ndarray, float, tuple[float, float]]:
         t = dd.WALL_THICKNESS

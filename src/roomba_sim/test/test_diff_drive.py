@@ -179,6 +179,36 @@ def test_engine_agrees_with_irsim():
     ir.close()
 
 
+def test_a_step_taken_ahead_and_undone_leaves_no_trace():
+    """The sim node's lockstep speculation: whether the guessed command is right (the step
+    is kept) or wrong (undone, then the right one taken), every committed step equals the
+    step of a world that never guessed: pose, ranges, collisions, bit for bit."""
+    pytest.importorskip("irsim")
+    from roomba_sim.sim_worlds import DiffDriveSimWorld
+
+    plain, ahead = (DiffDriveSimWorld(0, dd.DEFAULT_OBSTACLES, "irsim", "random")
+                    for _ in range(2))
+    commands, guesses = np.random.default_rng(0), np.random.default_rng(1)
+    for _ in range(400):
+        # mostly straight on, so it runs into walls and obstacles
+        command = ((0.5, 0.0) if commands.random() < 0.8 else
+                   (float(commands.uniform(-0.5, 0.5)), float(commands.uniform(-2, 2))))
+        for world in (plain, ahead):
+            world.step(command)
+        assert ahead.pose() == plain.pose() and ahead.collided == plain.collided
+        assert np.array_equal(ahead.ranges(), plain.ranges())
+        assert ahead.collisions == plain.collisions
+        right = guesses.random() < 0.5
+        ahead.speculate(command if right else (0.5, float(guesses.uniform(-1, 1))))
+        assert ahead.pose() == plain.pose()          # a pending guess is not reported
+    assert plain.collisions > 20                    # undoing a collision was exercised
+    assert 0 < ahead.speculation_hits < ahead.speculated == 400
+    assert len(ahead.sim.robot.trajectory) == len(plain.sim.robot.trajectory) + 1
+    numpy_world = DiffDriveSimWorld(3, dd.DEFAULT_OBSTACLES, "numpy")
+    numpy_world.speculate((0.5, 0.0))                # the vectorised engine never guesses
+    assert numpy_world.speculated == 0 and numpy_world.pose() == (1.0, 19.0, 0.0)
+
+
 # -------------------------------------------------------------- the strategies
 def test_walk_keeps_the_wall_on_its_right_at_the_set_distance():
     poses, commands, scans, engine = drive(empty_world((2.0, 0.9, 0.0)), WallWalk(), 400)
