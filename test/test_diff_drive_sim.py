@@ -25,6 +25,10 @@ pytest.importorskip("irsim")
 STEPS = 200
 
 
+def stamp_ns(msg) -> int:
+    return msg.header.stamp.sec * 10**9 + msg.header.stamp.nanosec
+
+
 @pytest.mark.parametrize(("start", "speculate"), [("", True), ("random", True), ("", False)])
 def test_diff_drive_sim_topics_and_run(processes, rclpy_node, start, speculate):  # noqa: F811
     scans, odoms, maps = [], [], []
@@ -42,7 +46,8 @@ def test_diff_drive_sim_topics_and_run(processes, rclpy_node, start, speculate):
             "-p", "wait_subscribers:=2", "-p", f"speculate:={str(speculate).lower()}"]
             + (["-p", f"start:={start}"] if start else []))
         assert sim.wait(timeout=60) == 0, processes.output(sim)
-        wait_for(lambda: len(scans) >= STEPS and len(odoms) >= STEPS and maps,
+        wait_for(lambda: len({stamp_ns(s) for s in scans}) >= STEPS and len(odoms) >= STEPS
+                 and maps,
                  timeout=15, what="every scan, odom and the map")
         log = processes.output(sim)
         assert f"max_steps {STEPS} reached" in log and "0 collisions" in log
@@ -63,8 +68,10 @@ def test_diff_drive_sim_topics_and_run(processes, rclpy_node, start, speculate):
     assert math.isclose(scan.angle_increment, math.radians(1), rel_tol=1e-6)
     ranges = np.array(scan.ranges)
     assert np.isposinf(ranges).any() and (ranges[np.isfinite(ranges)] >= 0.1).all()
-    stamps = [s.header.stamp.sec * 10**9 + s.header.stamp.nanosec for s in scans[:STEPS]]
-    assert all(b > a for a, b in zip(stamps, stamps[1:]))
+    # a scan the strategy did not answer in republish_period (its start_delay, on a busy
+    # machine) is re-sent with its stamp: every new scan has a later one
+    stamps = [stamp_ns(s) for s in scans]
+    assert all(b >= a for a, b in zip(stamps, stamps[1:])) and len(set(stamps)) == STEPS
 
     grid = maps[0]
     assert (grid.info.width, grid.info.height, grid.info.resolution) == (304, 204,
