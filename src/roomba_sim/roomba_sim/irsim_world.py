@@ -110,7 +110,10 @@ class IrSimWorld:
         return True
 
     def checkpoint(self) -> tuple:
-        """What :meth:`restore` needs to undo the steps taken after this call."""
+        """What :meth:`restore` needs to undo the steps taken after this call. IR-SIM has no
+        snapshot of its own (a deep copy of the env would copy every obstacle's geometry), so
+        this keeps what one of its steps changes, as of ir-sim 2.12 (the version pinned; the
+        test of ``DiffDriveSimWorld.speculate`` compares stepping with and without undoing)."""
         robot, world = self.robot, self.env._world
         return (robot.state.copy(), robot._velocity.copy(), robot._drive_velocity.copy(),
                 robot.collision_flag, list(robot.collision_obj), robot.arrive_flag,

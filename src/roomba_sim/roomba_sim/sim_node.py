@@ -127,7 +127,7 @@ class SimNode(Node):
                                            choice("backend", p["backend"], ("irsim", "numpy")),
                                            p["start"])
         self.speculative = (speculate and self.mode == "lockstep"
-                            and hasattr(self.world, "speculate"))
+                            and getattr(self.world, "can_speculate", False))
         self.steps = 0
         self.stale_commands = 0
         self.bad_commands = 0

@@ -89,6 +89,12 @@ class DiffDriveSimWorld:
     def collisions(self) -> int:
         return self._collisions
 
+    @property
+    def can_speculate(self) -> bool:
+        """IR-SIM steps can be taken ahead and undone (:meth:`speculate`); the vectorised
+        engine is fast enough not to need it."""
+        return self.backend == "irsim"
+
     def describe(self) -> str:
         x, y, theta = self.pose()
         return (f"world {self.world.name} ({len(self.world.obstacles)} obstacles, "
@@ -120,7 +126,7 @@ class DiffDriveSimWorld:
         then costs nothing; with another, it undoes this step and takes that one: either way
         it equals a step taken from the committed state. ``pose``/``ranges``/``collisions``
         stay those of the committed step until then."""
-        if self.backend != "irsim" or self.speculation is not None:
+        if not self.can_speculate or self.speculation is not None:
             return
         v, w = command if command is not None else (0.0, 0.0)
         saved = self.sim.checkpoint()
