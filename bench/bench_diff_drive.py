@@ -116,8 +116,8 @@ def main() -> int:
     for round_ in range(max(1, args.rounds)):
         raw, raw_pose = raw_rate(args.world_seed, args.strategy, args.seed, args.steps)
         runs = {}
-        for speculate in ((True, False) if round_ % 2 == 0 else (False, True))[
-                :: 1 if args.ablation else 2][:2 if args.ablation else 1]:
+        order = (True, False) if round_ % 2 == 0 else (False, True)
+        for speculate in order if args.ablation else (True,):
             runs[speculate] = dds_rate(args.world_seed, args.strategy, args.seed, args.steps,
                                        args.domain, speculate)
         for speculate, (dds, dds_pose, ahead) in sorted(runs.items(), reverse=True):
