@@ -82,9 +82,9 @@ PARAMETERS = {
     "start_delay": (0.5, "with wait_subscribers: start once no reader joined scan, obstacles "
                          "or odom for this many seconds (the readers' side of discovery "
                          "completes too)"),
-    "speculate": (True, "lockstep, world:=diff_drive with IR-SIM: take the next step with "
-                        "the last command while its answer is on the way (undone if the "
-                        "answer differs: the run is the same either way)"),
+    "speculate": (True, "lockstep, world:=diff_drive with IR-SIM: while one command "
+                        "repeats, take the next step with it before its answer arrives "
+                        "(undone if the answer differs: the run is the same either way)"),
     "republish_period": (0.5, "lockstep: republish the waiting scan after this many seconds"),
     "frame_id": ("base_link", "frame of scan and child frame of odom"),
     "ack_timeout": (5.0, "at max_steps: wait up to this many seconds until every reliable "
