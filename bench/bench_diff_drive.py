@@ -96,8 +96,9 @@ def dds_rate(world_seed: int, strategy: str, seed: int, steps: int, domain: int,
 
 
 def main() -> int:
-    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0],
-                                     epilog="example: .venv/bin/python bench/bench_diff_drive.py --ablation")
+    parser = argparse.ArgumentParser(
+        description=__doc__.split("\n")[0],
+        epilog="example: .venv/bin/python bench/bench_diff_drive.py --ablation")
     parser.add_argument("--steps", type=int, default=600)
     parser.add_argument("--world-seed", type=int, default=3)
     parser.add_argument("--strategy", default="RND_CRASH")
