@@ -11,8 +11,11 @@ Same run both ways: one world (``--seed``), one strategy and seed, ``--steps`` s
 
 Both runs must end in the same pose (the node pipeline reproduces the in-process run).
 Exits 1 when DDS / raw < ``--bar`` (default 0.6; the median over ``--rounds`` interleaved
-pairs, default 3) or the poses differ. The sim's default ``speculate:=true`` takes the next
-step with the last command while the strategy answers (its log gives how many were right);
+pairs, default 3) or the poses differ. Each run also gives the VM's steal time (/proc/stat):
+the share of CPU time the hypervisor gave other guests while this VM's vCPUs were ready,
+which slows the two-process DDS run more than the raw loop. The sim's default
+``speculate:=true`` takes the next step with the last command while the strategy answers,
+once the command repeats (its log gives how many were right);
 ``--ablation`` adds a ``speculate:=false`` run to every round and prints its median beside.
 
 Usage (after `make`): .venv/bin/python bench/bench_diff_drive.py [--steps 600] [--bar 0.6]
@@ -95,6 +98,31 @@ def dds_rate(world_seed: int, strategy: str, seed: int, steps: int, domain: int,
             f"{ahead[1]} of {ahead[2]} steps taken ahead right" if ahead else "")
 
 
+def cpu_jiffies() -> tuple[int, int] | None:
+    """(steal, total) of the machine's CPU time so far, from /proc/stat (None elsewhere)."""
+    try:
+        with open("/proc/stat") as f:
+            fields = [int(v) for v in f.readline().split()[1:]]
+    except (OSError, ValueError):
+        return None
+    return (fields[7] if len(fields) > 7 else 0), sum(fields[:8])
+
+
+def with_steal(run, *args):
+    """``run(*args)`` and the share of CPU time the hypervisor stole meanwhile ('steal' in
+    /proc/stat: this VM's vCPUs were ready, another guest had the host's cores), or None."""
+    before = cpu_jiffies()
+    result = run(*args)
+    after = cpu_jiffies()
+    if before is None or after is None or after[1] <= before[1]:
+        return result, None
+    return result, (after[0] - before[0]) / (after[1] - before[1])
+
+
+def percent(share: float | None) -> str:
+    return "?" if share is None else f"{100 * share:.1f} %"
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(
         description=__doc__.split("\n")[0],
@@ -113,26 +141,32 @@ def main() -> int:
                              "against the default alternates) and print its median ratio")
     args = parser.parse_args()
 
-    ratios, plain_ratios, same = [], [], True
+    ratios, plain_ratios, steals, same = [], [], [], True
     for round_ in range(max(1, args.rounds)):
-        raw, raw_pose = raw_rate(args.world_seed, args.strategy, args.seed, args.steps)
+        (raw, raw_pose), raw_steal = with_steal(raw_rate, args.world_seed, args.strategy,
+                                                args.seed, args.steps)
         runs = {}
         order = (True, False) if round_ % 2 == 0 else (False, True)
         for speculate in order if args.ablation else (True,):
-            runs[speculate] = dds_rate(args.world_seed, args.strategy, args.seed, args.steps,
-                                       args.domain, speculate)
-        for speculate, (dds, dds_pose, ahead) in sorted(runs.items(), reverse=True):
+            runs[speculate] = with_steal(dds_rate, args.world_seed, args.strategy, args.seed,
+                                         args.steps, args.domain, speculate)
+        for speculate, ((dds, dds_pose, ahead), dds_steal) in sorted(runs.items(),
+                                                                     reverse=True):
             (ratios if speculate else plain_ratios).append(dds / raw)
+            steals += [raw_steal, dds_steal]
             same &= bool(np.allclose(raw_pose, dds_pose, atol=0.006))  # the sim logs 2 decimals
             print(f"{args.strategy} on world {args.world_seed}, {args.steps} steps: raw IR-SIM "
                   f"{raw:.0f} steps/s, sim + strategy over DDS (lockstep"
                   f"{'' if speculate else ', speculate:=false'}) {dds:.0f} steps/s: "
                   f"{dds / raw:.2f}x; final pose raw {np.round(raw_pose, 2).tolist()}, "
-                  f"DDS {dds_pose.tolist()}" + (f"; {ahead}" if ahead else ""))
+                  f"DDS {dds_pose.tolist()}" + (f"; {ahead}" if ahead else "")
+                  + f"; steal time raw {percent(raw_steal)}, DDS {percent(dds_steal)}")
     ratio = float(np.median(ratios))
+    known = [s for s in steals if s is not None]
     print(f"DDS / raw, median of {len(ratios)} interleaved pairs: {ratio:.2f}x (bar {args.bar}x; "
           f"pairs {', '.join(f'{r:.2f}' for r in ratios)}); final poses "
-          f"{'the same' if same else 'DIFFERENT'} both ways")
+          f"{'the same' if same else 'DIFFERENT'} both ways; the VM's steal time up to "
+          f"{percent(max(known) if known else None)} (other guests on the host's cores)")
     if plain_ratios:
         print(f"ablation, speculate:=false: median {float(np.median(plain_ratios)):.2f}x "
               f"(pairs {', '.join(f'{r:.2f}' for r in plain_ratios)})")
