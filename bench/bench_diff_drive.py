@@ -18,7 +18,8 @@ which slows the two-process DDS run more than the raw loop. The sim's default
 once the command repeats (its log gives how many were right);
 ``--ablation`` adds a ``speculate:=false`` run to every round and prints its median beside.
 
-Usage (after `make`): .venv/bin/python bench/bench_diff_drive.py [--steps 600] [--bar 0.6]
+Usage (after `make`, in the ROS environment of the README's "The ROS-native way", or through
+`make bench`): .venv/bin/python bench/bench_diff_drive.py [--steps 600] [--bar 0.6]
 """
 
 from __future__ import annotations
@@ -140,6 +141,12 @@ def main() -> int:
                         help="also run the sim with speculate:=false in every round (its order "
                              "against the default alternates) and print its median ratio")
     args = parser.parse_args()
+    try:
+        import roomba_sim  # noqa: F401
+    except ImportError:
+        sys.exit("bench_diff_drive: roomba_sim is not on the path; run it in the ROS "
+                 "environment (export AMENT_PREFIX_PATH=$PWD/.venv; source install/setup.bash) "
+                 "or through `make bench`")
 
     ratios, plain_ratios, steals, same = [], [], [], True
     for round_ in range(max(1, args.rounds)):
