@@ -18,15 +18,12 @@ from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import LaserScan
 from test_live_recognition import rclpy_node  # noqa: F401  (fixture)
 
+from lfo_recognizer.observations import stamp_to_ns
 from roomba_sim import diff_drive as dd
 from roomba_sim.diff_batch import simulate_continuous
 
 pytest.importorskip("irsim")
 STEPS = 200
-
-
-def stamp_ns(msg) -> int:
-    return msg.header.stamp.sec * 10**9 + msg.header.stamp.nanosec
 
 
 @pytest.mark.parametrize(("start", "speculate"), [("", True), ("random", True), ("", False)])
@@ -46,8 +43,8 @@ def test_diff_drive_sim_topics_and_run(processes, rclpy_node, start, speculate):
             "-p", "wait_subscribers:=2", "-p", f"speculate:={str(speculate).lower()}"]
             + (["-p", f"start:={start}"] if start else []))
         assert sim.wait(timeout=60) == 0, processes.output(sim)
-        wait_for(lambda: len({stamp_ns(s) for s in scans}) >= STEPS and len(odoms) >= STEPS
-                 and maps,
+        wait_for(lambda: len({stamp_to_ns(s.header.stamp) for s in scans}) >= STEPS
+                 and len(odoms) >= STEPS and maps,
                  timeout=15, what="every scan, odom and the map")
         log = processes.output(sim)
         assert f"max_steps {STEPS} reached" in log and "0 collisions" in log
@@ -70,7 +67,7 @@ def test_diff_drive_sim_topics_and_run(processes, rclpy_node, start, speculate):
     assert np.isposinf(ranges).any() and (ranges[np.isfinite(ranges)] >= 0.1).all()
     # a scan the strategy did not answer in republish_period (its start_delay, on a busy
     # machine) is re-sent with its stamp: every new scan has a later one
-    stamps = [stamp_ns(s) for s in scans]
+    stamps = [stamp_to_ns(s.header.stamp) for s in scans]
     assert all(b >= a for a, b in zip(stamps, stamps[1:])) and len(set(stamps)) == STEPS
 
     grid = maps[0]
