@@ -81,14 +81,16 @@ from lfo_recognizer.context import (  # noqa: E402
 from lfo_recognizer.context_select import fit_mixtures, fit_models  # noqa: E402
 from lfo_recognizer.recognition import derive_seeds, training_traces  # noqa: E402
 from lfo_recognizer.switching import (  # noqa: E402
+    DEFAULT_CONFIRM,
     DEFAULT_MARGIN,
     DEFAULT_SETTLE,
+    DEFAULT_THRESHOLD,
     SwitchDetector,
     TraceGLR,
     TraceNamer,
 )
 from lfo_recognizer.traces import Trace  # noqa: E402
-from roomba_sim.batch import Policy, simulate  # noqa: E402
+from roomba_sim.batch import Policy, simulate, simulate_strategies  # noqa: E402
 from roomba_sim.strategies import STRATEGY_NAMES, make_strategy  # noqa: E402
 from roomba_sim.world import random_map  # noqa: E402
 
@@ -98,6 +100,25 @@ SEED = 2016
 #: seed streams: (maps, agents, plans) for validation and for test; disjoint from the
 #: recognition experiment's 0-4
 STREAMS = {"validation": (10, 11, 12), "test": (13, 14, 15)}
+#: seed streams (maps, agents) of the extra training maps (``--train-maps``)
+TRAIN_STREAMS = (40, 41)
+#: random training maps besides the six (the detector's fixed evidence is the training counts
+#: alone, so it needs more maps than recognition; docs/recognition.md, Switch detection)
+TRAIN_MAPS = 100
+
+
+def training_set(extra_maps: int) -> dict[str, list[Trace]]:
+    """Per strategy, its traces on the six training maps and on ``extra_maps`` random maps
+    (one run of ``STEPS`` steps each, seeds of their own)."""
+    train = training_traces(STEPS, SEED)
+    if extra_maps:
+        maps = [random_map(s) for s in derive_seeds(SEED, extra_maps, TRAIN_STREAMS[0])]
+        names = [s for s in STRATEGY_NAMES for _ in maps]
+        result = simulate_strategies([g for _ in STRATEGY_NAMES for g in maps], names, STEPS,
+                                     derive_seeds(SEED, len(names), TRAIN_STREAMS[1]))
+        for name, x, y in zip(names, result.percepts, result.actions):
+            train[name].append(Trace(x, y))
+    return train
 
 
 class SwitchingPolicy(Policy):
@@ -276,6 +297,18 @@ def main() -> int:
     parser.add_argument("--flip-margin", type=float, default=math.inf,
                         help="after --settle, report a change of the first segment's winner "
                              "by this lead (nats) as a switch (default inf: never)")
+    parser.add_argument("--confirm", type=int, default=None, metavar="STEPS",
+                        help=f"an alarm waits STEPS steps after the CUSUM crosses, then the "
+                             f"namer must still name another behaviour ({DEFAULT_CONFIRM}; 0: "
+                             f"alarm at once, the rule before; with --naming restart)")
+    parser.add_argument("--train-maps", type=int, default=TRAIN_MAPS, metavar="N",
+                        help=f"fit the models on N random maps besides the six training maps "
+                             f"({TRAIN_MAPS}; 0: the six alone, the recognition experiment's "
+                             f"training set)")
+    parser.add_argument("--threshold", type=float, default=None, metavar="NATS",
+                        help="use this CUSUM threshold instead of choosing one on the "
+                             "validation runs (e.g. recognize's default, "
+                             f"{DEFAULT_THRESHOLD:g})")
     parser.add_argument("--validation-only", action="store_true",
                         help="stop after the validation runs (for choosing a variant)")
     parser.add_argument("--failures", action="store_true",
@@ -283,6 +316,9 @@ def main() -> int:
     parser.add_argument("--strengths", default="", metavar="NAME=VALUE,..",
                         help="per-behaviour strengths (default: the model default for all)")
     args = parser.parse_args()
+    if args.train_maps < 0 or (args.confirm or 0) < 0 or (args.threshold is not None
+                                                   and not args.threshold > 0):
+        parser.error("--train-maps and --confirm must be >= 0, --threshold > 0")
     if args.full:
         args.runs = 100
     strengths = {}
@@ -297,16 +333,21 @@ def main() -> int:
                          f"and VALUE > 0")
     adaptive = args.evidence == "adaptive"
     started = time.perf_counter()
+    train = training_set(args.train_maps)
     if args.model == "mixture":
-        models = fit_mixtures(training_traces(STEPS, SEED), None, strengths, adapt=args.adapt)
+        models = fit_mixtures(train, None, strengths, adapt=args.adapt)
     else:
-        models = fit_models(training_traces(STEPS, SEED), DEFAULT_CONTEXTS, strengths,
-                            adapt=args.adapt)
+        models = fit_models(train, DEFAULT_CONTEXTS, strengths, adapt=args.adapt)
     labels = [m.label for m in models]
     rule = ({} if args.naming == "fixed" else
             {"models": models, "name_first": args.name_first, "debias": args.debias,
              "veto": args.veto})
     rule.update(settle=None if args.settle < 0 else args.settle, flip_margin=args.flip_margin)
+    if args.confirm is None:
+        args.confirm = DEFAULT_CONFIRM if args.naming == "restart" else 0
+    if args.confirm and args.naming != "restart":
+        parser.error("--confirm needs --naming restart (0 turns it off)")
+    rule["confirm"] = args.confirm
     scored = {}
     for kind in ("validation", "test"):
         switch_traces, first, second, at = runs(kind, args.runs, True)
@@ -336,9 +377,10 @@ def main() -> int:
                           **rule, **extra)
         return score(alarms, second, at, still, final), alarms, still
 
-    chosen = THRESHOLDS[-1]
-    print("validation runs (threshold choice):")
-    for threshold in THRESHOLDS:
+    chosen = THRESHOLDS[-1] if args.threshold is None else args.threshold
+    print("validation runs " + ("(threshold choice):" if args.threshold is None else
+                                f"(threshold {args.threshold:g}, given):"))
+    for threshold in THRESHOLDS if args.threshold is None else [args.threshold]:
         figures, _, _ = evaluate("validation", threshold)
         print(f"  threshold {threshold:5.1f} nats: " + ", ".join(
             f"{k} {v:.3g}" for k, v in figures.items()))

@@ -91,7 +91,12 @@ from lfo_recognizer.observations import (
 from lfo_recognizer.pfa import SCORES, ModelFileError, load_models
 from lfo_recognizer.recognition import RiskStream
 from lfo_recognizer.run_grams import RunGramClassifier, RunGramStream
-from lfo_recognizer.switching import DEFAULT_THRESHOLD, StreamNamer, SwitchDetector
+from lfo_recognizer.switching import (
+    DEFAULT_CONFIRM,
+    DEFAULT_THRESHOLD,
+    StreamNamer,
+    SwitchDetector,
+)
 from lfo_recognizer.traces import MEMORY_MODELS
 from roomba_sim.node_params import ParameterError, at_least, choice, declare_all, run_node
 
@@ -108,6 +113,8 @@ PARAMETERS = {
     "model": (1, "pfa: memory model N (1, 2 or 3): from a directory, the *.model{N}.json files"),
     "switch_threshold": (DEFAULT_THRESHOLD, "method context: nats of evidence for a ~/switch "
                                             "(CUSUM)"),
+    "switch_confirm": (DEFAULT_CONFIRM, "method context: observations a ~/switch waits for the "
+                                        "new segment's name to hold (0 = none)"),
     "window": (100, "steps of the sliding-window risk"),
     "log_every": (100, "log a line (and publish ~/stats) every this many observations "
                        "(0 = never)"),
@@ -348,7 +355,8 @@ class RobotStream:
         self.ns = ns
         self.stream = node.create_stream()
         self.switch = (SwitchDetector(node.labels, node.switch_threshold,
-                                      namer=StreamNamer(self.stream.models, self.stream))
+                                      namer=StreamNamer(self.stream.models, self.stream),
+                                      confirm=node.switch_confirm)
                        if node.method == "context" else None)
         self.pairer = ObservationPairer(stamped=node.stamped, pair_timeout=node.pair_timeout,
                                         max_pending=node.max_pending, in_order=node.in_order)
@@ -625,6 +633,7 @@ class RecognizeNode(Node):
         self.window = window
         self.switch_threshold = at_least("switch_threshold", p["switch_threshold"], 0.0,
                                          strict=True)
+        self.switch_confirm = at_least("switch_confirm", p["switch_confirm"], 0)
         model_stream = self.create_stream()
         self.labels = model_stream.labels
         # the models live as long as the node; a classifier's stream tables alone are ~10^5

@@ -74,14 +74,17 @@ from lfo_recognizer.context import ContextModel, ContextStream, context_log_prob
 from lfo_recognizer.traces import Trace
 from roomba_sim.errors import LfoError
 
-#: the threshold bench/bench_switch.py chose on its validation runs (<= 2 % false alarms) for
-#: the default models, the chain mixtures ``train`` writes (16 for the single chain before)
-DEFAULT_THRESHOLD = 12.0
+#: the threshold chosen on bench/bench_switch.py's validation runs (300 of them) with the
+#: ``confirm`` rule, for chain mixtures fitted on the six training maps and on 100 more
+#: (docs/recognition.md; 12 before the confirm rule, 16 for the single chain before that)
+DEFAULT_THRESHOLD = 9.0
 #: nats by which a look-alike must lead the segment's label before a correction is reported
 DEFAULT_MARGIN = 2.0
 #: steps after which the first segment's label stops following its winner silently (chosen
 #: on bench/bench_switch.py's validation runs among 150, 300, 450, 600, 900 and off)
 DEFAULT_SETTLE = 600
+#: steps an alarm waits for the namer's confirmation (0: none; chosen with DEFAULT_THRESHOLD)
+DEFAULT_CONFIRM = 20
 
 
 @dataclass(frozen=True)
@@ -348,7 +351,8 @@ class SwitchDetector:
                  drift: float = 0.0, margin: float = DEFAULT_MARGIN, namer=None,
                  name_first: bool = False, debias: bool = False, veto: bool = True,
                  glr=None, glr_threshold: float = 10.0, glr_reference: str = "best",
-                 settle: int | None = DEFAULT_SETTLE, flip_margin: float = math.inf):
+                 settle: int | None = DEFAULT_SETTLE, flip_margin: float = math.inf,
+                 confirm: int = DEFAULT_CONFIRM):
         if not threshold > 0 or drift < 0 or margin < 0:
             raise LfoError(f"switch threshold must be > 0, drift >= 0 and margin >= 0 (got "
                            f"{threshold}, {drift}, {margin})")
@@ -360,6 +364,9 @@ class SwitchDetector:
         if settle is not None and (settle < 0 or flip_margin < 0):
             raise LfoError(f"settle and flip_margin must be >= 0 (got {settle}, "
                            f"{flip_margin})")
+        if confirm < 0:
+            raise LfoError(f"confirm must be >= 0 (got {confirm})")
+        self.confirm = int(confirm) if namer is not None else 0   # the namer confirms
         self.settle = None if settle is None else int(settle)
         self.flip_margin = float(flip_margin)
         self.glr = glr
@@ -389,6 +396,7 @@ class SwitchDetector:
         self._alarmed = False
         self._fixed_total = np.zeros(k)         # summed fixed log-likelihoods of the run
         self._marks: dict[int, tuple[np.ndarray, np.ndarray]] = {}   # GLR: tau -> sums then
+        self._pending: tuple[int, int, np.ndarray] | None = None   # confirm: (due, start, sums)
         if self.glr is not None:
             self.glr.reset()
         if self.namer is not None:
@@ -401,6 +409,7 @@ class SwitchDetector:
         return None if self.current is None else self.labels[self.current]
 
     def _restart(self) -> None:
+        self._pending = None
         self._cusum[:] = 0.0
         self._excursion[:] = 0.0
         self._since[:] = self.steps
@@ -412,6 +421,8 @@ class SwitchDetector:
         switch = self._update(np.asarray(log_proba, dtype=np.float64), percept, action)
         if self._keep is not None:
             back = int(self._since.min())
+            if self._pending is not None:
+                back = min(back, self._pending[1])
             if self.glr is not None and self.glr.oldest is not None:
                 back = min(back, self.glr.oldest)
             self._keep(self.steps - back)
@@ -457,10 +468,16 @@ class SwitchDetector:
         reset = cusum == 0.0
         np.copyto(excursion, 0.0, where=reset[:, None])
         np.copyto(self._since, self.steps, where=reset)
+        if self._pending is not None:
+            self._pending[2][:] += log_proba
+            return self._confirm() if self.steps >= self._pending[0] else None
         best = int(cusum.argmax())
         if cusum[best] <= self.threshold:
             return None if self.glr is None else self._glr_test()
         start = int(self._since[best])
+        if self.confirm:
+            self._pending = (self.steps + self.confirm, start, excursion[best].copy())
+            return None
         new = best
         if namer is not None:
             named = int(namer.probe(start).argmax())
@@ -473,6 +490,18 @@ class SwitchDetector:
             if named != current:
                 new = named
         return self._alarm(new, start, excursion[best].copy())
+
+    def _confirm(self) -> Switch | None:
+        """``confirm`` steps after the CUSUM crossed: the namer names the steps since the
+        change point; an alarm if it names another behaviour than L, else no change."""
+        _, start, segment = self._pending
+        self._pending = None
+        named = int(self.namer.probe(start).argmax())
+        if named == self.current:
+            self._restart()
+            return None
+        self.namer.commit()
+        return self._alarm(named, start, segment)
 
     def _flip(self, winner: int) -> Switch:
         """A change of the settled first segment's winner by ``flip_margin``, reported as a

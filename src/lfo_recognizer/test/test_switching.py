@@ -135,7 +135,7 @@ def test_the_namer_names_the_alarm_and_vetoes_it():
     # (80 steps: B then still trails A in the first segment's fixed sums, by 22 nats)
     rows = [np.log([0.9, 0.3, 0.3])] * 100 + [np.log([0.2, 0.6, 0.3])] * 80
     namer = ScriptedNamer(np.log([0.3, 0.4, 0.5]))
-    detector = SwitchDetector(["A", "B", "C"], threshold=5.0, namer=namer)
+    detector = SwitchDetector(["A", "B", "C"], threshold=5.0, namer=namer, confirm=0)
     switches = [s for s in (detector.update(r, 0, 0) for r in rows) if s is not None]
     # S_B crosses 5 nats at step 105 (as without a namer); the namer names C from τ = 100
     assert [(s.previous, s.current, s.step) for s in switches] == [("A", "C", 105)]
@@ -144,22 +144,73 @@ def test_the_namer_names_the_alarm_and_vetoes_it():
     # says C), unless the CUSUM is debiased by B's steady lead in the segment
     assert len(namer.probes) > 1
     namer = ScriptedNamer(np.log([0.3, 0.4, 0.5]))
-    detector = SwitchDetector(["A", "B", "C"], threshold=5.0, namer=namer, debias=True)
+    detector = SwitchDetector(["A", "B", "C"], threshold=5.0, namer=namer, debias=True,
+                                confirm=0)
     assert [s.current for s in (detector.update(r, 0, 0) for r in rows) if s] == ["C"]
     assert namer.probes == [100]
     # a namer that still names A vetoes every alarm: S_B restarts, the label stays A
     namer = ScriptedNamer(np.log([0.6, 0.4, 0.3]))
-    detector = SwitchDetector(["A", "B", "C"], threshold=5.0, namer=namer)
+    detector = SwitchDetector(["A", "B", "C"], threshold=5.0, namer=namer, confirm=0)
     assert [s for s in (detector.update(r, 0, 0) for r in rows) if s] == []
     assert detector.current_label == "A" and len(namer.probes) > 10
     # without the veto the alarm names the CUSUM's B, which the namer then corrects to A
-    detector = SwitchDetector(["A", "B", "C"], threshold=5.0, veto=False,
+    detector = SwitchDetector(["A", "B", "C"], threshold=5.0, veto=False, confirm=0,
                               namer=ScriptedNamer(np.log([0.6, 0.4, 0.3])))
     switches = [s for s in (detector.update(r, 0, 0) for r in rows) if s is not None]
     assert [(s.current, s.correction) for s in switches[:2]] == [("B", False), ("A", True)]
 
 
+class RowsNamer(ScriptedNamer):
+    """A namer that scores a segment by the sums of given rows over its steps."""
+
+    def __init__(self, rows):
+        self.rows = np.asarray(rows, float)
+        self.reset()
+
+    def probe(self, start):
+        self.probes.append(start)
+        self._start = start
+        return self.rows[start:self.steps].sum(axis=0)
+
+    @property
+    def totals(self):
+        return self.rows[self.start:self.steps].sum(axis=0)
+
+
+def test_an_alarm_waits_for_confirmation():
+    a_steps, b_steps = np.log([0.6, 0.2, 0.2]), np.log([0.2, 0.6, 0.2])
+    per_step = math.log(3)                       # B's lead a step in b_steps, A's in a_steps
+    crossing = 100 + math.ceil(5.0 / per_step)   # S_B first exceeds 5 nats at step 105
+    # a real switch at step 101: the alarm comes `confirm` steps after the CUSUM crossed,
+    # still with the change point at step 100
+    rows = [a_steps] * 100 + [b_steps] * 80
+    for confirm in (0, 20):
+        namer = RowsNamer(rows)
+        detector = SwitchDetector(["A", "B", "C"], threshold=5.0, namer=namer, confirm=confirm,
+                                  settle=50)
+        switches = [s for s in (detector.update(r, 0, 0) for r in rows) if s]
+        assert [(s.current, s.step) for s in switches] == [("B", crossing + confirm)]
+        assert detector.segment_start == 100 and namer.probes == [100]
+        assert not switches[0].correction
+    # 8 steps of B in a run of A: the CUSUM crosses, and without confirmation that is an
+    # alarm; 20 steps later the namer gives the steps since the change point to A again
+    rows = [a_steps] * 100 + [b_steps] * 8 + [a_steps] * 100
+    detector = SwitchDetector(["A", "B", "C"], threshold=5.0, namer=RowsNamer(rows),
+                              confirm=0, settle=50)
+    assert [s.current for s in (detector.update(r, 0, 0) for r in rows) if s][:1] == ["B"]
+    namer = RowsNamer(rows)
+    detector = SwitchDetector(["A", "B", "C"], threshold=5.0, namer=namer, confirm=20,
+                              settle=50)
+    assert [s for s in (detector.update(r, 0, 0) for r in rows) if s] == []
+    assert detector.current_label == "A" and namer.probes == [100]
+    # without a namer there is nothing to confirm with: alarms come at once
+    detector = SwitchDetector(["A", "B", "C"], threshold=5.0, confirm=20, settle=50)
+    assert detector.confirm == 0
+
+
 def test_bad_parameters():
+    with pytest.raises(LfoError):
+        SwitchDetector(["A", "B"], confirm=-1)
     with pytest.raises(LfoError):
         SwitchDetector(["A", "B"], threshold=0)
     with pytest.raises(LfoError):
