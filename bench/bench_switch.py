@@ -2,8 +2,11 @@
 
 A switching run is a robot on a random test map that runs strategy A and, at a random step
 (uniform in 300..1200 of 1500), changes to strategy B != A (fresh internal state, same
-position). Context models (the chain mixtures of :mod:`lfo_recognizer.mixture`, fitted on the six
-training maps, as ``train`` writes them) score every step, exactly as the live stream does,
+position). Context models (the chain mixtures of :mod:`lfo_recognizer.mixture`, as ``train``
+writes them, fitted on the six training maps and ``--train-maps`` (100) random maps more: the
+detector's fixed evidence is the training counts alone, and six maps leave the twins' models
+alike where they differ; ``--train-maps 0``: the six, as before) score every step, exactly as
+the live stream does,
 and :class:`lfo_recognizer.switching.SwitchDetector` watches the per-step log-likelihoods of
 the models' fixed part (``ContextStream.last_fixed_log_proba``; ``--evidence adaptive``: the
 adaptive ones the risks use, the detector's evidence before issue 8's fix). Segments are named
@@ -15,8 +18,9 @@ fixed models' steady lead in the segment; the first segment's label settles afte
 ``--settle`` steps (default 600; -1: it follows its winner silently throughout, the rule
 before); ``--glr EVERY,WINDOW`` adds the GLR test over fresh adaptive models started at a
 grid of change points (its threshold chosen on validation after the CUSUM's, among
-``--glr-thresholds``; ``--glr-reference``: its no-change hypothesis); see
-:mod:`lfo_recognizer.switching`.
+``--glr-thresholds``; ``--glr-reference``: its no-change hypothesis); an alarm waits
+``--confirm`` (20) steps after the CUSUM crossed and is reported only if the namer then still
+names another behaviour (0: at once, the rule before); see :mod:`lfo_recognizer.switching`.
 
 * detected: an alarm (or a correction) after the switch makes B the current behaviour
   (``first_alarm_right``:
@@ -31,7 +35,8 @@ runs whose steps from the true switch on, scored alone as a fresh trace by the a
 (the recognizer's own whole-run rule), are recognised as B.
 
 The threshold is chosen first on validation runs (seeds of their own): the smallest candidate
-with at most 2 % false alarms there. Then the test runs are reported once.
+with at most 2 % false alarms there (``--threshold``: a given one, e.g. 9, ``recognize``'s
+default, chosen on 300 validation runs). Then the test runs are reported once.
 Targets (issue 8): detection >= 95 %, median delay <= 100 steps, false alarms <= 5 %.
 
 ``--model``: the behaviour models, chain mixtures (default: what ``train`` writes for the
@@ -50,8 +55,9 @@ choosing a variant without looking at the test runs.
 Usage: ``python bench/bench_switch.py [--runs 25 | --full (100 runs)] [--model mixture|chain]
 [--evidence fixed|adaptive] [--naming restart|fixed] [--name-first] [--debias]
 [--no-veto] [--margin 2] [--settle 600] [--flip-margin inf] [--glr 50,300]
-[--glr-reference best|label|fresh] [--strengths RND_ZIGZAG=1] [--failures]
-[--validation-only]``
+[--glr-reference best|label|fresh] [--confirm 20] [--train-maps 100] [--threshold NATS]
+[--strengths RND_ZIGZAG=1] [--failures] [--validation-only]``; the issue's figure:
+``python bench/bench_switch.py --full --strengths RND_ZIGZAG=1 --threshold 9``
 (about 15 s on the 2-core machine; --full, the documented figures, about a minute alone and
 nearer two when the machine is shared).
 """
@@ -254,7 +260,10 @@ def print_failures(first, second, at, alarms) -> None:
 
 
 def main() -> int:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(
+        description=__doc__.splitlines()[0],
+        epilog="example (the documented figures): python bench/bench_switch.py --full "
+               "--strengths RND_ZIGZAG=1 --threshold 9")
     parser.add_argument("--runs", type=int, default=25, help="runs of each kind (25)")
     parser.add_argument("--full", action="store_true",
                         help="the documented size: 100 runs of each kind")

@@ -44,7 +44,12 @@ by its summed fixed log-likelihoods (the rule before; ``bench_switch.py --naming
    τ_j.
 3. **Alarm.** When max_j S_j exceeds ``threshold``, the namer names the steps since τ_j. If
    it still names L (``veto``), S_j restarts and there is no alarm; otherwise report the switch
-   L -> the named model, start a new segment at τ_j and restart every S.
+   L -> the named model, start a new segment at τ_j and restart every S. With ``confirm``
+   (steps, default 20; needs a namer) the naming waits until ``confirm`` observations after
+   the crossing, and only then decides, over the steps since τ_j: a stretch of a few steps
+   that looks like another behaviour (a random walker going straight) is named L again by
+   then, and is no alarm. It costs ``confirm`` steps of delay and lets the threshold be
+   lower for the same false alarms (docs/recognition.md).
 4. **GLR test** (optional, ``glr``: :class:`StreamGLR` live, :class:`TraceGLR` for recorded
    traces; off by default, measured no better, docs/recognition.md). Every ``every``
    observations a fresh adaptive model set starts (history and adaptive counts empty) and
