@@ -28,8 +28,10 @@ Method (every trial is its own receiver process, so trials can never be merged):
    ``--warmup`` samples are discarded, p50/p99 of cmd_vel publish -> risk receipt are
    reported (an upper bound of recognize's publish -> publish: it includes one more hop).
 
-Usage: ``python bench/bench_recognize.py [--duration 0.75] [--steps 2] [--sweeps 1]
-[--context] [--baseline DIR]`` (after ``make``; under a minute on an idle 2-core machine;
+Usage: ``python bench/bench_recognize.py [--duration 0.75] [--steps 5] [--sweeps 1]
+[--context] [--one-chain] [--baseline DIR]`` (after ``make``; about a minute on an idle
+2-core machine, a minute and a half with ``--context``; five bisection steps resolve the ceiling
+to about 10 %: with two, both receivers of a ratio tie at 5421 pairs/s whenever both reach it;
 ``--full``: ``--duration 2 --steps 6 --samples 2000 --warmup 300 --latency-rates
 200,1000``, the documented figures, about two minutes). Other DDS traffic on the machine
 makes single trials noisy: compare the
@@ -108,22 +110,29 @@ def private_domain() -> dict[str, str]:
     return dict(os.environ, PYTHONUNBUFFERED="1")
 
 
-def train_models(model: int = 1, context: bool = False, run_grams: bool = False) -> Path:
+def train_models(model: int = 1, context: bool = False, run_grams: bool = False,
+                 one_chain: bool = False) -> Path:
     """6 PFAs (one per strategy) from the training maps, in a temporary directory; with
     ``context`` also the 6 context models (as ``train`` writes them for the grid,
-    ``NAME.context.json``: chain mixtures over the nine default chains), with ``run_grams``
-    the run n-gram classifier of all six (``six.run_grams.json``, as ``train_classifier``
-    writes it)."""
+    ``NAME.context.json``: chain mixtures over the nine default chains; ``one_chain``: one
+    chain, ``recency,x,parity``, as ``train --contexts recency,x,parity`` writes them), with
+    ``run_grams`` the run n-gram classifier of all six (``six.run_grams.json``, as
+    ``train_classifier`` writes it)."""
+    from lfo_recognizer.context import DEFAULT_CONTEXTS
+    from lfo_recognizer.context_select import fit_models
     from lfo_recognizer.mixture import ChainMixture
     from lfo_recognizer.pfa import PFA
     from lfo_recognizer.recognition import training_traces
     from lfo_recognizer.run_grams import RunGramClassifier
     models = Path(tempfile.mkdtemp(prefix="bench_models_"))
     everything = training_traces()
+    chains = ({m.label: m for m in fit_models(everything, DEFAULT_CONTEXTS)}
+              if context and one_chain else {})
     for name, traces in everything.items():
         PFA(model=model, label=name).fit(traces).save(models / f"{name}.json")
         if context:
-            ChainMixture(label=name).fit(traces).save(models / f"{name}.context.json")
+            (chains[name] if one_chain else ChainMixture(label=name).fit(traces)).save(
+                models / f"{name}.context.json")
     if run_grams:
         RunGramClassifier().fit([t for ts in everything.values() for t in ts],
                                 [n for n, ts in everything.items() for _ in ts],
@@ -431,7 +440,9 @@ def main() -> int:
     parser.add_argument("--low", type=float, default=500, help="lowest rate, pairs/s (500)")
     parser.add_argument("--high", type=float, default=12000,
                         help="highest rate, pairs/s (12000)")
-    parser.add_argument("--steps", type=int, default=2, help="bisection steps (2)")
+    parser.add_argument("--steps", type=int, default=5,
+                        help="bisection steps (5: the ceiling to within 10 %%; 2 cannot reach "
+                             "above 5421 pairs/s, so two receivers faster than that tie)")
     parser.add_argument("--sweeps", type=int, default=1,
                         help="repeat the bisection (1; 0: latency only)")
     parser.add_argument("--latency-rates", default="1000",
@@ -450,6 +461,9 @@ def main() -> int:
                         help="also bisect recognize with method:=context (the default method; "
                              "'recognize' is method:=pfa) and report context / pfa "
                              "(target >= 0.8)")
+    parser.add_argument("--one-chain", action="store_true",
+                        help="with --context: context models of one chain (recency,x,parity, "
+                             "train --contexts) instead of the chain mixtures train writes")
     parser.add_argument("--run-grams", action="store_true",
                         help="also bisect recognize with method:=run_grams (the run n-gram "
                              "classifier) and report run_grams / pfa (the same bar, 0.8)")
@@ -460,7 +474,10 @@ def main() -> int:
     methods = [m for m, on in (("context", args.context), ("run_grams", args.run_grams)) if on]
     kinds = ("raw", "recognize", *methods) + (("baseline",) if args.baseline else ())
     env = private_domain()
-    models = train_models(context=args.context, run_grams=args.run_grams)
+    if args.one_chain and not args.context:
+        parser.error("--one-chain needs --context")
+    models = train_models(context=args.context, run_grams=args.run_grams,
+                          one_chain=args.one_chain)
     pub = Publisher()
     try:
         ratios, baselines = [], []
