@@ -85,7 +85,11 @@ from lfo_recognizer.context import (  # noqa: E402
     context_log_proba,
 )
 from lfo_recognizer.context_select import fit_mixtures, fit_models  # noqa: E402
-from lfo_recognizer.recognition import derive_seeds, training_traces  # noqa: E402
+from lfo_recognizer.recognition import (  # noqa: E402
+    derive_seeds,
+    test_maps,
+    training_traces,
+)
 from lfo_recognizer.switching import (  # noqa: E402
     DEFAULT_CONFIRM,
     DEFAULT_MARGIN,
@@ -118,7 +122,7 @@ def training_set(extra_maps: int) -> dict[str, list[Trace]]:
     (one run of ``STEPS`` steps each, seeds of their own)."""
     train = training_traces(STEPS, SEED)
     if extra_maps:
-        maps = [random_map(s) for s in derive_seeds(SEED, extra_maps, TRAIN_STREAMS[0])]
+        maps = test_maps(SEED, extra_maps, stream=TRAIN_STREAMS[0])
         names = [s for s in STRATEGY_NAMES for _ in maps]
         result = simulate_strategies([g for _ in STRATEGY_NAMES for g in maps], names, STEPS,
                                      derive_seeds(SEED, len(names), TRAIN_STREAMS[1]))
